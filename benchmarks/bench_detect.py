@@ -10,7 +10,7 @@ circle grid and ChArUco sets from ../shared/data when present):
      ``cv2.aruco.CharucoDetector.detectBoard`` for ChArUco;
    with the number of images each detects and the median time per image over the repeats.
 2. Fan-out: the same detection over a batch (the image list repeated so that a run lasts long
-   enough to time) with ``rigcal.batch.run_batch``: 1 worker (in this process, as rigcal runs it)
+   enough to time) with ``rigcal.pipeline.batch.run_batch``: 1 worker (in this process, as rigcal runs it)
    and every core (a Dask LocalCluster of worker processes).  Images per second are counted from the
    first submission to the last result; the cluster's start-up is reported on its own.
 
@@ -35,9 +35,9 @@ from typing import Callable, Sequence
 import cv2
 import numpy as np
 
-from rigcal.batch import WORKER_CONFIG, available_cpus, run_batch
 from rigcal.data import opencv_left_right_path
 from rigcal.detect import detect_file, parse_pattern
+from rigcal.pipeline.batch import WORKER_CONFIG, available_cpus, run_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sections import write_section as _write_section  # noqa: E402

@@ -26,7 +26,7 @@ What is measured (every figure comes from data made by :func:`rigcal.simulate.si
 3. **Accuracy against the Cramér–Rao bound**, 20 stations, many seeds.  For each seed the errors of
    fx, fy, cx, cy, k1 (per camera) and of the rig (rotation vector of ``R_est R_true^T`` in rad,
    translation components) are divided by the seed's CRB standard deviation at the truth
-   (:func:`rigcal.calib.crb.cramer_rao_covariance`) and by the estimator's own reported standard
+   (:func:`rigcal.analysis.crb.cramer_rao_covariance`) and by the estimator's own reported standard
    deviation.  Reported: ``RMS(error / CRB)`` (efficiency; 1 is the bound) and the standard deviation
    over seeds of ``error / reported std`` (1 means honest error bars).  OpenCV's estimates are divided
    by the same CRB (the bound of rigcal's problem: all points).
@@ -70,8 +70,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 import rigcal
 from rigcal import geometry as geo
+from rigcal.analysis.crb import cramer_rao_covariance
 from rigcal.calib.bundle import IntrinsicsOptions
-from rigcal.calib.crb import cramer_rao_covariance
 from rigcal.calib.init import initialise
 from rigcal.calib.stage1 import Stage1Options, build_problem, calibrate_stage1, state_from
 from rigcal.dataset import Dataset

@@ -1,4 +1,4 @@
-"""Fan-out over Dask (rigcal.batch): input order whatever the workers, errors as results, clean stderr."""
+"""Fan-out over Dask (rigcal.pipeline.batch): input order whatever the workers, errors as results, clean stderr."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from rigcal.batch import BatchError, TaskFailure, map_images, run_batch
+from rigcal.pipeline.batch import BatchError, TaskFailure, map_images, run_batch
 
 
 def slow_square(x: int) -> int:
@@ -83,7 +83,7 @@ def test_unreachable_scheduler_is_one_line():
 
 @pytest.mark.parametrize("n, workers", [(1, 4), (7, 2), (12, 2), (208, 2), (5, 16)])
 def test_chunks_cover_the_items_in_order(n, workers):
-    from rigcal.batch import chunk_bounds
+    from rigcal.pipeline.batch import chunk_bounds
 
     bounds = chunk_bounds(n, workers)
     assert bounds[0][0] == 0 and bounds[-1][1] == n

@@ -9,8 +9,12 @@ from scipy.spatial import cKDTree
 from rigcal.detect import detect_pattern, parse_pattern, refine_points
 from rigcal.detect.circle_centres import refine_circle_centres
 from rigcal.detect.circles import finish_grid, grid_continues, off_lattice
-from rigcal.detect.ellipse_bias import (apply_homography, correct_projection_bias, ellipse_centre_bias,
-                                        homography_jacobian_det)
+from rigcal.detect.ellipse_bias import (
+    apply_homography,
+    correct_projection_bias,
+    ellipse_centre_bias,
+    homography_jacobian_det,
+)
 from rigcal.detect.grid_order import candidate_orders
 from rigcal.detect.image import to_float
 from rigcal.detect.render import pinhole_homography, render_target, similarity_homography

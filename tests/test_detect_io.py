@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 
 import rigcal.detect as rd
-from rigcal.detect import (Detection, DetectionError, detect_file, detect_pattern, draw_overlay, load_image,
-                           parse_pattern)
+from rigcal.detect import (
+    Detection,
+    DetectionError,
+    detect_file,
+    detect_pattern,
+    draw_overlay,
+    load_image,
+    parse_pattern,
+)
 from rigcal.detect.render import render_target, similarity_homography
 
 SPEC = parse_pattern("chessboard:9x6:30")

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import rigcal.detect_tasks as detect_tasks
-from rigcal.detect_job import detect_images
+import rigcal.pipeline.tasks as detect_tasks
 from rigcal.io import read_pts_file, read_pts_folder
-from rigcal.refine_job import refine_pts
+from rigcal.pipeline.detection import detect_images
+from rigcal.pipeline.refinement import refine_pts
 
 
 class FakeDetectionError(ValueError):

@@ -1,4 +1,4 @@
-"""Model differencing and cross-validation (rigcal.diff), `rigcal diff` and `rigcal crossvalidate`."""
+"""Model differencing and cross-validation (rigcal.analysis.diff), `rigcal diff` and `rigcal crossvalidate`."""
 
 import dataclasses
 
@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from rigcal.analysis.crossvalidate import crossvalidate, split_dataset
+from rigcal.analysis.diff import diff_models, model_difference
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import CameraModel
-from rigcal.cli import app
-from rigcal.diff import crossvalidate, diff_models, model_difference, plot_difference, split_dataset
+from rigcal.cli.app import app
 from rigcal.geometry import rotation_angle
-from rigcal.modelset import ModelSet
+from rigcal.report.figures import plot_difference
+from rigcal.result import ModelSet
 from rigcal.simulate import simulate_scene, write_scene
 
 runner = CliRunner()
@@ -205,7 +207,7 @@ def test_cli_diff_errors(two_results, tmp_path):
 
 def test_cli_diff_without_covariances_prints_no_sigma(two_results, monkeypatch):
     a, b, _ = two_results
-    import rigcal.commands.analysis as analysis
+    import rigcal.cli.analysis as analysis
     from rigcal.result import Calibration
 
     def bare(path):

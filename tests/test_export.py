@@ -22,13 +22,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from rigcal.analysis.refit import projection_error
 from rigcal.camera import DISTORTION_PARAMS, CameraModel
+from rigcal.errors import FormatError
 from rigcal.geometry import transform_from_rt
-from rigcal.io.errors import FormatError
-from rigcal.io.exporters import ApproximationWarning, export_model, projection_error, render_export
+from rigcal.io.exporters import ApproximationWarning, export_model, render_export
 from rigcal.io.importers import load_models
 from rigcal.io.mrcal_model import read_cameramodels
-from rigcal.modelset import ModelSet
+from rigcal.result import ModelSet
 from rigcal.simulate import default_camera
 
 SYSTEM_PYTHON = "/usr/bin/python3"
@@ -619,7 +620,7 @@ def calibration(tmp_path_factory):
 
 
 def run(*args):
-    from rigcal.cli import app
+    from rigcal.cli.app import app
 
     return CliRunner().invoke(app, [str(a) for a in args])
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from rigcal.cli import app
+from rigcal.cli.app import app
 from rigcal.geometry import invert_transform, pose_error
 from rigcal.io.par import read_par
 from rigcal.io.poses import RobotPoses, write_poses_csv

@@ -20,8 +20,15 @@ import pytest
 
 from rigcal import geometry as geo
 from rigcal.handeye import closed_form as cf
-from rigcal.handeye.closed_form import (AX_XB_METHODS, AX_ZB_METHODS, DegenerateMotionError, check_motion,
-                                        solve_ax_xb, solve_ax_zb, solve_closed_form)
+from rigcal.handeye.closed_form import (
+    AX_XB_METHODS,
+    AX_ZB_METHODS,
+    DegenerateMotionError,
+    check_motion,
+    solve_ax_xb,
+    solve_ax_zb,
+    solve_closed_form,
+)
 
 TOL_TRUTH = 1e-8
 TOL_CV = 1e-6

@@ -8,7 +8,7 @@ import pytest
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.geometry import invert_transform, matrix_from_rotvec, rotvec_from_matrix, transform_from_Rt
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye, handeye_inputs
-from rigcal.handeye.optimal import error_model_jacobians, optimal_handeye
+from rigcal.handeye.optimal import error_model_jacobians
 from rigcal.handeye.se3 import log_so3, perturb_pose
 from rigcal.simulate import simulate_scene
 
@@ -188,8 +188,8 @@ def test_handeye_inputs_carry_the_joint_pose_covariance():
 
 def test_result_goes_into_the_json_and_the_par(tmp_path):
     from rigcal.io.par import read_par
+    from rigcal.pipeline.jobs import OutputPaths, write_outputs
     from rigcal.result import Calibration
-    from rigcal.workflow import OutputPaths, write_outputs
 
     _, truth, cal = scene_and_cal(4)
     calibrate_handeye(cal, HandEyeOptions(solver="lm"))

@@ -26,7 +26,7 @@ from rigcal.detect import parse_pattern
 from rigcal.geometry import invert_transform, rotation_angle
 from rigcal.handeye.calibrate import HandEyeOptions
 from rigcal.handeye.stage3 import station_pose_from_robot
-from rigcal.workflow import calibrate_images, run_handeye
+from rigcal.pipeline.jobs import calibrate_images, run_handeye
 
 OPENCV_MODEL = ("radial3", "radial5", "radial7", "decentering2")
 

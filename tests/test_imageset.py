@@ -1,4 +1,4 @@
-"""Grouping images into stations and cameras (rigcal.imageset): CalLab names, --camera globs, one camera."""
+"""Grouping images into stations and cameras (rigcal.pipeline.images): CalLab names, --camera globs, one camera."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from rigcal.data import opencv_left_right_path
-from rigcal.imageset import collect_images, group_images, parse_camera_option
+from rigcal.pipeline.images import collect_images, group_images, parse_camera_option
 
 
 def touch(folder: Path, *names: str) -> list[Path]:

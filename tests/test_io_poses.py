@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_detect_real import _shared_data   # the shared-data location (RIGCAL_SHARED_DATA or ../shared/data)
+from test_detect_real import _shared_data  # the shared-data location (RIGCAL_SHARED_DATA or ../shared/data)
 
+from rigcal.errors import FormatError
 from rigcal.geometry import transform_from_Rt
-from rigcal.io.errors import FormatError
 from rigcal.io.poses import RobotPoses, format_poses_csv, read_poses, write_poses_csv
 
 

@@ -9,9 +9,17 @@ import pytest
 
 from rigcal.dataset import Dataset, Station, View
 from rigcal.geometry import transform_from_Rt
-from rigcal.io import (FormatError, camera_names_from_labels, format_pts, read_pts, read_pts_folder,
-                       read_pts_with_labels, write_pts, write_pts_folder)
-from rigcal.io import textfile
+from rigcal.io import (
+    FormatError,
+    camera_names_from_labels,
+    format_pts,
+    read_pts,
+    read_pts_folder,
+    read_pts_with_labels,
+    textfile,
+    write_pts,
+    write_pts_folder,
+)
 
 DATA = Path(__file__).parent / "data"
 EXAMPLE = DATA / "callab_manual_example.pts"

@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.cli.demo import CAMERA_GLOBS, OPENCV_MODEL, PATTERN
 from rigcal.data import opencv_left_right_path
-from rigcal.demo import CAMERA_GLOBS, OPENCV_MODEL, PATTERN
 from rigcal.handeye.calibrate import HandEyeOptions, calibrate_handeye
-from rigcal.modelset import ModelSet
+from rigcal.pipeline.jobs import calibrate_images, stage1_options
 from rigcal.report.html import SECTIONS, Report, render_report, section_summary, section_uncertainty, write_report
+from rigcal.result import ModelSet
 from rigcal.simulate import simulate_scene
-from rigcal.workflow import calibrate_images, stage1_options
 
 ALL_IDS = [sid for sid, _ in SECTIONS]
 DATA_IDS = ["residuals", "histogram", "stations", "outliers", "coverage"]

@@ -6,8 +6,7 @@ import pytest
 from rigcal import geometry as geo
 from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.camera import DISTORTION_TERMS, CameraModel, params_of_terms
-from rigcal.solve.lm import (BlockLayout, build_normal_equations, covariance_from_normal_equations,
-                             solve_damped)
+from rigcal.solve.lm import BlockLayout, build_normal_equations, covariance_from_normal_equations, solve_damped
 
 RNG = np.random.default_rng(11)
 TERMS = tuple(DISTORTION_TERMS)

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from rigcal import geometry as geo
+from rigcal.analysis.crb import cramer_rao_covariance
 from rigcal.calib.bundle import IntrinsicsOptions
-from rigcal.calib.crb import cramer_rao_covariance
 from rigcal.calib.init import InitialisationError
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import DISTORTION_TERMS
-from rigcal.dataset import Dataset, Station, View
+from rigcal.dataset import View
 from rigcal.result import Calibration
 from rigcal.simulate import simulate_scene
 

@@ -1,4 +1,4 @@
-"""Projection uncertainty (rigcal.uncertainty) and `rigcal uncertainty`.
+"""Projection uncertainty (rigcal.analysis.uncertainty) and `rigcal uncertainty`.
 
 The acceptance test re-draws the pixel noise of one simulated scene many times, re-calibrates, and
 compares the spread of the projections of fixed points with the predicted std, in both frames.
@@ -10,13 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rigcal import geometry as geo
-from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
-from rigcal.camera import CameraModel
-from rigcal.cli import app
-from rigcal.dataset import Dataset, Station, View
-from rigcal.modelset import ModelSet
-from rigcal.simulate import simulate_scene
-from rigcal.uncertainty import (
+from rigcal.analysis.uncertainty import (
     NoCovarianceError,
     camera_frame_points,
     nine_points,
@@ -26,6 +20,12 @@ from rigcal.uncertainty import (
     projection_std_map,
     std_from_covariance,
 )
+from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.camera import CameraModel
+from rigcal.cli.app import app
+from rigcal.dataset import Dataset, Station, View
+from rigcal.result import ModelSet
+from rigcal.simulate import simulate_scene
 
 runner = CliRunner()
 FAST = Stage1Options(terms=("radial3", "radial5"), reject=False)
@@ -282,7 +282,7 @@ def test_cli_errors(result_json, small_cal, monkeypatch, tmp_path):
     cal, _ = small_cal
     bare = ModelSet(cameras=list(cal.cameras), camera_names=list(cal.camera_names), T_cam_cam0=list(cal.T_cam_cam0),
                     source="imported.yaml", format="opencv")
-    import rigcal.commands.analysis as analysis
+    import rigcal.cli.analysis as analysis
     monkeypatch.setattr(analysis, "load_model_set", lambda path: bare)
     r = run("uncertainty", result_json, "--distance", "500")
     assert r.exit_code == 2 and "no parameter covariance" in r.output

@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import __version__
-from .camera import CameraModel
-from .dataset import Observations
-from .solve.lm import SolverReport
+from rigcal import __version__
+from rigcal.camera import CameraModel
+from rigcal.dataset import Observations
+from rigcal.solve.lm import SolverReport
 
 Array = NDArray[np.float64]
 
@@ -242,6 +242,45 @@ class Calibration:
     def load_json(cls, path: str | os.PathLike) -> "Calibration":
         with open(path, encoding="utf-8") as f:
             return cls.from_dict(json.load(f, parse_constant=_reject_constant))
+
+
+@dataclass
+class ModelSet:
+    """Cameras of one rig: models, names, ``T_cam_cam0`` and (when known) parameter covariances."""
+
+    cameras: list[CameraModel]
+    camera_names: list[str]
+    T_cam_cam0: list[Array]
+    #: per camera the (P, P) covariance of ``CameraModel.params`` (``param_names`` order), or None
+    covariances: list[Array | None] = field(default_factory=list)
+    source: str = ""
+    format: str = "rigcal"              # "rigcal", "opencv", "mrcal", "ros", "kalibr"
+    calibration: "Calibration | None" = None
+
+    def __post_init__(self) -> None:
+        if not self.covariances:
+            self.covariances = [None] * len(self.cameras)
+        if not (len(self.cameras) == len(self.camera_names) == len(self.T_cam_cam0) == len(self.covariances)):
+            raise ValueError("cameras, camera_names, T_cam_cam0 and covariances differ in length")
+
+    @classmethod
+    def from_calibration(cls, cal: "Calibration", source: str = "") -> "ModelSet":
+        return cls(cameras=list(cal.cameras), camera_names=list(cal.camera_names),
+                   T_cam_cam0=[np.asarray(T, float) for T in cal.T_cam_cam0],
+                   covariances=[cal.camera_covariance(c) for c in range(len(cal.cameras))],
+                   source=source, format="rigcal", calibration=cal)
+
+    def camera_index(self, name_or_index: str | int | None) -> int:
+        """Index of a camera given by name or index (None: the first); ValueError naming the choices."""
+        if name_or_index is None:
+            return 0
+        if isinstance(name_or_index, int) or str(name_or_index).isdigit():
+            k = int(name_or_index)
+            if 0 <= k < len(self.cameras):
+                return k
+        elif name_or_index in self.camera_names:
+            return self.camera_names.index(name_or_index)
+        raise ValueError(f"no camera {name_or_index!r}; the cameras are {', '.join(self.camera_names)}")
 
 
 def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = False) -> Path:

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import geometry as geo
-from ..camera import CameraModel
-from ..solve.lm import BlockLayout
+from rigcal import geometry as geo
+from rigcal.camera import CameraModel
+from rigcal.solve.lm import BlockLayout
 
 Array = NDArray[np.float64]
 

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import geometry as geo
-from ..camera import CameraModel, params_of_terms
-from ..dataset import Dataset
+from rigcal import geometry as geo
+from rigcal.camera import CameraModel, params_of_terms
+from rigcal.dataset import Dataset
+from rigcal.errors import DegenerateDataError
 
 Array = NDArray[np.float64]
 
@@ -28,7 +29,7 @@ MIN_POINTS_HOMOGRAPHY = 4
 MIN_POINTS_DLT = 6
 
 
-class InitialisationError(ValueError):
+class InitialisationError(DegenerateDataError):
     """The data do not allow a closed-form start (too few views or points, degenerate geometry)."""
 
 

@@ -16,14 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import geometry as geo
-from ..camera import DEFAULT_TERMS, CameraModel, check_terms
-from ..dataset import Dataset, Observations
-from ..result import Calibration, DroppedPoint, ParameterCovariance
-from ..solve import cauchy_weights, covariance_from_normal_equations, levenberg_marquardt, robust_rms_norm
-from ..solve.lm import NormalEquations, SolverReport
-from .bundle import IntrinsicsOptions, RigProblem, RigState
-from .init import InitialGuess, initialise
+from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
+from rigcal.calib.init import InitialGuess, initialise
+from rigcal.camera import DEFAULT_TERMS, CameraModel, check_terms
+from rigcal.dataset import Dataset, Observations
+from rigcal.errors import ConvergenceError
+from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
+from rigcal.solve import cauchy_weights, covariance_from_normal_equations, levenberg_marquardt, robust_rms_norm
 
 Array = NDArray[np.float64]
 
@@ -32,7 +31,7 @@ MIN_STATION_POINTS = 4   # fewer points leave a station's 6-parameter pose (near
 ROBUST_ITERATIONS = 10   # LM iterations of the Cauchy-weighted pre-solve before hard rejection
 
 
-class CalibrationError(RuntimeError):
+class CalibrationError(ConvergenceError):
     """The calibration could not be carried out on these data."""
 
 

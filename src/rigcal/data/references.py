@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from . import opencv_left_right_path
+from rigcal.data import opencv_left_right_path
 
 Array = NDArray[np.float64]
 

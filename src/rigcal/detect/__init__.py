@@ -11,12 +11,12 @@ Modules: :mod:`.patterns` (spec strings, object points), :mod:`.image` (reading 
 :mod:`.overlay` (pictures), :mod:`.render` (synthetic target images), :mod:`.api` (entry points).
 """
 
-from .api import detect_file, detect_pattern, refine_points
-from .detection import Detection
-from .errors import DetectionError
-from .image import load_image
-from .overlay import draw_overlay
-from .patterns import PatternSpec, parse_pattern
+from rigcal.detect.api import detect_file, detect_pattern, refine_points
+from rigcal.detect.detection import Detection
+from rigcal.detect.errors import DetectionError
+from rigcal.detect.image import load_image
+from rigcal.detect.overlay import draw_overlay
+from rigcal.detect.patterns import PatternSpec, parse_pattern
 
 __all__ = ["PatternSpec", "parse_pattern", "Detection", "detect_pattern", "detect_file", "load_image",
            "refine_points", "draw_overlay", "DetectionError"]

@@ -7,15 +7,15 @@ import os
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .charuco import detect_charuco
-from .chessboard import detect_chessboard
-from .circle_centres import blob_polarity, refine_circle_centres
-from .circles import detect_circles
-from .detection import Detection
-from .ellipse_bias import correct_projection_bias
-from .image import as_gray, load_image, to_float, to_uint8
-from .patterns import PatternSpec, parse_pattern
-from .subpix import nearest_neighbour_distance, refine_corners
+from rigcal.detect.charuco import detect_charuco
+from rigcal.detect.chessboard import detect_chessboard
+from rigcal.detect.circle_centres import blob_polarity, refine_circle_centres
+from rigcal.detect.circles import detect_circles
+from rigcal.detect.detection import Detection
+from rigcal.detect.ellipse_bias import correct_projection_bias
+from rigcal.detect.image import as_gray, load_image, to_float, to_uint8
+from rigcal.detect.patterns import PatternSpec, parse_pattern
+from rigcal.detect.subpix import nearest_neighbour_distance, refine_corners
 
 _DETECTORS = {"chessboard": detect_chessboard, "circles": detect_circles,
               "acircles": detect_circles, "charuco": detect_charuco}

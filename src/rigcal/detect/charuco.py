@@ -31,9 +31,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .detection import Detection, empty_detection, make_detection
-from .image import image_size, to_uint8
-from .patterns import PatternSpec, aruco_dictionary_names
+from rigcal.detect.detection import Detection, empty_detection, make_detection
+from rigcal.detect.image import image_size, to_uint8
+from rigcal.detect.patterns import PatternSpec, aruco_dictionary_names
 
 MIN_CORNERS = 4
 

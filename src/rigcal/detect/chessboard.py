@@ -29,10 +29,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .detection import Detection, empty_detection, make_detection
-from .image import image_size, to_float, to_uint8
-from .patterns import PatternSpec
-from .subpix import refine_corners
+from rigcal.detect.detection import Detection, empty_detection, make_detection
+from rigcal.detect.image import image_size, to_float, to_uint8
+from rigcal.detect.patterns import PatternSpec
+from rigcal.detect.subpix import refine_corners
 
 
 def find_chessboard_corners(gray8: NDArray[np.uint8], cols: int, rows: int) -> NDArray[np.float64] | None:

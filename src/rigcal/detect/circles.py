@@ -48,13 +48,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from .circle_centres import refine_circle_centres
-from .detection import Detection, empty_detection, make_detection
-from .ellipse_bias import correct_projection_bias
-from .grid_order import order_grid
-from .image import image_size, to_float, to_uint8
-from .patterns import PatternSpec
-from .subpix import nearest_neighbour_distance
+from rigcal.detect.circle_centres import refine_circle_centres
+from rigcal.detect.detection import Detection, empty_detection, make_detection
+from rigcal.detect.ellipse_bias import correct_projection_bias
+from rigcal.detect.grid_order import order_grid
+from rigcal.detect.image import image_size, to_float, to_uint8
+from rigcal.detect.patterns import PatternSpec
+from rigcal.detect.subpix import nearest_neighbour_distance
 
 BIG_DOT_RATIO = 2.0        # area ratio to the neighbours that marks the origin dot
 OTHERS_MAX_RATIO = 1.5     # every other dot stays below this ratio

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .patterns import PatternSpec
+from rigcal.detect.patterns import PatternSpec
 
 
 @dataclass

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import homography_dlt
+from rigcal.geometry import homography_dlt
 
 ITERATIONS = 2
 

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import re
 
+from rigcal.errors import InputError
 
-class DetectionError(ValueError):
+
+class DetectionError(InputError):
     """An image that cannot be used; ``str(e)`` is one line naming the file."""
 
     def __init__(self, message: str, path: str | None = None) -> None:

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import homography_dlt
-from .ellipse_bias import apply_homography, homography_jacobian_det
+from rigcal.detect.ellipse_bias import apply_homography, homography_jacobian_det
+from rigcal.geometry import homography_dlt
 
 _TIE = 1e-6
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import DetectionError
+from rigcal.detect.errors import DetectionError
 
 
 def load_image(path: str | os.PathLike[str]) -> NDArray:

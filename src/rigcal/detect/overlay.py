@@ -15,10 +15,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .detection import Detection
-from .image import as_gray, to_uint8
-from .patterns import PatternSpec
-from .subpix import nearest_neighbour_distance
+from rigcal.detect.detection import Detection
+from rigcal.detect.image import as_gray, to_uint8
+from rigcal.detect.patterns import PatternSpec
+from rigcal.detect.subpix import nearest_neighbour_distance
 
 _SHIFT = 4
 _ONE = 1 << _SHIFT

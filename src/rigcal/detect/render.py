@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .patterns import PatternSpec
+from rigcal.detect.patterns import PatternSpec
 
 DARK, LIGHT, SURROUND = 0.12, 0.88, 0.5
 _ROWS_PER_CHUNK = 16
@@ -90,7 +90,7 @@ def _charuco(spec: PatternSpec, H: NDArray[np.float64], size: tuple[int, int], s
              legacy: bool) -> NDArray:
     import cv2
 
-    from .charuco import charuco_board
+    from rigcal.detect.charuco import charuco_board
 
     board = charuco_board(spec, legacy)
     px_per_square = 120

@@ -26,12 +26,18 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.errors import DegenerateDataError
 from rigcal.geometry import invert_transform
-
-from .closed_form import AX_XB_METHODS, AX_ZB_METHODS, DegenerateMotionError, check_motion, solve_closed_form
-from .optimal import SOLVERS, OptimalResult, error_model_jacobians, optimal_handeye
-from .se3 import dx_inverse_pose
-from .stage3 import PositioningAccuracy, positioning_accuracy
+from rigcal.handeye.closed_form import (
+    AX_XB_METHODS,
+    AX_ZB_METHODS,
+    DegenerateMotionError,
+    check_motion,
+    solve_closed_form,
+)
+from rigcal.handeye.optimal import SOLVERS, OptimalResult, error_model_jacobians, optimal_handeye
+from rigcal.handeye.se3 import dx_inverse_pose
+from rigcal.handeye.stage3 import PositioningAccuracy, positioning_accuracy
 
 Array = NDArray[np.float64]
 
@@ -41,7 +47,7 @@ __all__ = ["METHODS", "HandEyeOptions", "HandEyeResult", "HandEyeError", "handey
 METHODS = ("optimal",) + AX_XB_METHODS + AX_ZB_METHODS + ("reprojection",)
 
 
-class HandEyeError(ValueError):
+class HandEyeError(DegenerateDataError):
     """The data cannot determine the hand-eye transforms (the message says why)."""
 
 
@@ -235,7 +241,7 @@ def _calibrate_handeye(cal: Any, options: HandEyeOptions | None,
             object_scale = (o.scale, o.scale, o.scale)
         robot_e = o.robot_errors
     else:
-        from .reprojection import refine_reprojection
+        from rigcal.handeye.reprojection import refine_reprojection
         X0, Z0, start = _closed_form_start(A, B)
         r = refine_reprojection(cal, A, stations, X0, Z0, eye_to_hand=opt.eye_to_hand, joint=opt.joint,
                                 estimate_pattern_scale=opt.estimate_pattern_scale)

@@ -43,9 +43,18 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rigcal.geometry import (Array, average_rotations, check_transform, invert_transform,
-                             matrix_from_quaternion, quaternion_from_matrix, rotvec_from_matrix,
-                             skew, transform_from_Rt)
+from rigcal.errors import DegenerateDataError
+from rigcal.geometry import (
+    Array,
+    average_rotations,
+    check_transform,
+    invert_transform,
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+    rotvec_from_matrix,
+    skew,
+    transform_from_Rt,
+)
 
 AX_XB_METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 AX_ZB_METHODS = ("shah", "li")
@@ -54,7 +63,7 @@ __all__ = ["AX_XB_METHODS", "AX_ZB_METHODS", "DegenerateMotionError", "check_mot
            "solve_ax_zb", "solve_closed_form"]
 
 
-class DegenerateMotionError(ValueError):
+class DegenerateMotionError(DegenerateDataError):
     """The stations do not determine the hand-eye transforms; the message says why."""
 
 

@@ -51,17 +51,21 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 
+from rigcal.handeye.se3 import (
+    adjoint,
+    check_finite_poses,
+    dx_error_vector,
+    perturb_pose,
+    pose_error_vector,
+    twist_of_perturbation,
+)
 from rigcal.solve.dense import dense_levenberg_marquardt
 from rigcal.solve.lm import SolverReport
-
-from .se3 import (adjoint, check_finite_poses, dx_error_vector, perturb_pose, pose_error_vector,
-                  twist_of_perturbation)
 
 Array = NDArray[np.float64]
 
@@ -242,7 +246,6 @@ def optimal_handeye(A: ArrayLike, B: ArrayLike, X0: ArrayLike, Z0: ArrayLike, *,
     X = check_finite_poses(np.asarray(X0, float)[None], "X0")[0]
     Z = check_finite_poses(np.asarray(Z0, float)[None], "Z0")[0]
     scale = 1.0
-    n_par = 12 + int(estimate_scale)
     names = _PARAM_NAMES + (["pattern.scale"] if estimate_scale else [])
 
     e, _, _, J_B, _ = error_model_jacobians(A, B, X, Z, scale)
@@ -342,12 +345,12 @@ def _solve_nelder_mead(A: Array, B: Array, X: Array, Z: Array, scale: float, W: 
                        simplex_size: float = 2.0, polish: bool = True
                        ) -> tuple[tuple[Array, Array, float], SolverReport]:
     """Nelder–Mead over perturbation coordinates in units of the current sigmas (well-scaled simplex)."""
-    n_par = 12 + int(estimate_scale)
     # units: rotations in sigma_r, translations in sigma_t (and X, Z's translations also move
     # with rotations about far-away axes, which the simplex handles); scale in sigma_t / |t_B|
     tB = float(np.median(np.linalg.norm(B[:, :3, 3], axis=1))) or 1.0
     unit = np.array([sig_r] * 3 + [sig_t] * 3 + [sig_r] * 3 + [sig_t] * 3 + ([sig_t / tB] if estimate_scale else []))
     base = (X, Z, scale)
+    n_par = 12 + int(estimate_scale)
 
     def cost(p: Array) -> float:
         Xp, Zp, sp = _retract(base, p * unit)

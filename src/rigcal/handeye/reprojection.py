@@ -49,13 +49,13 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .. import geometry as geo
-from ..calib.bundle import _cross_rows
-from ..calib.stage1 import CalibrationError
-from ..camera import CameraModel
-from ..result import Calibration
-from ..solve.dense import covariance_from_jacobian, dense_levenberg_marquardt
-from ..solve.lm import SolverReport
+from rigcal import geometry as geo
+from rigcal.calib.bundle import _cross_rows
+from rigcal.calib.stage1 import CalibrationError
+from rigcal.camera import CameraModel
+from rigcal.result import Calibration
+from rigcal.solve.dense import covariance_from_jacobian, dense_levenberg_marquardt
+from rigcal.solve.lm import SolverReport
 
 Array = NDArray[np.float64]
 

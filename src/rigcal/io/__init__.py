@@ -8,11 +8,21 @@ Readers raise :class:`FormatError` (file, line, reason) for anything malformed; 
 replace an existing file unless asked (``overwrite=True``) and write atomically.
 """
 
-from .bouguet import format_bouguet_m, write_bouguet_m
-from .errors import FormatError
-from .par import ParFile, format_par, read_par, write_par
-from .pts import (PtsFile, camera_names_from_labels, find_pts_files, format_pts, read_pts, read_pts_file,
-                  read_pts_folder, read_pts_with_labels, write_pts, write_pts_folder)
+from rigcal.errors import FormatError
+from rigcal.io.bouguet import format_bouguet_m, write_bouguet_m
+from rigcal.io.par import ParFile, format_par, read_par, write_par
+from rigcal.io.pts import (
+                  PtsFile,
+                  camera_names_from_labels,
+                  find_pts_files,
+                  format_pts,
+                  read_pts,
+                  read_pts_file,
+                  read_pts_folder,
+                  read_pts_with_labels,
+                  write_pts,
+                  write_pts_folder,
+)
 
 __all__ = [
     "FormatError",

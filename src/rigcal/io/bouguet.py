@@ -46,10 +46,10 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..camera import CameraModel
-from ..geometry import check_transform, rotvec_from_matrix
-from .numbers import format_floats
-from .textfile import write_texts_atomic
+from rigcal.camera import CameraModel
+from rigcal.geometry import check_transform, rotvec_from_matrix
+from rigcal.io.numbers import format_floats
+from rigcal.io.textfile import write_texts_atomic
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]

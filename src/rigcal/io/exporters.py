@@ -32,7 +32,6 @@ coefficients are all exactly zero is no loss and is dropped silently.
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 from dataclasses import dataclass
 from os import PathLike
@@ -42,9 +41,10 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import DISTORTION_TERMS, CameraModel, params_of_terms
-from ..geometry import check_transform
-from .textfile import write_text_atomic
+from rigcal.analysis.refit import projection_error, refit, restricted
+from rigcal.camera import DISTORTION_TERMS, CameraModel
+from rigcal.geometry import check_transform
+from rigcal.io.textfile import write_text_atomic
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -125,68 +125,6 @@ def lost_parts(camera: CameraModel, spec: FormatSpec) -> list[str]:
     return lost
 
 
-def _restricted(camera: CameraModel, terms: Sequence[str], keep_skew: bool) -> CameraModel:
-    terms = tuple(terms)
-    return dataclasses.replace(camera, skew=camera.skew if keep_skew else 0.0, terms=terms,
-                               distortion={p: camera.distortion.get(p, 0.0) for p in params_of_terms(terms)})
-
-
-def image_grid(camera: CameraModel, n_long: int) -> Array:
-    """A regular grid of pixels over the image (corners included), ``n_long`` along the longer side."""
-    w, h = camera.width, camera.height
-    if w >= h:
-        nx, ny = n_long, max(2, int(round(n_long * h / w)))
-    else:
-        nx, ny = max(2, int(round(n_long * w / h))), n_long
-    u, v = np.meshgrid(np.linspace(0.0, w - 1.0, nx), np.linspace(0.0, h - 1.0, ny))
-    return np.stack([u.ravel(), v.ravel()], axis=-1)
-
-
-def projection_error(original: CameraModel, other: CameraModel, n_long: int = 257) -> tuple[float, float]:
-    """Max and RMS pixel distance between ``original``'s pixels and ``other``'s projection of the same rays
-    over a grid covering the image."""
-    uv = image_grid(original, n_long)
-    rays = original.unproject(uv)
-    ok = np.all(np.isfinite(rays), axis=-1)
-    d = np.linalg.norm(other.project(rays[ok]) - uv[ok], axis=-1)
-    if d.size == 0 or not np.all(np.isfinite(d)):
-        return float("inf"), float("inf")
-    return float(d.max()), float(np.sqrt(np.mean(d * d)))
-
-
-def refit(original: CameraModel, terms: Sequence[str], keep_skew: bool, n_long: int = 65
-          ) -> tuple[CameraModel, tuple[str, ...]]:
-    """Least-squares refit of a model with ``terms`` (and skew only if ``keep_skew``) to ``original``'s
-    projection over the image; returns the model and the names of the refitted parameters."""
-    from scipy.optimize import least_squares
-
-    start = _restricted(original, terms, keep_skew)
-    names = start.param_names
-    free = [i for i, n in enumerate(names) if n != "skew" or keep_skew]
-    uv = image_grid(original, n_long)
-    rays = original.unproject(uv)
-    ok = np.all(np.isfinite(rays), axis=-1)
-    rays, uv = rays[ok], uv[ok]
-    theta0 = start.params
-
-    def model(x: Array) -> CameraModel:
-        th = theta0.copy()
-        th[free] = x
-        return start.with_params(th)
-
-    def fun(x: Array) -> Array:
-        return (model(x).project(rays) - uv).ravel()
-
-    def jac(x: Array) -> Array:
-        _, _, J = model(x).dx_project(rays)
-        return J[..., free].reshape(-1, len(free))
-
-    sol = least_squares(fun, theta0[free], jac=jac, method="lm", x_scale="jac", xtol=1e-15, ftol=1e-15,
-                        gtol=1e-15, max_nfev=200)
-    fitted = model(sol.x)
-    return fitted, tuple(names[i] for i in free)
-
-
 def express(camera: CameraModel, fmt: str, approximate: bool = False
             ) -> tuple[CameraModel, Approximation | None]:
     """``camera`` as the format ``fmt`` can hold it, and how it was approximated (None: exact).
@@ -198,14 +136,14 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
     lost = lost_parts(camera, spec)
     keep_skew = not spec.skew_reason
     if not lost:
-        return _restricted(camera, own, keep_skew), None
+        return restricted(camera, own, keep_skew), None
     if not approximate:
         raise ValueError(f"{fmt}: camera {camera.name!r} cannot be written exactly: {'; '.join(lost)} "
                          f"(--approximate / approximate=True refits the parameters {spec.title} holds and "
                          f"reports the error)")
     distortion_lost = any(not m.startswith("skew") for m in lost)
     terms = spec.terms if distortion_lost else own
-    dropped = _restricted(camera, own, keep_skew)
+    dropped = restricted(camera, own, keep_skew)
     fitted, names = refit(camera, terms, keep_skew)
     err = projection_error(camera, fitted)
     err_dropped = projection_error(camera, dropped)
@@ -249,11 +187,11 @@ def _overlaps(models, idx: Sequence[int]) -> list[list[int]] | None:
 def render_export(models, fmt: str, camera: str | int | None = None, approximate: bool = False,
                   translation_scale: float = 1.0) -> Export:
     """The file text of ``models`` in format ``fmt`` (no file is written); see :func:`export_model`."""
-    from .. import __version__
-    from .kalibr import format_camchain
-    from .mrcal_model import format_cameramodel
-    from .opencv_yaml import format_opencv
-    from .ros_camera_info import format_camera_info
+    from rigcal import __version__
+    from rigcal.io.kalibr import format_camchain
+    from rigcal.io.mrcal_model import format_cameramodel
+    from rigcal.io.opencv_yaml import format_opencv
+    from rigcal.io.ros_camera_info import format_camera_info
 
     spec = _spec(fmt)
     if not (np.isfinite(translation_scale) and translation_scale > 0):
@@ -311,7 +249,7 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
 def export_model(models, fmt: str, path: PathArg, camera: str | int | None = None, approximate: bool = False,
                  overwrite: bool = False, *, translation_scale: float = 1.0,
                  warn: Callable[[str], None] | None = None, note: Callable[[str], None] | None = None) -> Path:
-    """Write ``models`` (a :class:`~rigcal.modelset.ModelSet`) to ``path`` in format ``fmt``.
+    """Write ``models`` (a :class:`~rigcal.result.ModelSet`) to ``path`` in format ``fmt``.
 
     ``fmt``: ``opencv`` (YAML), ``opencv-json``, ``mrcal``, ``kalibr`` or ``ros``.  ``camera`` (name or
     index) writes that camera alone; without it the rig formats (OpenCV, Kalibr) get every camera and

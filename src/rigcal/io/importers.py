@@ -1,4 +1,4 @@
-"""Read camera models from any file rigcal knows into a :class:`~rigcal.modelset.ModelSet`.
+"""Read camera models from any file rigcal knows into a :class:`~rigcal.result.ModelSet`.
 
 :func:`load_models` looks at the content (and the extension where the content is ambiguous):
 
@@ -16,7 +16,7 @@ or ``K``/``D`` + ``width``/``height``   ROS camera_info (:func:`rigcal.io.ros_ca
 =====================================  ==============================================================
 
 Imported models carry intrinsics and rig extrinsics only (no covariance).  Every failure is a
-:class:`~rigcal.io.errors.FormatError` naming the file and, where known, the line.
+:class:`~rigcal.errors.FormatError` naming the file and, where known, the line.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import json
 from os import PathLike
 from pathlib import Path
 
-from .errors import FormatError
-from .opencv_yaml import YamlMap, load_yaml, read_opencv, read_text
+from rigcal.errors import FormatError
+from rigcal.io.opencv_yaml import YamlMap, load_yaml, read_opencv, read_text
 
 PathArg = str | PathLike[str]
 
@@ -89,7 +89,7 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     ``image_size`` (w, h) serves OpenCV files without one (the stereo_calib sample's
     ``intrinsics.yml``), ``extrinsics`` the R, T file that goes with such a file.
     """
-    from ..modelset import ModelSet
+    from rigcal.result import ModelSet
 
     p = Path(path)
     text = read_text(p)
@@ -99,7 +99,7 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     if extrinsics is not None and not Path(extrinsics).is_file():
         raise FormatError(Path(extrinsics), None, "no such file")
     if fmt == "rigcal":
-        from ..result import Calibration
+        from rigcal.result import Calibration
 
         try:
             cal = Calibration.from_dict(obj)
@@ -110,13 +110,13 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     if fmt == "opencv":
         return read_opencv(p, image_size, extrinsics, text=text)
     if fmt == "mrcal":
-        from .mrcal_model import read_cameramodel
+        from rigcal.io.mrcal_model import read_cameramodel
 
         return read_cameramodel(p, text)
     if fmt == "kalibr":
-        from .kalibr import read_camchain
+        from rigcal.io.kalibr import read_camchain
 
         return read_camchain(p, text)
-    from .ros_camera_info import read_camera_info
+    from rigcal.io.ros_camera_info import read_camera_info
 
     return read_camera_info(p, text)

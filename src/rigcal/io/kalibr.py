@@ -32,10 +32,10 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel
-from ..geometry import check_transform, invert_transform
-from .errors import FormatError
-from .opencv_yaml import YamlMap, as_floats, as_int, camera_from_coefficients, flow_list, load_yaml, read_text
+from rigcal.camera import CameraModel
+from rigcal.errors import FormatError
+from rigcal.geometry import check_transform, invert_transform
+from rigcal.io.opencv_yaml import YamlMap, as_floats, as_int, camera_from_coefficients, flow_list, load_yaml, read_text
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -83,8 +83,8 @@ _CAM_KEY = re.compile(r"cam(\d+)")
 
 
 def read_camchain(path: PathArg, text: str | None = None):
-    """A :class:`~rigcal.modelset.ModelSet` from a Kalibr camchain file (cameras named ``cam0``...)."""
-    from ..modelset import ModelSet
+    """A :class:`~rigcal.result.ModelSet` from a Kalibr camchain file (cameras named ``cam0``...)."""
+    from rigcal.result import ModelSet
 
     p = Path(path)
     if text is None:

@@ -38,10 +38,10 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel
-from ..geometry import invert_transform, rt_from_transform, transform_from_rt
-from .errors import FormatError
-from .opencv_yaml import OPENCV_COEFFS, as_floats, as_int, camera_from_opencv, read_text
+from rigcal.camera import CameraModel
+from rigcal.errors import FormatError
+from rigcal.geometry import invert_transform, rt_from_transform, transform_from_rt
+from rigcal.io.opencv_yaml import OPENCV_COEFFS, as_floats, as_int, camera_from_opencv, read_text
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -178,8 +178,8 @@ def read_cameramodel_file(path: PathArg, text: str | None = None) -> tuple[Camer
 
 
 def read_cameramodel(path: PathArg, text: str | None = None):
-    """A one-camera :class:`~rigcal.modelset.ModelSet` (named after the file) from a ``.cameramodel``."""
-    from ..modelset import ModelSet
+    """A one-camera :class:`~rigcal.result.ModelSet` (named after the file) from a ``.cameramodel``."""
+    from rigcal.result import ModelSet
 
     cam, _ = read_cameramodel_file(path, text)
     return ModelSet(cameras=[cam], camera_names=[cam.name], T_cam_cam0=[np.eye(4)], source=str(path),
@@ -189,7 +189,7 @@ def read_cameramodel(path: PathArg, text: str | None = None):
 def read_cameramodels(paths: Sequence[PathArg]):
     """A rig from several ``.cameramodel`` files with a common reference: camera 0 is the first file,
     ``T_cam_cam0[i] = T_cami_ref @ inv(T_cam0_ref)``."""
-    from ..modelset import ModelSet
+    from rigcal.result import ModelSet
 
     if not paths:
         raise ValueError("no camera model files given")

@@ -45,7 +45,7 @@ Distortion vectors of 4, 5, 8, 12 or 14 coefficients are read; nonzero k4..k6 (t
 or tauX, tauY (the tilted sensor) have no rigcal equivalent and are refused.  A distortion term is
 switched on when one of its coefficients is nonzero.  A nonzero ``K[0,1]`` is read as rigcal's skew
 (what the matrix means, although OpenCV's own functions ignore it).  Anything malformed raises
-:class:`~rigcal.io.errors.FormatError` with the file and, where known, the line.
+:class:`~rigcal.errors.FormatError` with the file and, where known, the line.
 
 This module also holds the YAML reader shared by the Kalibr and ROS readers (:func:`load_yaml`):
 PyYAML's safe composer (PyYAML comes with dask, a rigcal dependency) with the line of every key kept.
@@ -63,11 +63,11 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel
-from ..geometry import check_rotation_matrix
-from .errors import FormatError
-from .numbers import NumberError, parse_floats
-from .textfile import read_text as _textfile_read_text
+from rigcal.camera import CameraModel
+from rigcal.errors import FormatError
+from rigcal.geometry import check_rotation_matrix
+from rigcal.io.numbers import NumberError, parse_floats
+from rigcal.io.textfile import read_text as _textfile_read_text
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -444,7 +444,7 @@ def camera_from_opencv(K: Array, D: Array | None, width: int, height: int, name:
 def camera_from_coefficients(width: int, height: int, fx: float, fy: float, cx: float, cy: float, skew: float,
                              dist: dict[str, float], name: str) -> CameraModel:
     """A CameraModel whose terms are those with a nonzero coefficient in ``dist`` (rigcal names)."""
-    from ..camera import DISTORTION_TERMS
+    from rigcal.camera import DISTORTION_TERMS
 
     terms = tuple(t for t, ps in DISTORTION_TERMS.items() if any(dist.get(p, 0.0) != 0.0 for p in ps))
     return CameraModel(width=int(width), height=int(height), fx=float(fx), fy=float(fy), cx=float(cx),
@@ -485,12 +485,12 @@ def _string(tree: Any, key: str, default: str) -> str:
 
 def read_opencv(path: PathArg, image_size: tuple[int, int] | None = None,
                 extrinsics: PathArg | None = None, text: str | None = None):
-    """A :class:`~rigcal.modelset.ModelSet` from an OpenCV YAML/JSON file (module docstring).
+    """A :class:`~rigcal.result.ModelSet` from an OpenCV YAML/JSON file (module docstring).
 
     ``image_size`` (w, h) is used when the file has none; ``extrinsics`` names a second file with
     ``R`` and ``T`` (the stereo_calib sample's ``extrinsics.yml``) for a two-camera file.
     """
-    from ..modelset import ModelSet
+    from rigcal.result import ModelSet
 
     p = Path(path)
     if text is None:

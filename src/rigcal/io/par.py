@@ -58,11 +58,11 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..camera import DISTORTION_TERMS, CameraModel
-from ..geometry import check_transform
-from .errors import FormatError
-from .numbers import NumberError, format_float, format_floats, parse_floats
-from .textfile import read_lines, write_texts_atomic
+from rigcal.camera import DISTORTION_TERMS, CameraModel
+from rigcal.errors import FormatError
+from rigcal.geometry import check_transform
+from rigcal.io.numbers import NumberError, format_float, format_floats, parse_floats
+from rigcal.io.textfile import read_lines, write_texts_atomic
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]

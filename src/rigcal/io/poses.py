@@ -35,7 +35,7 @@ Units: the translations in the file are in ``file_unit`` (``"m"`` or ``"mm"``; d
 a YAML folder, ``"mm"`` for CSV) and are returned in ``length_unit`` (the unit of the calibration
 target's object points, ``"mm"`` by default).
 
-Every malformed input raises :class:`~rigcal.io.errors.FormatError` naming the file and, where it
+Every malformed input raises :class:`~rigcal.errors.FormatError` naming the file and, where it
 applies, the 1-based line.  :func:`write_poses_csv` writes the quaternion layout (translations in
 mm), atomically and without replacing an existing file unless asked.
 """
@@ -50,11 +50,16 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import (check_transform, matrix_from_euler_zyx, matrix_from_quaternion, quaternion_from_matrix,
-                        transform_from_Rt)
-from .errors import FormatError
-from .numbers import NumberError, format_floats, parse_floats
-from .textfile import read_lines, write_text_atomic
+from rigcal.errors import FormatError
+from rigcal.geometry import (
+    check_transform,
+    matrix_from_euler_zyx,
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+    transform_from_Rt,
+)
+from rigcal.io.numbers import NumberError, format_floats, parse_floats
+from rigcal.io.textfile import read_lines, write_text_atomic
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]

@@ -39,7 +39,7 @@ appear anywhere; fields may be separated by any whitespace (tabs too); line ends
 or CR.  The camera label is taken from the full-line comments before a block's ``WIDTH HEIGHT``
 line: the first that contains the word "camera", else the first that is not one of the manual's
 column headers.  Every malformed input raises
-:class:`~rigcal.io.errors.FormatError` with the file and the 1-based line.
+:class:`~rigcal.errors.FormatError` with the file and the 1-based line.
 
 Point ids (a rigcal extension, compatible with the format): the manual's format has no id column, so a
 point's id is its index in its camera block (0..N-1).  A view whose ids are not simply 0..N-1 (e.g. a
@@ -64,11 +64,11 @@ from typing import Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..dataset import Dataset, Station, View
-from ..geometry import check_transform, euler_zyx_from_matrix, matrix_from_euler_zyx
-from .errors import FormatError
-from .numbers import NumberError, format_floats, parse_floats, parse_int
-from .textfile import read_lines, write_texts_atomic
+from rigcal.dataset import Dataset, Station, View
+from rigcal.errors import FormatError
+from rigcal.geometry import check_transform, euler_zyx_from_matrix, matrix_from_euler_zyx
+from rigcal.io.numbers import NumberError, format_floats, parse_floats, parse_int
+from rigcal.io.textfile import read_lines, write_texts_atomic
 
 PathArg = str | PathLike[str]
 

@@ -35,10 +35,18 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel
-from .errors import FormatError
-from .opencv_yaml import (YamlMap, as_floats, as_int, camera_from_opencv, flow_list, load_yaml, quoted,
-                          read_text)
+from rigcal.camera import CameraModel
+from rigcal.errors import FormatError
+from rigcal.io.opencv_yaml import (
+    YamlMap,
+    as_floats,
+    as_int,
+    camera_from_opencv,
+    flow_list,
+    load_yaml,
+    quoted,
+    read_text,
+)
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -96,8 +104,8 @@ def _matrix(tree: YamlMap, key: str, path: Path, n: int | None) -> tuple[Array, 
 
 
 def read_camera_info(path: PathArg, text: str | None = None):
-    """A one-camera :class:`~rigcal.modelset.ModelSet` from a camera_info YAML file."""
-    from ..modelset import ModelSet
+    """A one-camera :class:`~rigcal.result.ModelSet` from a camera_info YAML file."""
+    from rigcal.result import ModelSet
 
     p = Path(path)
     if text is None:

@@ -1,7 +1,7 @@
 """Reading text files into :class:`FormatError`-clean lines, and writing them atomically.
 
 * :func:`read_lines` returns the lines of a text file (any of LF, CRLF, CR line ends) and turns
-  every way a file can fail to open into a :class:`~rigcal.io.errors.FormatError`.
+  every way a file can fail to open into a :class:`~rigcal.errors.FormatError`.
 * :func:`write_texts_atomic` writes one or more files so that either all of them end up complete
   or none is touched: every text goes to a temporary file beside its target first, and only when
   all are written are they moved into place.  Existing targets are never replaced unless
@@ -16,7 +16,7 @@ from os import PathLike
 from pathlib import Path
 from typing import Sequence
 
-from .errors import FormatError
+from rigcal.errors import FormatError
 
 PathArg = str | PathLike[str]
 

@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING
 from rich.table import Table
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..batch import BatchInfo
-    from ..detect_job import DetectReport
-    from ..refine_job import RefineReport
+    from rigcal.pipeline.batch import BatchInfo
+    from rigcal.pipeline.detection import DetectReport
+    from rigcal.pipeline.refinement import RefineReport
 
 
 def detection_table(report: "DetectReport") -> Table:

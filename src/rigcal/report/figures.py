@@ -9,20 +9,26 @@ from __future__ import annotations
 
 import io
 import math
-from typing import Any, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from ..camera import CameraModel  # noqa: E402
-from ..result import Calibration  # noqa: E402
-from . import maps  # noqa: E402
+from rigcal.camera import CameraModel  # noqa: E402
+from rigcal.report import maps  # noqa: E402
+from rigcal.result import Calibration  # noqa: E402
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rigcal.analysis.diff import DiffResult
 
 Array = NDArray[np.float64]
 
@@ -326,3 +332,45 @@ def handeye_histograms(he: dict[str, Any]) -> bytes:
         ax.legend(fontsize=8)
         ax.set_title(f"world->TCP {what} error per station", loc="left", fontsize=10)
     return to_png(fig)
+
+
+# --------------------------------------------------------------------------------------------
+
+def plot_difference(result: "DiffResult", path: str | Path, overwrite: bool = False, arrow_scale: float | None = None
+                    ) -> Path:
+    """Write a PNG map of a :class:`DiffResult`: the norms as a heat map, the vectors as arrows.
+
+    The arrows are drawn on the grid, magnified so that the longest one spans about one grid cell
+    (``arrow_scale`` pixels of image per pixel of difference overrides it; the factor is in the
+    title).  The nine test points are marked.  matplotlib's Agg canvas, no display needed.
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite to replace it")
+    u, v = result.u, result.v
+    w = float(u[-1] - u[0]) or 1.0
+    h = float(v[-1] - v[0]) or 1.0
+    fig = Figure(figsize=(8.0, 8.0 * h / w + 0.8), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    du, dv = (u[1] - u[0]), (v[1] - v[0])
+    im = ax.imshow(result.norms, origin="upper", cmap="viridis", interpolation="bilinear",
+                   extent=(u[0] - du / 2, u[-1] + du / 2, v[-1] + dv / 2, v[0] - dv / 2))
+    fig.colorbar(im, ax=ax, label="|difference| (px)", shrink=0.8)
+    longest = float(np.nanmax(result.norms)) if np.any(np.isfinite(result.norms)) else 0.0
+    scale = arrow_scale if arrow_scale is not None else (min(du, dv) / longest if longest > 0 else 1.0)
+    vec = np.nan_to_num(result.vectors)
+    ax.quiver(result.q[..., 0], result.q[..., 1], vec[..., 0] * scale, vec[..., 1] * scale, color="white",
+              angles="xy", scale_units="xy", scale=1.0, width=0.003)
+    ax.plot(result.nine[:, 0], result.nine[:, 1], "r+", markersize=8)
+    ax.set_xlim(u[0] - du / 2, u[-1] + du / 2)
+    ax.set_ylim(v[-1] + dv / 2, v[0] - dv / 2)
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+    fit = f"rotation fitted ({result.rotation_deg:.3g} deg)" if result.fit_rotation else "no rotation fitted"
+    dist = "infinity" if result.distance is None else f"{result.distance:g}"
+    ax.set_title(f"{result.names[0]} vs {result.names[1]}: RMS {result.rms:.3g} px, max {result.max:.3g} px\n"
+                 f"distance {dist}, {fit}; arrows x{scale:.3g}", fontsize=9)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png", bbox_inches="tight")
+    return path

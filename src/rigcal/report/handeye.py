@@ -10,7 +10,7 @@ from rich.console import Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
-from .. import geometry as geo
+from rigcal import geometry as geo
 
 
 def _pose_rows(t: Table, label: str, T: Any, std: dict[str, float], key: str) -> None:

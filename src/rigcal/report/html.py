@@ -1,7 +1,7 @@
 """The HTML report: one self-contained file (inline CSS, PNG figures as base64, no script, no network).
 
 :func:`write_report` takes a rigcal :class:`~rigcal.result.Calibration` or a
-:class:`~rigcal.modelset.ModelSet` (e.g. a model imported from OpenCV, mrcal or ROS files).  The
+:class:`~rigcal.result.ModelSet` (e.g. a model imported from OpenCV, mrcal or ROS files).  The
 sections, in order (each a ``<section id=...>`` with an ``<h2>``; docs/report.md says what each shows):
 
 ========== ===================================================================================
@@ -14,7 +14,7 @@ stations    per-station RMS, worst first
 outliers    the points dropped by outlier rejection
 coverage    2-D histogram of the observed points over the image
 distortion  |distorted - undistorted| over the image
-uncertainty projection std over the image (:func:`rigcal.uncertainty.projection_std_map`)
+uncertainty projection std over the image (:func:`rigcal.analysis.uncertainty.projection_std_map`)
 rig         the cameras' frusta and the target poses in 3-D
 handeye     Stage 2 result and the Stage 3 per-station error histograms
 settings    settings, versions, provenance, timing
@@ -39,13 +39,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import __version__
-from .. import geometry as geo
-from ..modelset import ModelSet
-from ..result import Calibration
-from . import figures, maps
-from .summary import _fmt
-from ..io.textfile import write_text_atomic
+from rigcal import __version__
+from rigcal import geometry as geo
+from rigcal.io.textfile import write_text_atomic
+from rigcal.report import figures, maps
+from rigcal.report.summary import _fmt
+from rigcal.result import Calibration, ModelSet
 
 __all__ = ["write_report", "render_report", "SECTIONS", "Report"]
 
@@ -350,9 +349,9 @@ def _uncertainty_distance(rep: Report, c: int) -> tuple[float, str]:
 
 def section_uncertainty(rep: Report) -> str:
     try:
-        from ..uncertainty import projection_std_map
+        from rigcal.analysis.uncertainty import projection_std_map
     except ImportError as e:             # pragma: no cover - the module ships with rigcal
-        raise _Omit(f"rigcal.uncertainty is not available ({e}).") from None
+        raise _Omit(f"rigcal.analysis.uncertainty is not available ({e}).") from None
     m = rep.models
     items, notes = [], []
     for c, (cam, name) in enumerate(zip(m.cameras, m.camera_names)):

@@ -13,9 +13,9 @@ from typing import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel, dx_distort, undistort
-from ..geometry import invert_transform
-from ..result import Calibration
+from rigcal.camera import CameraModel, dx_distort, undistort
+from rigcal.geometry import invert_transform
+from rigcal.result import Calibration
 
 Array = NDArray[np.float64]
 

@@ -14,8 +14,8 @@ from rich.console import Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
-from .. import geometry as geo
-from ..result import Calibration
+from rigcal import geometry as geo
+from rigcal.result import Calibration
 
 
 def _fmt(value: float, std: float) -> tuple[str, str]:

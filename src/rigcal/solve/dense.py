@@ -21,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from .lm import MAX_LAMBDA, SolverReport, nielsen_accept, nielsen_reject
+from rigcal.solve.lm import MAX_LAMBDA, SolverReport, nielsen_accept, nielsen_reject
 
 Array = NDArray[np.float64]
 

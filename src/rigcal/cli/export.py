@@ -12,6 +12,10 @@ from typing import Optional
 
 import typer
 
+from rigcal.cli._common import console, fail, parse_pair, warn
+from rigcal.io.exporters import FORMATS, export_model
+from rigcal.io.importers import load_models
+
 FORMAT_HELP = "opencv (YAML) | opencv-json | mrcal | kalibr | ros"
 
 
@@ -41,29 +45,25 @@ def register(app) -> None:
                                                        "extrinsics.yml (R, T)."),
     ) -> None:
         """Export camera models: OpenCV YAML/JSON, mrcal .cameramodel, Kalibr camchain, ROS camera_info."""
-        from ..cli import _fail, _parse_pair, _warn, console
-        from ..io.errors import FormatError
-        from ..io.exporters import FORMATS, export_model
-        from ..io.importers import load_models
 
         fmt = fmt.strip().lower()
         if fmt not in FORMATS:
-            raise _fail(f"unknown format {fmt!r}; the formats are {', '.join(FORMATS)}")
+            raise fail(f"unknown format {fmt!r}; the formats are {', '.join(FORMATS)}")
         if out.exists() and not overwrite:
-            raise _fail(f"{out} exists (use --overwrite to replace it)")
+            raise fail(f"{out} exists (use --overwrite to replace it)")
         if not out.resolve().parent.is_dir():
-            raise _fail(f"{out.parent}: no such folder")
-        size = None if image_size is None else _parse_pair(image_size, "--image-size")
+            raise fail(f"{out.parent}: no such folder")
+        size = None if image_size is None else parse_pair(image_size, "--image-size")
         try:
             models = load_models(result, image_size=size, extrinsics=extrinsics)
-        except FormatError as e:
-            raise _fail(str(e)) from None
+        except ValueError as e:
+            raise fail(str(e)) from None
         notes: list[str] = []
         try:
             path = export_model(models, fmt, out, camera, approximate, overwrite,
-                                translation_scale=translation_scale, warn=_warn, note=notes.append)
+                                translation_scale=translation_scale, warn=warn, note=notes.append)
         except (ValueError, FileExistsError, OSError) as e:
-            raise _fail(str(e)) from None
+            raise fail(str(e)) from None
         if fmt == "kalibr" and translation_scale == 1.0:
             notes.append("Kalibr reads translations in metres; these are in the target's length unit "
                          "(for a target in mm pass --translation-scale 0.001)")

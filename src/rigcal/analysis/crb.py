@@ -12,12 +12,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel
-from ..dataset import Dataset
-from ..solve import build_normal_equations, covariance_from_normal_equations
-from ..solve.lm import BlockLayout, Covariance
-from .bundle import IntrinsicsOptions
-from .stage1 import build_problem, state_from
+from rigcal.calib.bundle import IntrinsicsOptions
+from rigcal.calib.stage1 import build_problem, state_from
+from rigcal.camera import CameraModel
+from rigcal.dataset import Dataset
+from rigcal.solve import build_normal_equations, covariance_from_normal_equations
+from rigcal.solve.lm import BlockLayout, Covariance
 
 Array = NDArray[np.float64]
 

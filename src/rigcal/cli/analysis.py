@@ -1,6 +1,6 @@
 """The analysis commands: ``rigcal uncertainty``, ``rigcal diff``, ``rigcal crossvalidate``.
 
-Each parses its arguments, calls one library function (:mod:`rigcal.uncertainty`, :mod:`rigcal.diff`)
+Each parses its arguments, calls one library function (:mod:`rigcal.analysis.uncertainty`, :mod:`rigcal.analysis.diff`)
 and prints rich tables.  Models are read with :func:`rigcal.io.importers.load_models` (any supported
 format) and, where that module is absent, from rigcal JSON.  Bad input exits with 2 and one line.
 """
@@ -16,7 +16,17 @@ import typer
 from rich import box
 from rich.table import Table
 
-from . import options as opt
+from rigcal.analysis.crossvalidate import crossvalidate
+from rigcal.analysis.diff import diff_models
+from rigcal.analysis.uncertainty import NoCovarianceError, projection_std_map
+from rigcal.calib.init import InitialisationError
+from rigcal.calib.stage1 import CalibrationError
+from rigcal.cli import options as opt
+from rigcal.cli._common import EXIT_FAILED, console, fail, parse_pair, warn
+from rigcal.io.importers import load_models
+from rigcal.io.pts import find_pts_files, read_pts_folder
+from rigcal.pipeline.jobs import stage1_options
+from rigcal.result import ModelSet
 
 __all__ = ["register", "load_model_set", "diff_table", "uncertainty_table", "uncertainty_tables"]
 
@@ -25,39 +35,35 @@ FRAME_HELP = ("camera: the point held fixed in the camera frame (any model with 
 
 
 def load_model_set(path: Path):
-    """A :class:`rigcal.modelset.ModelSet` from any supported file (:func:`rigcal.io.importers.load_models`)."""
-    from ..io.importers import load_models
+    """A :class:`rigcal.result.ModelSet` from any supported file (:func:`rigcal.io.importers.load_models`)."""
 
     return load_models(path)
 
 
 def _models(path: Path):
-    from ..cli import _fail
 
     if not Path(path).exists():
-        raise _fail(f"{path}: no such file")
+        raise fail(f"{path}: no such file")
     try:
         return load_model_set(path)
     except (ValueError, KeyError, TypeError, OSError) as e:
-        raise _fail(f"{path}: cannot read the models: {e}" if str(path) not in str(e) else str(e)) from None
+        raise fail(f"{path}: cannot read the models: {e}" if str(path) not in str(e) else str(e)) from None
 
 
 def _camera(models, name: Optional[str], what: str = "--camera") -> int:
-    from ..cli import _fail
 
     try:
         return models.camera_index(name)
     except ValueError as e:
-        raise _fail(f"{what}: {e}") from None
+        raise fail(f"{what}: {e}") from None
 
 
 def _distance(value: Optional[float]) -> Optional[float]:
-    from ..cli import _fail
 
     if value is None or math.isinf(value):
         return None if value is None else math.inf
     if not value > 0:
-        raise _fail(f"--distance must be positive (or inf), got {value}")
+        raise fail(f"--distance must be positive (or inf), got {value}")
     return value
 
 
@@ -109,8 +115,7 @@ def _print_diff(console, d) -> None:
                   f"grid {len(d.u)}x{len(d.v)}", highlight=False, soft_wrap=True)
     console.print(f"RMS difference {d.rms:.4f} px, max {d.max:.4f} px", highlight=False)
     if d.fit and not d.fit.get("converged", True):
-        from ..cli import _warn
-        _warn(f"the rotation fit stopped without converging ({d.fit.get('termination')})")
+        warn(f"the rotation fit stopped without converging ({d.fit.get('termination')})")
     console.print(f"Difference at the nine points ({d.names[0]} -> {d.names[1]}, pixels):", highlight=False,
                   soft_wrap=True)
     console.print(diff_table(d))
@@ -137,21 +142,19 @@ def uncertainty_command(
     worst: bool = typer.Option(False, "--worst", help="Show the worst-direction std instead of the RMS per axis."),
 ) -> None:
     """Projection uncertainty: the std (pixels) of the projection of fixed points over the image."""
-    from ..cli import _fail, _parse_pair, console
-    from ..uncertainty import NoCovarianceError, projection_std_map
 
     models = _models(result)
     c = _camera(models, camera)
-    nu, nv = _parse_pair(grid, "--grid", maximum=1000)
+    nu, nv = parse_pair(grid, "--grid", maximum=1000)
     d = _distance(distance)
     if frame not in ("camera", "boards"):
-        raise _fail(f"--frame must be camera or boards, got {frame!r}")
+        raise fail(f"--frame must be camera or boards, got {frame!r}")
     try:
         u, v, std = projection_std_map(models, c, d, (nu, nv), frame=frame, kind="worst" if worst else "rms")
     except NoCovarianceError as e:
-        raise _fail(f"{result}: {e}") from None
+        raise fail(f"{result}: {e}") from None
     except ValueError as e:
-        raise _fail(str(e)) from None
+        raise fail(str(e)) from None
     what = "worst-direction std" if worst else "std (RMS per axis)"
     title = (f"Projection {what}, pixels — camera {models.camera_names[c]}, distance {_fmt_distance(d)}, "
              f"{frame} frame")
@@ -178,26 +181,25 @@ def diff_command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing plot file."),
 ) -> None:
     """Difference of two models of one camera over the image (mrcal-style differencing)."""
-    from ..cli import _fail, _parse_pair, console
-    from ..diff import diff_models, plot_difference
 
     if plot is not None and plot.exists() and not overwrite:
-        raise _fail(f"{plot} exists (use --overwrite to replace it)")
+        raise fail(f"{plot} exists (use --overwrite to replace it)")
     ma, mb = _models(a), _models(b)
     ca = _camera(ma, camera, "--camera")
     cb = None if camera_b is None else _camera(mb, camera_b, "--camera-b")
-    nu, nv = _parse_pair(grid, "--grid", maximum=1000)
+    nu, nv = parse_pair(grid, "--grid", maximum=1000)
     try:
         d = diff_models(ma, mb, ca, cb, _distance(distance), (nu, nv), not no_fit_rotation)
     except ValueError as e:
-        raise _fail(str(e)) from None
+        raise fail(str(e)) from None
     d.names = (f"{a.name}:{d.names[0]}", f"{b.name}:{d.names[1]}")
     _print_diff(console, d)
     if plot is not None:
         try:
+            from rigcal.report.figures import plot_difference  # matplotlib: only when a plot is asked for
             console.print(f"wrote {plot_difference(d, plot, overwrite=True)}")
         except OSError as e:
-            raise _fail(f"{plot}: {e}") from None
+            raise fail(f"{plot}: {e}") from None
 
 
 def crossvalidate_command(
@@ -211,37 +213,29 @@ def crossvalidate_command(
     grid: str = typer.Option("20x15", "--grid", help="Pixels over the image, columns x rows."),
 ) -> None:
     """Calibrate the even and the odd stations separately and difference the two models of each camera."""
-    from ..calib.init import InitialisationError
-    from ..calib.stage1 import CalibrationError
-    from ..cli import EXIT_FAILED, _fail, _parse_pair, console
-    from ..diff import crossvalidate, diff_models
-    from ..io.errors import FormatError
-    from ..io.pts import find_pts_files, read_pts_folder
-    from ..modelset import ModelSet
-    from ..workflow import stage1_options
 
     try:
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,
                                  fix_aspect_ratio, fix, max_iterations)
     except ValueError as e:
-        raise _fail(str(e)) from None
-    nu, nv = _parse_pair(grid, "--grid", maximum=1000)
+        raise fail(str(e)) from None
+    nu, nv = parse_pair(grid, "--grid", maximum=1000)
     if nu < 2 or nv < 2:
-        raise _fail(f"--grid needs at least 2x2 pixels, got {grid!r}")
+        raise fail(f"--grid needs at least 2x2 pixels, got {grid!r}")
     d = _distance(distance)
     try:
         dataset = read_pts_folder(find_pts_files(list(paths)))
-    except FormatError as e:
-        raise _fail(str(e)) from None
+    except ValueError as e:
+        raise fail(str(e)) from None
     if dataset.n_stations < 2:
-        raise _fail(f"cross-validation needs at least 2 stations (one per half), got {dataset.n_stations}")
+        raise fail(f"cross-validation needs at least 2 stations (one per half), got {dataset.n_stations}")
     try:
         with console.status("calibrating the two halves..."):
             cal_a, cal_b, d0 = crossvalidate(dataset, options, 0, d, (nu, nv), not no_fit_rotation)
     except CalibrationError as e:
-        raise _fail(f"a half could not be calibrated: {e}", EXIT_FAILED) from None
+        raise fail(f"a half could not be calibrated: {e}", EXIT_FAILED) from None
     except (InitialisationError, ValueError) as e:
-        raise _fail(f"a half could not be calibrated: {e}") from None
+        raise fail(f"a half could not be calibrated: {e}") from None
     console.print(f"{dataset.n_stations} stations: even half {len(dataset.stations[0::2])} "
                   f"(RMS {cal_a.rms:.4f} px), odd half {len(dataset.stations[1::2])} (RMS {cal_b.rms:.4f} px)",
                   highlight=False)
@@ -250,7 +244,7 @@ def crossvalidate_command(
         try:
             res = d0 if c == 0 else diff_models(ma, mb, c, c, d, (nu, nv), not no_fit_rotation)
         except ValueError as e:
-            raise _fail(f"camera {cal_a.camera_names[c]}: {e}") from None
+            raise fail(f"camera {cal_a.camera_names[c]}: {e}") from None
         res.names = (f"{cal_a.camera_names[c]} (even)", f"{cal_b.camera_names[c]} (odd)")
         console.rule(f"camera {cal_a.camera_names[c]}")
         _print_diff(console, res)

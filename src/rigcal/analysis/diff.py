@@ -1,4 +1,4 @@
-"""Model differencing and cross-validation: how differently do two models project the same world?
+"""Model differencing: how differently do two models project the same world?
 
 The idea is mrcal's (documentation page "Differencing"): two calibrations of one camera never share a
 camera frame exactly — the frame is only defined through the observed boards, and a small turn of it
@@ -20,44 +20,44 @@ it).
 When both models carry a covariance, :func:`model_difference` also gives
 
 * ``sigma_combined`` — ``sqrt(sigma_A^2 + sigma_B^2)`` of the camera-frame projection std's
-  (:mod:`rigcal.uncertainty`; RMS per axis) of the two models, what the issue asks to compare with;
+  (:mod:`rigcal.analysis.uncertainty`; RMS per axis) of the two models, what the issue asks to compare with;
 * ``sigma_predicted`` — the RMS-per-axis std of the difference vector itself, propagated to first
   order through the whole construction including the rotation fit.  Without the rotation fit the
   two coincide (the difference is ``J_B dtheta_B - J_A dtheta_A``); with it, the part of the two
   models' errors that a rotation absorbs is removed, so ``sigma_predicted <= sigma_combined``, often by
   a large factor (the principal point's uncertainty is mostly a rotation).
 
-:func:`crossvalidate` calibrates two halves of a data set (even / odd stations) with the same options
-and differences them: with a model rich enough for the lens, the difference is consistent with
-``sigma_predicted``; a difference well beyond it points at a model error (distortion terms missing)
-or at a data problem.
+Cross-validation (two halves of a data set, differenced) is :mod:`rigcal.analysis.crossvalidate`;
+the PNG map of a difference is :func:`rigcal.report.figures.plot_difference`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .camera import CameraModel
-from .geometry import matrix_from_rotvec, rotation_angle, skew
-from .solve.dense import dense_levenberg_marquardt
-from .uncertainty import (camera_frame_points, check_covariance, image_grid, nine_points,
-                          point_projection_covariance, std_from_covariance)
+from rigcal.analysis.uncertainty import (
+    camera_frame_points,
+    check_covariance,
+    image_grid,
+    nine_points,
+    point_projection_covariance,
+    std_from_covariance,
+)
+from rigcal.camera import CameraModel
+from rigcal.geometry import matrix_from_rotvec, rotation_angle, skew
+from rigcal.solve.dense import dense_levenberg_marquardt
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .calib.stage1 import Stage1Options
-    from .dataset import Dataset
-    from .modelset import ModelSet
-    from .result import Calibration
+    from rigcal.result import ModelSet
 
 Array = NDArray[np.float64]
 
-__all__ = ["DiffResult", "model_difference", "diff_models", "crossvalidate", "split_dataset", "plot_difference"]
+__all__ = ["DiffResult", "model_difference", "diff_models"]
 
 
 @dataclass
@@ -174,7 +174,7 @@ def model_difference(a: CameraModel, b: CameraModel, distance: float | None = No
     A to ``p(q)`` at depth ``distance`` (None: rays, points at infinity).  With ``fit_rotation`` the
     rotation ``R`` minimising ``sum ||project_B(R p(q)) - q||^2`` is fitted (LM on 3 parameters),
     else ``R = I``; the result holds ``project_B(R p(q)) - q`` on the grid and at the nine test
-    points (:func:`rigcal.uncertainty.nine_points` of A; they are not part of the fit).  With
+    points (:func:`rigcal.analysis.uncertainty.nine_points` of A; they are not part of the fit).  With
     ``cov_a`` and ``cov_b`` (each the (P, P) covariance of the model's ``params``) it also gives both
     models' projection std at the nine points and the predicted std of the difference.
     """
@@ -229,86 +229,3 @@ def diff_models(models_a: "ModelSet", models_b: "ModelSet", camera_a: int | str 
     return model_difference(models_a.cameras[ca], models_b.cameras[cb], distance, grid, fit_rotation,
                             cov_a=cov_a if both else None, cov_b=cov_b if both else None,
                             names=(models_a.camera_names[ca], models_b.camera_names[cb]))
-
-
-# --------------------------------------------------------------------------------------------
-# cross-validation
-# --------------------------------------------------------------------------------------------
-
-def split_dataset(dataset: "Dataset") -> tuple["Dataset", "Dataset"]:
-    """The even- and the odd-indexed stations as two data sets (station names kept)."""
-    from .dataset import Dataset
-
-    if dataset.n_stations < 2:
-        raise ValueError("cross-validation needs at least 2 stations")
-    return (Dataset(dataset.stations[0::2], list(dataset.camera_names)),
-            Dataset(dataset.stations[1::2], list(dataset.camera_names)))
-
-
-def crossvalidate(dataset: "Dataset", options: "Stage1Options | None" = None, camera: int = 0,
-                  distance: float | None = None, grid: tuple[int, int] = (20, 15),
-                  fit_rotation: bool = True) -> tuple["Calibration", "Calibration", DiffResult]:
-    """Calibrate the even and the odd stations separately (same Stage 1 options) and diff ``camera``.
-
-    Returns ``(cal_even, cal_odd, diff)``; diff further cameras with
-    ``diff_models(ModelSet.from_calibration(cal_even), ModelSet.from_calibration(cal_odd), c)``.
-    Raises what :func:`rigcal.calib.stage1.calibrate_stage1` raises when a half cannot be calibrated
-    (e.g. a camera that sees nothing in one half).
-    """
-    from .calib.stage1 import calibrate_stage1
-    from .modelset import ModelSet
-
-    even, odd = split_dataset(dataset)
-    cal_a = calibrate_stage1(even, options)
-    cal_b = calibrate_stage1(odd, options)
-    d = diff_models(ModelSet.from_calibration(cal_a, "even stations"), ModelSet.from_calibration(cal_b, "odd stations"),
-                    camera, camera, distance, grid, fit_rotation)
-    d.names = ("even", "odd")
-    return cal_a, cal_b, d
-
-
-# --------------------------------------------------------------------------------------------
-# the picture
-# --------------------------------------------------------------------------------------------
-
-def plot_difference(result: DiffResult, path: str | Path, overwrite: bool = False, arrow_scale: float | None = None
-                    ) -> Path:
-    """Write a PNG map of a :class:`DiffResult`: the norms as a heat map, the vectors as arrows.
-
-    The arrows are drawn on the grid, magnified so that the longest one spans about one grid cell
-    (``arrow_scale`` pixels of image per pixel of difference overrides it; the factor is in the
-    title).  The nine test points are marked.  matplotlib's Agg canvas, no display needed.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite to replace it")
-    u, v = result.u, result.v
-    w = float(u[-1] - u[0]) or 1.0
-    h = float(v[-1] - v[0]) or 1.0
-    fig = Figure(figsize=(8.0, 8.0 * h / w + 0.8), dpi=110)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    du, dv = (u[1] - u[0]), (v[1] - v[0])
-    im = ax.imshow(result.norms, origin="upper", cmap="viridis", interpolation="bilinear",
-                   extent=(u[0] - du / 2, u[-1] + du / 2, v[-1] + dv / 2, v[0] - dv / 2))
-    fig.colorbar(im, ax=ax, label="|difference| (px)", shrink=0.8)
-    longest = float(np.nanmax(result.norms)) if np.any(np.isfinite(result.norms)) else 0.0
-    scale = arrow_scale if arrow_scale is not None else (min(du, dv) / longest if longest > 0 else 1.0)
-    vec = np.nan_to_num(result.vectors)
-    ax.quiver(result.q[..., 0], result.q[..., 1], vec[..., 0] * scale, vec[..., 1] * scale, color="white",
-              angles="xy", scale_units="xy", scale=1.0, width=0.003)
-    ax.plot(result.nine[:, 0], result.nine[:, 1], "r+", markersize=8)
-    ax.set_xlim(u[0] - du / 2, u[-1] + du / 2)
-    ax.set_ylim(v[-1] + dv / 2, v[0] - dv / 2)
-    ax.set_xlabel("u (px)")
-    ax.set_ylabel("v (px)")
-    fit = f"rotation fitted ({result.rotation_deg:.3g} deg)" if result.fit_rotation else "no rotation fitted"
-    dist = "infinity" if result.distance is None else f"{result.distance:g}"
-    ax.set_title(f"{result.names[0]} vs {result.names[1]}: RMS {result.rms:.3g} px, max {result.max:.3g} px\n"
-                 f"distance {dist}, {fit}; arrows x{scale:.3g}", fontsize=9)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, format="png", bbox_inches="tight")
-    return path

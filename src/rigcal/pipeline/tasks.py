@@ -3,7 +3,7 @@
 Each task takes a small picklable description of its work (a path, the pattern, options) and
 returns a small picklable result; nothing is raised for a problem with one image: the result says
 what went wrong in one line (``problem``), so that one bad image never stops a batch
-(:mod:`rigcal.batch`).  Overlays are written by the task itself, so that no image travels back
+(:mod:`rigcal.pipeline.batch`).  Overlays are written by the task itself, so that no image travels back
 to the client; the files must therefore be visible to the workers.
 """
 
@@ -23,7 +23,7 @@ Array = NDArray[np.float64]
 
 def detector() -> Any:
     """The :mod:`rigcal.detect` module, imported on first use (tests may substitute a fake)."""
-    from . import detect
+    from rigcal import detect
 
     return detect
 

@@ -19,14 +19,25 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from .calib.stage1 import calibrate_stage1
-from .data import opencv_left_right_path
-from .data.references import (BOUGUET_STEREO_T_MM, BOUGUET_STEREO_T_STD_MM, bouguet_camera_matrix,
-                              opencv_left_reference)
-from .dataset import Dataset, Station
-from .report.summary import calibration_summary
-from .simulate import simulate_scene, write_scene
-from .workflow import OutputPaths, calibrate_pts, compare_with_truth, detect_images, stage1_options, write_outputs
+from rigcal.calib.stage1 import calibrate_stage1
+from rigcal.data import opencv_left_right_path
+from rigcal.data.references import (
+    BOUGUET_STEREO_T_MM,
+    BOUGUET_STEREO_T_STD_MM,
+    bouguet_camera_matrix,
+    opencv_left_reference,
+)
+from rigcal.dataset import Dataset, Station
+from rigcal.pipeline.jobs import (
+    OutputPaths,
+    calibrate_pts,
+    compare_with_truth,
+    detect_images,
+    stage1_options,
+    write_outputs,
+)
+from rigcal.report.summary import calibration_summary
+from rigcal.simulate import simulate_scene, write_scene
 
 PATTERN = "chessboard:9x6:30"
 OPENCV_MODEL = "radial3,radial5,radial7,decentering2"      # OpenCV's k1 k2 p1 p2 k3
@@ -106,7 +117,7 @@ def run_demo(out_dir: Path, console: Console | None = None, workers: int | None 
     written = write_outputs(left, OutputPaths(out_dir / "left.json"), overwrite=True)
     written += write_outputs(stereo, OutputPaths(out_dir / "stereo.json", out_dir / "stereo.par", out_dir / "stereo.m"),
                              overwrite=True)
-    from .report.html import write_report          # matplotlib only when the report is made
+    from rigcal.report.html import write_report  # matplotlib only when the report is made
     written.append(write_report(stereo, out_dir / "stereo-report.html", overwrite=True))
     for p in written:
         console.print(f"wrote {p}")

@@ -3,7 +3,7 @@
 These are the functions the ``rigcal`` command calls (one each); they are equally usable from Python.
 This module sits above ``io``, ``detect`` and ``calib`` and joins them; no algorithm imports it.
 The image jobs (:func:`detect_images`, :func:`refine_pts`, :func:`calibrate_images`) live in
-:mod:`rigcal.detect_job` and :mod:`rigcal.refine_job`; they are imported on first use, so that a
+:mod:`rigcal.pipeline.detection` and :mod:`rigcal.pipeline.refinement`; they are imported on first use, so that a
 calibration from ``.pts`` files does not load OpenCV or Dask.
 """
 
@@ -17,17 +17,17 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from . import geometry as geo
-from .calib.bundle import IntrinsicsOptions
-from .calib.stage1 import Stage1Options, calibrate_stage1
-from .io.bouguet import write_bouguet_m
-from .io.par import write_par
-from .io.pts import find_pts_files, read_pts_folder
-from .result import Calibration
+from rigcal import geometry as geo
+from rigcal.calib.bundle import IntrinsicsOptions
+from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.io.bouguet import write_bouguet_m
+from rigcal.io.par import write_par
+from rigcal.io.pts import find_pts_files, read_pts_folder
+from rigcal.result import Calibration
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .detect_job import DetectReport
-    from .refine_job import RefineReport
+    from rigcal.pipeline.detection import DetectReport
+    from rigcal.pipeline.refinement import RefineReport
 
 Array = NDArray[np.float64]
 PathArg = str | os.PathLike
@@ -35,7 +35,7 @@ PathArg = str | os.PathLike
 
 def parse_terms(text: str) -> tuple[str, ...]:
     """``"radial3,radial5"`` -> ``("radial3", "radial5")`` (validated; ``""``/``none``/``pinhole``: none)."""
-    from .camera import check_terms
+    from rigcal.camera import check_terms
     if text.strip().lower() in ("none", "pinhole"):
         return ()
     return check_terms([t for t in text.replace(" ", "").split(",") if t])
@@ -138,8 +138,8 @@ def run_handeye(cal: Calibration, options: Any = None, poses_path: PathArg | Non
     mm for CSV), ``length_unit`` that of the target's object points.  Returns the
     :class:`rigcal.handeye.calibrate.HandEyeResult` and attaches it to ``cal.handeye``.
     """
-    from .handeye.calibrate import HandEyeError, calibrate_handeye
-    from .io.poses import read_poses
+    from rigcal.handeye.calibrate import HandEyeError, calibrate_handeye
+    from rigcal.io.poses import read_poses
 
     check_handeye_units(pose_units, length_unit, angle_units)
     readings = None
@@ -248,13 +248,13 @@ def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg,
     """Detect the pattern ``spec`` (a :class:`rigcal.detect.PatternSpec` or its text, e.g.
     ``"chessboard:9x6:30"``) in images and write one CalLab ``.pts`` file per usable station.
 
-    ``paths`` are image files and folders, grouped by :func:`rigcal.imageset.group_images` (CalLab
+    ``paths`` are image files and folders, grouped by :func:`rigcal.pipeline.images.group_images` (CalLab
     names, or ``camera_globs`` ``{name: glob}``); the images are processed in parallel
-    (:func:`rigcal.batch.run_batch`: a local Dask cluster of ``workers`` processes, the cluster at
+    (:func:`rigcal.pipeline.batch.run_batch`: a local Dask cluster of ``workers`` processes, the cluster at
     ``scheduler``, or in-process for ``workers=1``).  Writes ``<out_dir>/<project><i>.pts`` and, with
-    ``overlays_dir``, one overlay PNG per image.  Details: :mod:`rigcal.detect_job`.
+    ``overlays_dir``, one overlay PNG per image.  Details: :mod:`rigcal.pipeline.detection`.
     """
-    from .detect_job import detect_images as run
+    from rigcal.pipeline.detection import detect_images as run
 
     return run(paths, spec, out_dir, camera_globs, scheduler, workers, overlays_dir, refine, project,
                overwrite, progress)
@@ -265,8 +265,8 @@ def refine_pts(pts_paths: Sequence[PathArg], image_paths: Sequence[PathArg], out
                window: int | None = None, scheduler: str | None = None, workers: int | None = None,
                overwrite: bool = False, progress: bool = True) -> "RefineReport":
     """Refine the points of ``.pts`` files against their images and write them into ``out_dir``;
-    the report gives the mean and max shift per camera.  Details: :mod:`rigcal.refine_job`."""
-    from .refine_job import refine_pts as run
+    the report gives the mean and max shift per camera.  Details: :mod:`rigcal.pipeline.refinement`."""
+    from rigcal.pipeline.refinement import refine_pts as run
 
     return run(pts_paths, image_paths, out_dir, spec, kind, camera_globs, window, scheduler, workers,
                overwrite, progress)

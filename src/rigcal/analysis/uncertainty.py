@@ -51,12 +51,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .camera import CameraModel
-from .geometry import skew
+from rigcal.camera import CameraModel
+from rigcal.errors import InputError
+from rigcal.geometry import skew
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .modelset import ModelSet
-    from .result import Calibration
+    from rigcal.result import Calibration, ModelSet
 
 Array = NDArray[np.float64]
 
@@ -68,7 +68,7 @@ __all__ = ["camera_frame_points", "check_covariance", "models_projection_covaria
 FRAMES = ("camera", "boards")
 
 
-class NoCovarianceError(ValueError):
+class NoCovarianceError(InputError):
     """The model has no parameter covariance (e.g. a model imported without one)."""
 
 

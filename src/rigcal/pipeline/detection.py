@@ -1,7 +1,7 @@
 """The detection job: a set of images -> one CalLab ``.pts`` file per station.
 
-:func:`detect_images` groups the images into stations and cameras (:mod:`rigcal.imageset`), runs the
-detector on every image in parallel (:mod:`rigcal.batch`, :mod:`rigcal.detect_tasks`) and writes
+:func:`detect_images` groups the images into stations and cameras (:mod:`rigcal.pipeline.images`), runs the
+detector on every image in parallel (:mod:`rigcal.pipeline.batch`, :mod:`rigcal.pipeline.tasks`) and writes
 ``<out_dir>/<project><i>.pts`` for i = 0, 1, ... over the *usable* stations in station order, i.e.
 the stations where at least one camera found points (a station where no camera found anything is
 skipped and reported).  Each file holds every camera's block: the image size (from the image even
@@ -33,12 +33,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .batch import BatchInfo, TaskFailure, run_batch
-from .dataset import Dataset, Station, View
-from . import detect_tasks
-from .detect_tasks import DetectTask, ImageDetection, detect_task
-from .imageset import ImageSet, group_images, natural_key
-from .io.pts import write_pts_folder
+from rigcal.dataset import Dataset, Station, View
+from rigcal.io.pts import write_pts_folder
+from rigcal.pipeline import tasks as detect_tasks
+from rigcal.pipeline.batch import BatchInfo, TaskFailure, run_batch
+from rigcal.pipeline.images import ImageSet, group_images, natural_key
+from rigcal.pipeline.tasks import DetectTask, ImageDetection, detect_task
 
 PathArg = str | PathLike[str]
 
@@ -238,7 +238,7 @@ def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg,
 
     See the module docstring.  Raises ValueError for bad input (no images, ambiguous grouping, a bad
     pattern), FileExistsError when a target exists and ``overwrite`` is False,
-    :class:`rigcal.batch.BatchError` when the cluster cannot run.  When no station is usable,
+    :class:`rigcal.pipeline.batch.BatchError` when the cluster cannot run.  When no station is usable,
     nothing is written and ``report.n_usable_stations == 0``.
     """
     spec = resolve_pattern(spec)

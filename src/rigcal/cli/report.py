@@ -7,25 +7,14 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
-from rich.text import Text
 
-EXIT_BAD_INPUT = 2
-
-
-def _fail(message: str) -> typer.Exit:
-    Console(stderr=True).print(Text.assemble(("error: ", "bold red"), message), highlight=False, soft_wrap=True)
-    return typer.Exit(EXIT_BAD_INPUT)
+from rigcal.cli._common import fail, say
+from rigcal.io.importers import load_models
+from rigcal.result import ModelSet
 
 
-def load_source(path: Path):
-    """A :class:`~rigcal.modelset.ModelSet` from any supported file (rigcal JSON, OpenCV, mrcal, ROS, ...),
-    or the rigcal :class:`~rigcal.result.Calibration` when the importers are not available."""
-    try:
-        from ..io.importers import load_models
-    except ImportError:
-        from ..result import Calibration
-        return Calibration.load_json(path)
+def load_source(path: Path) -> ModelSet:
+    """A :class:`~rigcal.result.ModelSet` from any supported file (rigcal JSON, OpenCV, mrcal, ROS, ...)."""
     return load_models(path)
 
 
@@ -40,26 +29,27 @@ def report(
                                                   "(default: the median target depth; 1000 without stations)."),
 ) -> None:
     """Write one self-contained HTML file: summary, residual plots, coverage, distortion, uncertainty, rig, hand-eye."""
-    from ..report.html import write_report
+    from rigcal.report.html import write_report  # matplotlib: loaded only by the commands that plot
+
 
     out = out if out is not None else result.with_suffix(".html")
     if out.resolve() == result.resolve():
-        raise _fail(f"{out}: the report would replace its input; give -o")
+        raise fail(f"{out}: the report would replace its input; give -o")
     if out.exists() and not overwrite:
-        raise _fail(f"{out} exists (use --overwrite to replace it)")
+        raise fail(f"{out} exists (use --overwrite to replace it)")
     if distance is not None and not distance > 0:
-        raise _fail(f"--distance must be positive, got {distance}")
+        raise fail(f"--distance must be positive, got {distance}")
     if not result.exists():
-        raise _fail(f"{result}: no such file")
+        raise fail(f"{result}: no such file")
     try:
         source = load_source(result)
     except (ValueError, KeyError, TypeError, json.JSONDecodeError, OSError) as e:
-        raise _fail(f"{result}: not a readable calibration or camera model ({e})") from None
+        raise fail(f"{result}: not a readable calibration or camera model ({e})") from None
     try:
         path = write_report(source, out, overwrite=overwrite, distance=distance)
     except (FileExistsError, OSError, ValueError) as e:
-        raise _fail(str(e)) from None
-    Console().print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)", highlight=False, soft_wrap=True)
+        raise fail(str(e)) from None
+    say(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 
 def register(app) -> None:

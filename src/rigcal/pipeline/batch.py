@@ -35,6 +35,8 @@ from typing import Any, Callable, Iterator, Sequence
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from rigcal.errors import RigcalError
+
 
 @dataclass(frozen=True)
 class TaskFailure:
@@ -70,7 +72,7 @@ class BatchResult:
     info: BatchInfo = field(default_factory=lambda: BatchInfo("in-process", 1, 0))
 
 
-class BatchError(RuntimeError):
+class BatchError(RigcalError, RuntimeError):
     """The batch could not run at all (e.g. the scheduler cannot be reached); one-line message."""
 
 

@@ -1,7 +1,7 @@
 """The refinement job: sub-pixel refinement of the points of existing ``.pts`` files.
 
 :func:`refine_pts` reads ``.pts`` files, finds the image of each camera block by the grouping rules
-of :mod:`rigcal.imageset`, refines the block's image points against that image
+of :mod:`rigcal.pipeline.images`, refines the block's image points against that image
 (:func:`rigcal.detect.refine_points`, in parallel over the views) and writes the files with the
 refined points, under the same names, into ``out_dir``; everything else (labels, object points,
 point ids, world->TCP, header comments) is kept.  It reports per camera the mean and the largest
@@ -24,14 +24,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .batch import BatchInfo, TaskFailure, run_batch
-from .dataset import Station, View
-from .detect_job import PATTERN_COMMENT, STATION_COMMENT, resolve_pattern
-from . import detect_tasks
-from .detect_tasks import RefinedView, RefineTask, refine_task
-from .imageset import ImageSet, group_images
-from .io.pts import PtsFile, camera_names_from_labels, find_pts_files, format_pts, read_pts_file
-from .io.textfile import write_texts_atomic
+from rigcal.dataset import Station, View
+from rigcal.io.pts import PtsFile, camera_names_from_labels, find_pts_files, format_pts, read_pts_file
+from rigcal.io.textfile import write_texts_atomic
+from rigcal.pipeline import tasks as detect_tasks
+from rigcal.pipeline.batch import BatchInfo, TaskFailure, run_batch
+from rigcal.pipeline.detection import PATTERN_COMMENT, STATION_COMMENT, resolve_pattern
+from rigcal.pipeline.images import ImageSet, group_images
+from rigcal.pipeline.tasks import RefinedView, RefineTask, refine_task
 
 PathArg = str | PathLike[str]
 

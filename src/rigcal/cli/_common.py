@@ -1,0 +1,111 @@
+"""What every command shares: the consoles, one-line errors and warnings, exit codes, and the one
+place where library errors become exit codes (:func:`exit_on_error`).
+
+Exit codes: 0 success, 2 bad input (unreadable or malformed files, invalid options, data that cannot
+be calibrated), 1 the estimation failed or did not converge.  The library raises
+:class:`rigcal.errors.RigcalError` with messages that name the data, never a flag; the hints that
+point at a flag (``--overwrite``) are added here.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from typing import Iterator, Mapping, Sequence
+
+import typer
+from rich.console import Console
+from rich.text import Text
+
+from rigcal.errors import ConvergenceError, OutputExistsError, RigcalError
+from rigcal.pipeline.images import parse_camera_option
+from rigcal.report.detection import detection_lines, detection_table
+
+console = Console()
+err_console = Console(stderr=True)
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+#: user text (file names, labels) is never read as rich markup: ``[/b]`` in a name stays ``[/b]``
+_PLAIN = dict(highlight=False, soft_wrap=True, markup=False)
+
+
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
+    """Print ``error: message`` on stderr and return the :class:`typer.Exit` to raise."""
+    err_console.print(Text.assemble(("error: ", "bold red"), str(message)), highlight=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+def warn(line: str) -> None:
+    """One warning line on stderr (no markup interpretation of file names)."""
+    err_console.print(Text.assemble(("warning: ", "yellow"), str(line)), highlight=False, soft_wrap=True)
+
+
+def say(line: str) -> None:
+    """One plain line on stdout (no markup, no highlighting: file names are printed as they are)."""
+    console.print(str(line), **_PLAIN)
+
+
+def message_for(error: BaseException) -> str:
+    """The one line shown for a library error, with the command-line hint where one helps."""
+    if isinstance(error, OutputExistsError):
+        return f"{error} (use --overwrite to replace it)"
+    if isinstance(error, FileExistsError) and "--overwrite" not in str(error):
+        text = str(error).split(";")[0]
+        return f"{text} (use --overwrite to replace it)"
+    if isinstance(error, FileNotFoundError) and error.filename is not None and not error.args[1:]:
+        return str(error)
+    if isinstance(error, OSError) and error.filename is not None and error.strerror:
+        return f"{error.filename}: {error.strerror}"
+    return str(error)
+
+
+def exit_code_for(error: BaseException) -> int:
+    """1 for an estimation that failed (:class:`ConvergenceError`), 2 for everything else."""
+    return EXIT_FAILED if isinstance(error, ConvergenceError) else EXIT_BAD_INPUT
+
+
+@contextmanager
+def exit_on_error(prefix: str = "", code: int | None = None) -> Iterator[None]:
+    """Turn the errors a command expects into one ``error:`` line and its exit code.
+
+    :class:`RigcalError` (and the builtin ``ValueError``/``OSError`` a library call can raise on bad
+    input) are caught; anything else is a bug and keeps its traceback.  ``prefix`` is put before the
+    message (e.g. ``"a half could not be calibrated: "``); ``code`` overrides the exit code.
+    """
+    try:
+        yield
+    except (RigcalError, ValueError, OSError) as e:
+        raise fail(prefix + message_for(e), exit_code_for(e) if code is None else code) from None
+
+
+def parse_pair(text: str, what: str, maximum: int = 100_000) -> tuple[int, int]:
+    """``"1280x960"`` -> ``(1280, 960)``; bad text exits 2 naming the option ``what``."""
+    try:
+        a, b = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise fail(f"{what} must look like 1280x960, got {text!r}") from None
+    if not (0 < a <= maximum and 0 < b <= maximum):
+        raise fail(f"{what}: both numbers must be in 1..{maximum}, got {text!r}")
+    return a, b
+
+
+def camera_globs(values: Sequence[str]) -> Mapping[str, str] | None:
+    """The ``--camera NAME=GLOB`` options as ``{name: glob}`` (None when there are none)."""
+    try:
+        return parse_camera_option(values) or None
+    except ValueError as e:
+        raise fail(str(e)) from None
+
+
+def check_workers(workers: int | None) -> None:
+    if workers is not None and workers < 1:
+        raise fail(f"--workers must be at least 1, got {workers}")
+
+
+def print_detection(report) -> None:
+    """A detection's per-image problems (stderr, one line each), its summary table and lines."""
+    for line in report.problems():
+        warn(line)
+    console.print(detection_table(report))
+    for line in detection_lines(report):
+        say(line)

@@ -1,0 +1,59 @@
+"""The ``rigcal`` Typer application: one module per command group registers its commands here.
+
+Command groups: :mod:`.calibrate` (calibrate, handeye), :mod:`.images` (detect, refine),
+:mod:`.simulate` (simulate, demo), :mod:`.export`, :mod:`.analysis` (uncertainty, diff,
+crossvalidate), :mod:`.report`.  Every command parses, calls one library function and prints; the
+shared consoles, error lines and exit codes are :mod:`._common`.  Nothing imports the CLI.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import List
+
+import typer
+
+from rigcal.cli import analysis, calibrate, export, images, report, simulate
+from rigcal.cli._common import err_console
+
+__all__ = ["app", "main", "expand_multi_value_options"]
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="rigcal: calibrate cameras and camera rigs, then measure with them.")
+
+for _group in (calibrate, images, simulate, export, analysis, report):
+    _group.register(app)
+
+#: per command, the options that take every value up to the next option
+MULTI_VALUE_OPTIONS = dict(images.MULTI_VALUE_OPTIONS)
+
+
+def expand_multi_value_options(argv: List[str]) -> List[str]:
+    """Let ``--images a b c`` stand for ``--images a --images b --images c`` (up to the next option)."""
+    if not argv or argv[0] not in MULTI_VALUE_OPTIONS:
+        return list(argv)
+    names = MULTI_VALUE_OPTIONS[argv[0]]
+    out: List[str] = [argv[0]]
+    current: str | None = None
+    for arg in argv[1:]:
+        if arg == "--":
+            current = None
+            out.append(arg)
+        elif arg.startswith("-") and len(arg) > 1:
+            name, eq, value = arg.partition("=")
+            current = name if name in names and not eq else None
+            out.append(arg)
+        elif current is not None and out[-1] != current:
+            out += [current, arg]
+        else:
+            out.append(arg)
+    return out
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app(args=expand_multi_value_options(sys.argv[1:]), prog_name="rigcal")
+    except KeyboardInterrupt:  # pragma: no cover - interactive
+        err_console.print("interrupted")
+        sys.exit(130)

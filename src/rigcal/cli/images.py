@@ -1,0 +1,87 @@
+"""``rigcal detect`` (images -> target points, written as CalLab .pts files) and ``rigcal refine``
+(the points of .pts files refined against their images)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from rigcal.cli._common import camera_globs, check_workers, console, exit_on_error, fail, print_detection, say, warn
+from rigcal.pipeline.jobs import detect_images, refine_pts
+from rigcal.report.detection import batch_line, refine_table
+
+__all__ = ["register", "MULTI_VALUE_OPTIONS"]
+
+#: options that take every value up to the next option (``--images a b c``)
+MULTI_VALUE_OPTIONS = {"refine": ("--images",)}
+
+
+def detect(
+    images: List[Path] = typer.Argument(..., help="Images or folders of images (*.png, *.jpg, *.jpeg)."),
+    pattern: Optional[str] = typer.Option(None, "--pattern", help="The target, e.g. chessboard:9x6:30 "
+                                                                  "(docs/cli.md lists the kinds)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Folder for the .pts files (<project><i>.pts)."),
+    camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera (repeatable; "
+                                                          "stations paired by the number in the name)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: one per "
+                                                                  "CPU; 1 = in this process)."),
+    overlays: Optional[Path] = typer.Option(None, "--overlays", help="Write each image with its points numbered "
+                                                                     "into this folder."),
+    no_refine: bool = typer.Option(False, "--no-refine", help="Skip the sub-pixel refinement."),
+    project: str = typer.Option("shot", "--project", help="File name prefix: <project><i>.pts."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
+) -> None:
+    """Detect a calibration pattern in images; write one CalLab .pts file per station."""
+
+    if pattern is None or out is None:
+        raise fail("rigcal detect needs --pattern SPEC and --out DIR")
+    check_workers(workers)
+    globs = camera_globs(camera)
+    with exit_on_error():
+        report = detect_images(images, pattern, out, globs, scheduler, workers, overlays, not no_refine,
+                               project, overwrite)
+    print_detection(report)
+    if report.n_usable_stations == 0:
+        raise fail("no image gave usable points; nothing written")
+
+
+def refine(
+    pts_paths: List[Path] = typer.Argument(..., help="CalLab .pts files or folders of them."),
+    images: List[Path] = typer.Option([], "--images", help="The images (files or folders); takes every "
+                                                           "path up to the next option."),
+    pattern: Optional[str] = typer.Option(None, "--pattern", help="The target, e.g. chessboard:9x6:30."),
+    kind: Optional[str] = typer.Option(None, "--kind", help="corners or circles (instead of --pattern)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Folder for the refined .pts files (same names)."),
+    camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera (repeatable)."),
+    window: Optional[int] = typer.Option(None, "--window", help="Refinement half-window in pixels "
+                                                                "(default: chosen by the detector)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (1 = in this process)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
+) -> None:
+    """Refine the points of .pts files against their images; report the shift per camera."""
+
+    if not images or out is None:
+        raise fail("rigcal refine needs --images IMAGES... and --out DIR")
+    if pattern is not None and kind is not None:
+        raise fail("give --pattern or --kind, not both")
+    if kind is not None and kind not in ("corners", "circles"):
+        raise fail(f"--kind must be corners or circles, got {kind!r}")
+    check_workers(workers)
+    globs = camera_globs(camera)
+    with exit_on_error():
+        report = refine_pts(pts_paths, images, out, pattern, kind, globs, window, scheduler, workers, overwrite)
+    for line in report.problems():
+        warn(line)
+    console.print(refine_table(report))
+    say(f"wrote {len(report.written)} .pts files to {out}")
+    console.print(batch_line(report.batch, "views"), highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``rigcal detect`` and ``rigcal refine`` to the Typer app."""
+    app.command("detect")(detect)
+    app.command("refine")(refine)

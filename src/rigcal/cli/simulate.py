@@ -1,0 +1,70 @@
+"""``rigcal simulate`` (a synthetic scene with ground truth, as .pts files) and ``rigcal demo`` (the main
+job on the bundled real images, :mod:`rigcal.cli.demo`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from rigcal.cli._common import EXIT_FAILED, check_workers, console, exit_on_error, parse_pair
+from rigcal.cli.demo import run_demo, run_simulated_demo
+from rigcal.pipeline.jobs import parse_terms
+from rigcal.simulate import simulate_scene, write_scene
+
+__all__ = ["register"]
+
+
+def simulate(
+    out_dir: Path = typer.Argument(..., help="Folder for the .pts files and truth.json."),
+    stations: int = typer.Option(20, "--stations"),
+    cameras: int = typer.Option(1, "--cameras"),
+    distortion: str = typer.Option("radial3,radial5", "--distortion"),
+    target_3d: bool = typer.Option(False, "--3d", help="A non-planar target."),
+    grid: str = typer.Option("10x7", "--grid", help="Target points, columns x rows."),
+    pitch: float = typer.Option(20.0, "--pitch", help="Target pitch (mm)."),
+    image_size: str = typer.Option("1280x960", "--image-size"),
+    sigma: float = typer.Option(0.3, "--sigma", help="Pixel noise (px, per coordinate)."),
+    outliers: float = typer.Option(0.0, "--outliers", help="Fraction of points moved 10-50 px."),
+    skew: float = typer.Option(0.0, "--skew", help="True skew (px)."),
+    robot: bool = typer.Option(False, "--robot", help="Also write world->TCP readings (eye-in-hand)."),
+    eye_to_hand: bool = typer.Option(False, "--eye-to-hand", help="With --robot: the camera is fixed and the "
+                                                                  "target rides on the TCP."),
+    tcp_sigma_mm: float = typer.Option(0.0, "--tcp-sigma-mm"),
+    tcp_sigma_deg: float = typer.Option(0.0, "--tcp-sigma-deg"),
+    seed: int = typer.Option(0, "--seed"),
+    project: str = typer.Option("shot", "--project", help="File name prefix: <project><i>.pts."),
+    overwrite: bool = typer.Option(False, "--overwrite"),
+) -> None:
+    """Write a simulated scene with ground truth: .pts files plus truth.json."""
+
+    with exit_on_error():
+        dataset, truth = simulate_scene(
+            n_stations=stations, n_cameras=cameras, terms=parse_terms(distortion), planar=not target_3d,
+            grid=parse_pair(grid, "--grid"), pitch=pitch, image_size=parse_pair(image_size, "--image-size"),
+            pixel_sigma=sigma, outlier_fraction=outliers, robot=robot, tcp_sigma_mm=tcp_sigma_mm,
+            tcp_sigma_deg=tcp_sigma_deg, skew=skew, seed=seed, eye_to_hand=eye_to_hand)
+        files = write_scene(out_dir, dataset, truth, project=project, overwrite=overwrite)
+    console.print(f"wrote {len(files) - 1} station files and {files[-1]}")
+
+
+def demo(
+    out_dir: Path = typer.Option(Path("demo-output"), "--out-dir", help="Where the demo writes its files."),
+    simulated: bool = typer.Option(False, "--simulated", help="Run the simulated demo (ground truth) instead."),
+    seed: int = typer.Option(1, "--seed", help="Seed of the simulated demo."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Detection worker processes (1 = in this process)."),
+) -> None:
+    """Detect and calibrate the bundled stereo images against published references (--simulated: a
+    simulated stereo rig against its ground truth)."""
+
+    check_workers(workers)
+    with exit_on_error(code=EXIT_FAILED):
+        code = run_simulated_demo(out_dir, seed, console) if simulated else run_demo(out_dir, console, workers)
+    raise typer.Exit(code)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``rigcal simulate`` and ``rigcal demo`` to the Typer app."""
+    app.command("simulate")(simulate)
+    app.command("demo")(demo)

@@ -1,1 +1,0 @@
-"""Sub-commands of ``rigcal`` that live in their own modules; each has ``register(app)``."""
