@@ -1,11 +1,11 @@
 # Two entry points that work on a fresh machine with only Python and make:
 #   make demo   set up .venv (if missing) and run the main job on bundled data
-#   make test   set up .venv (if missing) and run the test suite
+#   make test   set up .venv (if missing) and run the test suite (make test-fast: without the slow tests)
 PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.rigcal-installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-fast bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -17,6 +17,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
+
+# the edit loop: everything but the tests marked slow (statistics over many seeds, subprocesses, real data)
+test-fast: $(STAMP)
+	$(VENV)/bin/python -m pytest -q -m "not slow"
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/bench_stage1.py

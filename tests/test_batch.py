@@ -53,6 +53,7 @@ def test_empty_and_bad_worker_count():
         map_images(slow_square, ITEMS, workers=0)
 
 
+@pytest.mark.slow
 def test_two_local_workers_give_the_same_results_and_stderr_stays_clean(capfd):
     result = run_batch(slow_square, ITEMS, workers=2, progress=True)
     check(result.results)
@@ -63,6 +64,7 @@ def test_two_local_workers_give_the_same_results_and_stderr_stays_clean(capfd):
     assert "WARNING" not in err and "Traceback" not in err and "distributed" not in err, err
 
 
+@pytest.mark.slow
 def test_a_running_scheduler_and_single_threaded_opencv_on_workers():
     from distributed import LocalCluster
 

@@ -4,7 +4,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
+
+# whole benchmark scripts, each in its own process
+pytestmark = pytest.mark.slow
 
 
 def test_stage1_benchmark_quick_run_writes_its_section(tmp_path):

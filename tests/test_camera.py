@@ -1,9 +1,22 @@
 """Camera model: every distortion term, analytic Jacobians against central differences, inverses."""
 
+import re
+
 import numpy as np
 import pytest
 
-from rigcal.camera import DISTORTION_TERMS, CameraModel, check_terms, distort, dx_distort, params_of_terms
+from rigcal.camera import (
+    DISTORTION_TERMS,
+    CameraModel,
+    check_terms,
+    distort,
+    dx_distort,
+    grid_shape,
+    params_of_terms,
+    pixel_grid,
+    undistort,
+)
+from rigcal.errors import InputError
 
 ALL_TERMS = tuple(DISTORTION_TERMS)
 TRUE_COEFFS = {"k1": -0.21, "k2": 0.09, "k3": -0.02, "p1": 1.1e-3, "p2": -0.8e-3, "p3": 0.12,
@@ -137,3 +150,68 @@ def test_undistort_refuses_solutions_beyond_the_fold():
     assert ok.tolist() == [True, False, False] and np.isnan(xy[1:]).all()
     r = xy[0, 0]
     assert abs(r - 0.5 * r ** 3 + 0.1 * r ** 5 - 0.3) < 1e-12
+
+
+# --------------------------------------------------------------------------------------------
+# shape checks at the boundary
+# --------------------------------------------------------------------------------------------
+
+CAM = camera(ALL_TERMS)
+CAMERA_REFUSALS = [
+    (CAM.project, (np.zeros((5, 2)),), "project: points must have shape (..., 3), got (5, 2)"),
+    (CAM.project, (np.zeros(4),), "project: points must have shape (..., 3), got (4,)"),
+    (CAM.dx_project, (np.zeros((5, 2)),), "dx_project: points must have shape (..., 3), got (5, 2)"),
+    (CAM.unproject, (np.zeros((5, 3)),), "unproject: pixels must have shape (..., 2), got (5, 3)"),
+    (CAM.normalised_from_pixels, (np.zeros(3),), "normalised_from_pixels: pixels must have shape (..., 2), got (3,)"),
+    (CAM.undistort_points, (np.zeros((2, 3)),), "undistort_points: pixels must have shape (..., 2), got (2, 3)"),
+    (CAM.undistort_image, (np.zeros(10, np.uint8),),
+     "undistort_image: image must have shape (h, w) or (h, w, channels), got (10,)"),
+    (distort, (np.zeros((4, 3)), TRUE_COEFFS), "distort: xy must have shape (..., 2), got (4, 3)"),
+    (dx_distort, (np.zeros(3), TRUE_COEFFS), "dx_distort: xy must have shape (..., 2), got (3,)"),
+    (undistort, (np.zeros((4, 1)), TRUE_COEFFS), "undistort: xy_d must have shape (..., 2), got (4, 1)"),
+    (CAM.project, ([["a", "b", "c"]],), "project: points must be an array of numbers with shape (..., 3)"),
+    (pixel_grid, ((640, 480), (1, 5)), "the grid needs at least 2 x 2 points, got 1x5"),
+    (pixel_grid, ((640, 480), (4, 3), "corners"), "extent must be one of centres, edges, got 'corners'"),
+]
+
+
+@pytest.mark.parametrize("func, args, message", CAMERA_REFUSALS,
+                         ids=[f"{getattr(f, '__name__', f)}-{i}" for i, (f, _, _) in enumerate(CAMERA_REFUSALS)])
+def test_camera_functions_refuse_wrong_shapes_and_say_what_they_got(func, args, message):
+    with pytest.raises(InputError, match=re.escape(message)) as info:
+        func(*args)
+    assert isinstance(info.value, ValueError)
+
+
+def test_projection_keeps_batch_shapes():
+    p = points(24).reshape(2, 3, 4, 3)
+    uv, J_p, J_theta = CAM.dx_project(p)
+    assert uv.shape == (2, 3, 4, 2) and J_p.shape == (2, 3, 4, 2, 3) and J_theta.shape == (2, 3, 4, 2, 15)
+    np.testing.assert_allclose(CAM.project(p[0, 1, 2]), uv[0, 1, 2], rtol=0, atol=1e-12)
+    assert CAM.unproject(uv).shape == (2, 3, 4, 3)
+
+
+# --------------------------------------------------------------------------------------------
+# the one image-grid helper
+# --------------------------------------------------------------------------------------------
+
+def test_pixel_grid_spans_pixel_centres_or_edges_row_by_row():
+    u, v, uv = pixel_grid((1280, 960), (16, 12))
+    np.testing.assert_array_equal(u, np.linspace(0.0, 1279.0, 16))
+    np.testing.assert_array_equal(v, np.linspace(0.0, 959.0, 12))
+    assert uv.shape == (12, 16, 2)
+    np.testing.assert_array_equal(uv[..., 0], np.broadcast_to(u, (12, 16)))
+    np.testing.assert_array_equal(uv[..., 1], np.broadcast_to(v[:, None], (12, 16)))
+    assert uv[0, 0].tolist() == [0.0, 0.0] and uv[-1, -1].tolist() == [1279.0, 959.0]
+    # the flattened grid runs along u first (the order of the old refit / uncertainty grids)
+    assert uv.reshape(-1, 2)[1].tolist() == [u[1], 0.0]
+    ue, ve, _ = pixel_grid((1280, 960), (25, 19), extent="edges")
+    np.testing.assert_array_equal(ue, np.linspace(-0.5, 1279.5, 25))
+    np.testing.assert_array_equal(ve, np.linspace(-0.5, 959.5, 19))
+
+
+def test_grid_shape_puts_n_long_along_the_longer_side():
+    assert grid_shape((1280, 960), 65) == (65, 49)
+    assert grid_shape((960, 1280), 65) == (49, 65)
+    assert grid_shape((1000, 10), 65) == (65, 2)        # never fewer than 2
+    assert grid_shape((500, 500), 9) == (9, 9)

@@ -1,9 +1,6 @@
 """The rigcal command end to end: simulate -> calibrate -> outputs, exit codes, one-line errors."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,24 +11,21 @@ from rigcal.result import Calibration
 
 FIXTURE = Path(__file__).parent / "data" / "callab_manual_example.pts"
 
-
-def rigcal(*args, cwd=None):
-    env = dict(os.environ, COLUMNS="120")
-    return subprocess.run([sys.executable, "-m", "rigcal.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=300)
+# every test here starts the rigcal command as a separate process (~0.75 s of start-up each)
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
+def scene(rigcal_process, tmp_path_factory):
     d = tmp_path_factory.mktemp("scene")
-    r = rigcal("simulate", d / "pts", "--cameras", "2", "--stations", "12", "--outliers", "0.02", "--seed", "4")
+    r = rigcal_process("simulate", d / "pts", "--cameras", "2", "--stations", "12", "--outliers", "0.02", "--seed", "4")
     assert r.returncode == 0, r.stderr
     return d / "pts"
 
 
-def test_calibrate_writes_every_output_and_they_agree(scene, tmp_path):
+def test_calibrate_writes_every_output_and_they_agree(rigcal_process, scene, tmp_path):
     out, par, m = tmp_path / "r.json", tmp_path / "r.par", tmp_path / "r.m"
-    r = rigcal("calibrate", scene, "--out", out, "--par", par, "--matlab", m)
+    r = rigcal_process("calibrate", scene, "--out", out, "--par", par, "--matlab", m)
     assert r.returncode == 0, r.stderr
     for word in ("fx", "cy", "k2", "RMS residual", "Rig extrinsics", "Dropped outliers", "converged"):
         assert word in r.stdout
@@ -45,19 +39,19 @@ def test_calibrate_writes_every_output_and_they_agree(scene, tmp_path):
     assert "fc_left" in m.read_text() and "om = " in m.read_text()
 
 
-def test_existing_outputs_are_not_overwritten_without_asking(scene, tmp_path):
+def test_existing_outputs_are_not_overwritten_without_asking(rigcal_process, scene, tmp_path):
     out = tmp_path / "r.json"
     out.write_text("precious")
-    r = rigcal("calibrate", scene, "--out", out)
+    r = rigcal_process("calibrate", scene, "--out", out)
     assert r.returncode == 2 and "exists" in r.stderr and "--overwrite" in r.stderr
     assert out.read_text() == "precious"
-    r = rigcal("calibrate", scene, "--out", out, "--overwrite")
+    r = rigcal_process("calibrate", scene, "--out", out, "--overwrite")
     assert r.returncode == 0
     assert json.loads(out.read_text())["format"] == "rigcal.calibration"
 
 
-def test_no_reject_keeps_all_points(scene, tmp_path):
-    r = rigcal("calibrate", scene, "--no-reject", "--out", tmp_path / "r.json")
+def test_no_reject_keeps_all_points(rigcal_process, scene, tmp_path):
+    r = rigcal_process("calibrate", scene, "--no-reject", "--out", tmp_path / "r.json")
     assert r.returncode == 0
     assert Calibration.load_json(tmp_path / "r.json").dropped == []
 
@@ -69,7 +63,7 @@ def test_no_reject_keeps_all_points(scene, tmp_path):
     # missing world->TCP line: the error names the line found in its place
     (lambda t: t.replace("     -158.537      5.19935     -54.5185      350.358      50.6219      325.064\n", ""), 7),
 ])
-def test_malformed_file_gives_one_line_and_writes_nothing(scene, tmp_path, edit, line):
+def test_malformed_file_gives_one_line_and_writes_nothing(rigcal_process, scene, tmp_path, edit, line):
     bad = tmp_path / "pts"
     bad.mkdir()
     for f in scene.glob("*.pts"):
@@ -77,7 +71,7 @@ def test_malformed_file_gives_one_line_and_writes_nothing(scene, tmp_path, edit,
     target = bad / "shot3.pts"
     target.write_text(edit(FIXTURE.read_text()))
     out = tmp_path / "r.json"
-    r = rigcal("calibrate", bad, "--out", out)
+    r = rigcal_process("calibrate", bad, "--out", out)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
@@ -85,33 +79,33 @@ def test_malformed_file_gives_one_line_and_writes_nothing(scene, tmp_path, edit,
     assert "Traceback" not in r.stderr and not out.exists()
 
 
-def test_station_with_other_camera_count_is_named(scene, tmp_path):
+def test_station_with_other_camera_count_is_named(rigcal_process, scene, tmp_path):
     bad = tmp_path / "pts"
     bad.mkdir()
     for f in scene.glob("*.pts"):
         (bad / f.name).write_text(f.read_text())
     text = FIXTURE.read_text()
     (bad / "shot5.pts").write_text(text[:text.index("#\n# RIGHT CAMERA")])
-    r = rigcal("calibrate", bad)
+    r = rigcal_process("calibrate", bad)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert "shot5.pts" in r.stderr and "cameras" in r.stderr
 
 
-def test_bad_options_and_missing_input_are_bad_input(scene, tmp_path):
-    r = rigcal("calibrate", scene, "--distortion", "radial3,fisheye")
+def test_bad_options_and_missing_input_are_bad_input(rigcal_process, scene, tmp_path):
+    r = rigcal_process("calibrate", scene, "--distortion", "radial3,fisheye")
     assert r.returncode == 2 and "unknown distortion term" in r.stderr
-    r = rigcal("calibrate", tmp_path / "nothing-here")
+    r = rigcal_process("calibrate", tmp_path / "nothing-here")
     assert r.returncode == 2 and "nothing-here" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_iteration_limit_is_a_visible_failure(scene, tmp_path):
-    r = rigcal("calibrate", scene, "--max-iterations", "1", "--no-reject")
+def test_iteration_limit_is_a_visible_failure(rigcal_process, scene, tmp_path):
+    r = rigcal_process("calibrate", scene, "--max-iterations", "1", "--no-reject")
     assert r.returncode == 1
     assert "max iterations" in r.stdout and "WARNING" in r.stdout
 
 
-def test_simulated_demo_runs_and_writes_its_outputs(tmp_path):
-    r = rigcal("demo", "--simulated", "--out-dir", tmp_path / "demo")
+def test_simulated_demo_runs_and_writes_its_outputs(rigcal_process, tmp_path):
+    r = rigcal_process("demo", "--simulated", "--out-dir", tmp_path / "demo")
     assert r.returncode == 0, r.stderr
     assert "Error against the simulated truth" in r.stdout
     assert "injected outliers dropped, 0 good point(s) dropped" in r.stdout
@@ -119,8 +113,8 @@ def test_simulated_demo_runs_and_writes_its_outputs(tmp_path):
         assert (tmp_path / "demo" / name).exists()
 
 
-def test_demo_calibrates_the_bundled_real_images(tmp_path):
-    r = rigcal("demo", "--out-dir", tmp_path / "demo")
+def test_demo_calibrates_the_bundled_real_images(rigcal_process, tmp_path):
+    r = rigcal_process("demo", "--out-dir", tmp_path / "demo")
     assert r.returncode == 0, r.stderr
     assert "detected the board in 13 of 13 left images" in r.stdout
     assert "detected the board in 13 of 13 right images" in r.stdout

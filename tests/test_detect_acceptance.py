@@ -20,6 +20,9 @@ from rigcal.detect import detect_file, parse_pattern
 OPENCV_MODEL = ("radial3", "radial5", "radial7", "decentering2")       # k1 k2 p1 p2 k3
 NO_REJECT = Stage1Options(terms=OPENCV_MODEL, reject=False)            # all points, as OpenCV uses them
 CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
+
+# detection and calibration of the real image sets against their reference results
+pytestmark = pytest.mark.slow
 BOARD = np.zeros((54, 3))
 BOARD[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2) * 30.0
 SHARED = Path(os.environ.get("RIGCAL_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +16,8 @@ DATA = opencv_left_right_path()
 PATTERN = ["--pattern", "chessboard:9x6:30"]
 GLOBS = ["--camera", "left=left*", "--camera", "right=right*"]
 
-
-def rigcal(*args, cwd=None):
-    env = dict(os.environ, COLUMNS="120")
-    return subprocess.run([sys.executable, "-m", "rigcal.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=300)
+# every test here runs the rigcal command as a separate process on the bundled images
+pytestmark = pytest.mark.slow
 
 
 def warnings(stderr: str) -> list[str]:
@@ -41,10 +35,10 @@ def assert_clean(r) -> None:
 
 
 @pytest.fixture(scope="module")
-def detected(tmp_path_factory):
+def detected(rigcal_process, tmp_path_factory):
     """All 26 bundled images, default workers (a local Dask cluster), with overlays."""
     d = tmp_path_factory.mktemp("detected")
-    r = rigcal("detect", DATA, *PATTERN, *GLOBS, "--out", d / "pts", "--overlays", d / "overlays")
+    r = rigcal_process("detect", DATA, *PATTERN, *GLOBS, "--out", d / "pts", "--overlays", d / "overlays")
     return d, r
 
 
@@ -59,9 +53,10 @@ def test_detect_finds_every_board_and_writes_the_stations(detected):
     assert ds.n_stations == 13 and ds.camera_names == ["left", "right"]
     assert all(v.n_points == 54 and v.image_size == (640, 480) for s in ds.stations for v in s.views)
     first = read_pts_file(d / "pts" / "shot0.pts")
-    assert first.comments == ["rigcal station: 1", "rigcal images: left01.jpg right01.jpg",
-                              "rigcal pattern: chessboard:9x6:30"]
+    assert first.comments == ["rigcal station: 01", "rigcal images: left01.jpg right01.jpg",
+                              "rigcal pattern: chessboard:9x6:30", "rigcal: no world->TCP reading"]
     assert read_pts_file(d / "pts" / "shot9.pts").comments[0] == "rigcal station: 11"   # no pair 10
+    assert ds.station_names[:2] == ["01", "02"] and first.station.T_world_tcp is None    # the images' keys
     _, xyz = first.station.views[0].point_ids, first.station.views[0].object_points
     assert xyz[:, 0].max() == 240 and xyz[:, 1].max() == 150                             # 9x6 corners, 30 mm
 
@@ -76,18 +71,18 @@ def test_overlays_are_written(detected):
     assert img is not None and img.shape == (480, 640, 3)
 
 
-def test_no_overwrite_without_asking(detected, tmp_path):
+def test_no_overwrite_without_asking(rigcal_process, detected, tmp_path):
     d, _ = detected
     before = (d / "pts" / "shot0.pts").read_text()
-    r = rigcal("detect", DATA / "left01.jpg", DATA / "right01.jpg", *PATTERN, *GLOBS, "--out", d / "pts",
-               "--workers", "1")
+    r = rigcal_process("detect", DATA / "left01.jpg", DATA / "right01.jpg", *PATTERN, *GLOBS, "--out", d / "pts",
+                       "--workers", "1")
     assert r.returncode == 2 and "exists" in r.stderr and "--overwrite" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert (d / "pts" / "shot0.pts").read_text() == before
     out = tmp_path / "pts"
     shutil.copytree(d / "pts", out)
-    r = rigcal("detect", DATA / "left01.jpg", DATA / "right01.jpg", *PATTERN, *GLOBS, "--out", out, "--workers", "1",
-               "--overwrite")
+    r = rigcal_process("detect", DATA / "left01.jpg", DATA / "right01.jpg", *PATTERN, *GLOBS, "--out", out,
+                       "--workers", "1", "--overwrite")
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["shot0.pts"]                  # stale stations removed
 
@@ -107,33 +102,33 @@ def _problem_folder(folder: Path, with_good: bool = True) -> Path:
     return folder
 
 
-def test_bad_images_give_one_line_each_and_the_rest_is_processed(tmp_path):
+def test_bad_images_give_one_line_each_and_the_rest_is_processed(rigcal_process, tmp_path):
     images = _problem_folder(tmp_path / "img")
-    r = rigcal("detect", images, *PATTERN, *GLOBS, "--out", tmp_path / "pts", "--workers", "1")
+    r = rigcal_process("detect", images, *PATTERN, *GLOBS, "--out", tmp_path / "pts", "--workers", "1")
     assert r.returncode == 0, r.stderr
     assert_clean(r)
     lines = warnings(r.stderr)
     assert len(lines) == 3 and len(r.stderr.strip().splitlines()) == 3, r.stderr
     assert [ln for ln in lines if "left04.jpg" in ln] and [ln for ln in lines if "right04.jpg" in ln]
     assert [ln for ln in lines if "left05.png" in ln]
-    assert "skipped station 4" in r.stdout
+    assert "skipped station 04" in r.stdout           # the images' own key (left04, right04)
     ds = read_pts_folder(tmp_path / "pts")
     assert [[v.n_points for v in s.views] for s in ds.stations] == [[54, 54]] * 3 + [[0, 54]]
     assert ds.stations[3].views[0].image_size == (640, 480)
 
 
-def test_nothing_usable_is_exit_2(tmp_path):
+def test_nothing_usable_is_exit_2(rigcal_process, tmp_path):
     images = _problem_folder(tmp_path / "img", with_good=False)
-    r = rigcal("detect", images, *PATTERN, *GLOBS, "--out", tmp_path / "pts", "--workers", "1")
+    r = rigcal_process("detect", images, *PATTERN, *GLOBS, "--out", tmp_path / "pts", "--workers", "1")
     assert r.returncode == 2
     assert_clean(r)
     assert len(warnings(r.stderr)) == 3 and "nothing written" in r.stderr
     assert not (tmp_path / "pts").exists()
 
 
-def test_wrong_pattern_size_is_one_line_per_image(tmp_path):
-    r = rigcal("detect", DATA / "left01.jpg", DATA / "left02.jpg", "--pattern", "chessboard:9x7:30",
-               "--out", tmp_path / "pts", "--workers", "1")
+def test_wrong_pattern_size_is_one_line_per_image(rigcal_process, tmp_path):
+    r = rigcal_process("detect", DATA / "left01.jpg", DATA / "left02.jpg", "--pattern", "chessboard:9x7:30",
+                       "--out", tmp_path / "pts", "--workers", "1")
     assert r.returncode == 2
     lines = warnings(r.stderr)
     assert len(lines) == 2 and "left01.jpg" in lines[0] and "left02.jpg" in lines[1]
@@ -146,17 +141,17 @@ def test_wrong_pattern_size_is_one_line_per_image(tmp_path):
     (["--pattern", "chessboard:9x6:30", "--out", "x", "--camera", "up=up*"], "matches none"),
     (["--pattern", "chessboard:9x6:30", "--out", "x", "--workers", "0"], "at least 1"),
 ])
-def test_bad_detect_input_is_one_line(tmp_path, args, words):
-    r = rigcal("detect", DATA, *args, cwd=tmp_path)
+def test_bad_detect_input_is_one_line(rigcal_process, tmp_path, args, words):
+    r = rigcal_process("detect", DATA, *args, cwd=tmp_path)
     assert r.returncode == 2 and words in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "x").exists()
 
 
-def test_refine_already_refined_points_barely_move(detected, tmp_path):
+def test_refine_already_refined_points_barely_move(rigcal_process, detected, tmp_path):
     d, _ = detected
-    r = rigcal("refine", d / "pts", "--images", *sorted(DATA.glob("*.jpg")), *GLOBS, "--out", tmp_path / "ref",
-               "--workers", "1")
+    r = rigcal_process("refine", d / "pts", "--images", *sorted(DATA.glob("*.jpg")), *GLOBS, "--out", tmp_path / "ref",
+                       "--workers", "1")
     assert r.returncode == 0, r.stderr
     assert_clean(r)
     rows = table_rows(r.stdout)
@@ -193,10 +188,10 @@ def test_refine_pulls_perturbed_points_back(detected, tmp_path):
     assert np.median(err) < 0.1
 
 
-def test_calibrate_from_the_left_images(tmp_path):
+def test_calibrate_from_the_left_images(rigcal_process, tmp_path):
     left = sorted(DATA.glob("left*.jpg"))
-    r = rigcal("calibrate", *left, *PATTERN, "--out", tmp_path / "left.json", "--detections", tmp_path / "det",
-               "--workers", "1")
+    r = rigcal_process("calibrate", *left, *PATTERN, "--out", tmp_path / "left.json", "--detections", tmp_path / "det",
+                       "--workers", "1")
     assert r.returncode == 0, r.stderr
     assert_clean(r)
     cal = Calibration.load_json(tmp_path / "left.json")
@@ -205,37 +200,37 @@ def test_calibrate_from_the_left_images(tmp_path):
     assert abs(fx - 536) < 10 and abs(fy - 536) < 10                 # OpenCV / Bouguet: 533-536
     assert cal.provenance["pattern"] == "chessboard:9x6:30" and len(cal.provenance["inputs"]) == 13
     assert len(list((tmp_path / "det").glob("shot*.pts"))) == 13
-    r = rigcal("calibrate", *left, *PATTERN, "--detections", tmp_path / "det", "--workers", "1")
+    r = rigcal_process("calibrate", *left, *PATTERN, "--detections", tmp_path / "det", "--workers", "1")
     assert r.returncode == 2 and "exists" in r.stderr
 
 
-def test_stereo_calibration_from_the_detections_gives_the_bouguet_baseline(detected, tmp_path):
+def test_stereo_calibration_from_the_detections_gives_the_bouguet_baseline(rigcal_process, detected, tmp_path):
     d, _ = detected
-    r = rigcal("calibrate", d / "pts", "--out", tmp_path / "stereo.json")
+    r = rigcal_process("calibrate", d / "pts", "--out", tmp_path / "stereo.json")
     assert r.returncode == 0, r.stderr
     cal = Calibration.load_json(tmp_path / "stereo.json")
     assert cal.rms < 0.5
     assert np.linalg.norm(cal.T_cam_cam0[1][:3, 3]) == pytest.approx(99.8, abs=1.5)   # Bouguet: 99.80 mm
 
 
-def test_calibrate_image_options_need_a_pattern(tmp_path):
-    r = rigcal("calibrate", DATA, "--camera", "left=left*")
+def test_calibrate_image_options_need_a_pattern(rigcal_process, tmp_path):
+    r = rigcal_process("calibrate", DATA, "--camera", "left=left*")
     assert r.returncode == 2 and "need --pattern" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
-def test_refine_with_kind_and_its_bad_input(detected, tmp_path):
+def test_refine_with_kind_and_its_bad_input(rigcal_process, detected, tmp_path):
     d, _ = detected
     one = tmp_path / "one"
     one.mkdir()
     shutil.copy(d / "pts" / "shot0.pts", one)
-    r = rigcal("refine", one, "--images", DATA / "left01.jpg", DATA / "right01.jpg", *GLOBS, "--kind", "corners",
-               "--out", tmp_path / "ref", "--workers", "1")
+    r = rigcal_process("refine", one, "--images", DATA / "left01.jpg", DATA / "right01.jpg", *GLOBS,
+                       "--kind", "corners", "--out", tmp_path / "ref", "--workers", "1")
     assert r.returncode == 0, r.stderr
     assert table_rows(r.stdout)["left"][:2] == ["1", "54"]
     for args, words in [([], "needs --images"),
                         (["--images", DATA, "--kind", "corners", "--pattern", "chessboard:9x6:30"], "not both"),
                         (["--images", DATA, "--kind", "edges"], "corners or circles"),
                         (["--images", DATA / "left01.jpg"], "2 cameras, but the images give 1")]:
-        r = rigcal("refine", one, *args, "--out", tmp_path / "bad")
+        r = rigcal_process("refine", one, *args, "--out", tmp_path / "bad")
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()

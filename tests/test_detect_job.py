@@ -110,8 +110,8 @@ def test_stations_blocks_skips_and_problems(tmp_path):
         "left06.png": "320 240 1 2 3 4", "right06.png": "640 480 0 1 2 3 4",  # odd size
     })
     report = run(imgs, tmp_path / "out")
-    assert report.n_usable_stations == 4 and report.station_keys == ["1", "2", "4", "6"]
-    assert report.skipped_stations == ["3", "5"]
+    assert report.n_usable_stations == 4 and report.station_keys == ["01", "02", "04", "06"]
+    assert report.skipped_stations == ["03", "05"]
     problems = report.problems()
     assert len(problems) == 7 and all("\n" not in p for p in problems)
     by_name = {Path(p.split(": ", 1)[0]).name: p.split(": ", 1)[1] for p in problems}
@@ -133,8 +133,12 @@ def test_stations_blocks_skips_and_problems(tmp_path):
     np.testing.assert_array_equal(ds.stations[1].views[1].point_ids, [7, 8, 9, 10])
     np.testing.assert_array_equal(ds.stations[0].views[1].image_points[0], [3.25, 5.5])
     head = read_pts_file(tmp_path / "out" / "shot2.pts").comments
-    assert head == ["rigcal station: 4", "rigcal images: left04.png right04.png",
-                    "rigcal pattern: charuco:6x5:10"]
+    assert head == ["rigcal station: 04", "rigcal images: left04.png right04.png",
+                    "rigcal pattern: charuco:6x5:10", "rigcal: no world->TCP reading"]
+    # the stations keep the images' keys in memory and through the files, and no robot pose
+    assert report.dataset.station_names == ["01", "02", "04", "06"] == ds.station_names
+    assert all(s.T_world_tcp is None for s in ds.stations + report.dataset.stations)
+    assert [v.image_path.name for v in report.dataset.stations[0].views] == ["left01.png", "right01.png"]
 
 
 def test_nothing_usable_writes_nothing(tmp_path):
@@ -149,7 +153,7 @@ def test_no_overwrite_is_checked_before_any_work_and_overwrite_removes_stale_fil
     out = make(tmp_path / "out", {"shot7.pts": "precious", "other.pts": "keep"})
     calls = []
     monkeypatch.setattr(FAKE, "detect_file", lambda *a, **k: calls.append(a) or fake_detect_file(*a, **k))
-    with pytest.raises(FileExistsError, match=r"shot7\.pts exists \(use --overwrite"):
+    with pytest.raises(FileExistsError, match=r"shot7\.pts exists; pass overwrite=True to replace it$"):
         run(imgs, out)
     assert calls == [] and (out / "shot7.pts").read_text() == "precious"
     report = run(imgs, out, overwrite=True)
@@ -206,7 +210,7 @@ def test_refine_matches_by_recorded_station_and_reports_shifts(tmp_path):
     np.testing.assert_array_equal(after.stations[1].views[1].image_points,
                                   before.stations[1].views[1].image_points)
     np.testing.assert_array_equal(after.stations[0].views[1].point_ids, [2, 3])
-    assert read_pts_file(tmp_path / "ref" / "shot1.pts").comments[0] == "rigcal station: 3"
+    assert read_pts_file(tmp_path / "ref" / "shot1.pts").comments[0] == "rigcal station: 03"
     with pytest.raises(FileExistsError, match="exists"):
         refine_pts([tmp_path / "det"], [imgs], tmp_path / "ref", camera_globs=GLOBS, workers=1, progress=False)
 
@@ -217,7 +221,7 @@ def test_refine_input_that_does_not_fit(tmp_path):
     with pytest.raises(ValueError, match="2 cameras, but the images give 1"):
         refine_pts([tmp_path / "det"], [imgs / "left01.png"], tmp_path / "ref", workers=1, progress=False)
     other = make(tmp_path / "other", {"left05.png": "640 480 0 1", "right05.png": "640 480 0 1"})
-    with pytest.raises(ValueError, match="no images for station 1"):
+    with pytest.raises(ValueError, match="no images for station 01"):
         refine_pts([tmp_path / "det"], [other], tmp_path / "ref", camera_globs=GLOBS, workers=1, progress=False)
     (imgs / "left01.png").write_text("800 600 0 1")
     report = refine_pts([tmp_path / "det"], [imgs], tmp_path / "ref", camera_globs=GLOBS, workers=1,

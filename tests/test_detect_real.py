@@ -19,6 +19,9 @@ from rigcal.detect.charuco import detect_charuco
 from rigcal.detect.ellipse_bias import apply_homography, homography_jacobian_det
 from rigcal.geometry import homography_dlt
 
+# detection over the real image sets in ../shared/data
+pytestmark = pytest.mark.slow
+
 
 def _shared_data() -> Path:
     env = os.environ.get("RIGCAL_SHARED_DATA")

@@ -4,19 +4,16 @@ import dataclasses
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from rigcal.analysis.crossvalidate import crossvalidate, split_dataset
 from rigcal.analysis.diff import diff_models, model_difference
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import CameraModel
-from rigcal.cli.app import app
 from rigcal.geometry import rotation_angle
 from rigcal.report.figures import plot_difference
 from rigcal.result import ModelSet
 from rigcal.simulate import simulate_scene, write_scene
 
-runner = CliRunner()
 FAST = Stage1Options(terms=("radial3", "radial5"), reject=False)
 
 
@@ -25,10 +22,6 @@ def camera(**kw) -> CameraModel:
                       terms=("radial3", "radial5", "decentering2"), name="cam")
     cam.distortion = {"k1": -0.2, "k2": 0.1, "p1": 1e-3, "p2": -7e-4}
     return dataclasses.replace(cam, **kw) if kw else cam
-
-
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
 
 
 # --------------------------------------------------------------------------------------------
@@ -97,6 +90,7 @@ def test_models_of_different_sizes_are_refused():
 # acceptance c): independent calibrations of one camera agree within their uncertainty
 # --------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_independent_calibrations_differ_within_their_predicted_uncertainty():
     """40 pairs of calibrations of the same true camera from independent station sets (20 stations,
     0.3 px).  Statistics, per point: to first order the difference vector is Gaussian with covariance
@@ -180,32 +174,32 @@ def two_results(tmp_path_factory):
     return paths[0], paths[1], root / "pts"
 
 
-def test_cli_diff_prints_the_summary_and_writes_the_plot(two_results, tmp_path):
+def test_cli_diff_prints_the_summary_and_writes_the_plot(cli, two_results, tmp_path):
     a, b, _ = two_results
-    r = run("diff", a, b, "--camera", "right", "--plot", tmp_path / "d.png")
+    r = cli("diff", a, b, "--camera", "right", "--plot", tmp_path / "d.png")
     assert r.exit_code == 0, r.output
     for word in ("RMS difference", "fitted rotation", "σ comb =", "σ diff =", "rotation fit included", "wrote"):
         assert word in r.output
     assert (tmp_path / "d.png").read_bytes()[:4] == b"\x89PNG"
-    r = run("diff", a, b, "--plot", tmp_path / "d.png")
+    r = cli("diff", a, b, "--plot", tmp_path / "d.png")
     assert r.exit_code == 2 and "exists" in r.output
-    r = run("diff", a, b, "--camera", "left", "--camera-b", "1", "--no-fit-rotation", "--distance", "800")
+    r = cli("diff", a, b, "--camera", "left", "--camera-b", "1", "--no-fit-rotation", "--distance", "800")
     assert r.exit_code == 0 and "no rotation fitted" in r.output and "distance 800" in r.output
 
 
-def test_cli_diff_errors(two_results, tmp_path):
+def test_cli_diff_errors(cli, two_results, tmp_path):
     a, b, _ = two_results
-    r = run("diff", a, b, "--camera", "centre")
+    r = cli("diff", a, b, "--camera", "centre")
     assert r.exit_code == 2 and "no camera 'centre'" in r.output
-    r = run("diff", a, b, "--camera-b", "7")
+    r = cli("diff", a, b, "--camera-b", "7")
     assert r.exit_code == 2 and "--camera-b" in r.output
-    r = run("diff", a, tmp_path / "nothing.json")
+    r = cli("diff", a, tmp_path / "nothing.json")
     assert r.exit_code == 2 and "no such file" in r.output
-    r = run("diff", a, b, "--grid", "twenty")
+    r = cli("diff", a, b, "--grid", "twenty")
     assert r.exit_code == 2 and "--grid" in r.output
 
 
-def test_cli_diff_without_covariances_prints_no_sigma(two_results, monkeypatch):
+def test_cli_diff_without_covariances_prints_no_sigma(cli, two_results, monkeypatch):
     a, b, _ = two_results
     import rigcal.cli.analysis as analysis
     from rigcal.result import Calibration
@@ -214,16 +208,16 @@ def test_cli_diff_without_covariances_prints_no_sigma(two_results, monkeypatch):
         cal = Calibration.load_json(path)
         return ModelSet(list(cal.cameras), list(cal.camera_names), list(cal.T_cam_cam0), source=str(path))
     monkeypatch.setattr(analysis, "load_model_set", bare)
-    r = run("diff", a, b)
+    r = cli("diff", a, b)
     assert r.exit_code == 0, r.output
     assert "no predicted sigma" in r.output and "σ comb" not in r.output
 
 
-def test_cli_crossvalidate(two_results):
+def test_cli_crossvalidate(cli, two_results):
     _, _, pts = two_results
-    r = run("crossvalidate", pts, "--no-reject", "--distance", "600")
+    r = cli("crossvalidate", pts, "--no-reject", "--distance", "600")
     assert r.exit_code == 0, r.output
     assert "even half 6" in r.output and "odd half 6" in r.output
     assert "camera left" in r.output and "camera right" in r.output and r.output.count("RMS difference") == 2
-    r = run("crossvalidate", pts, "--distortion", "radial9")
+    r = cli("crossvalidate", pts, "--distortion", "radial9")
     assert r.exit_code == 2 and "radial9" in r.output

@@ -20,7 +20,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from rigcal.analysis.refit import projection_error
 from rigcal.camera import DISTORTION_PARAMS, CameraModel
@@ -306,7 +305,8 @@ def test_one_camera_formats_round_trip(fmt, tmp_path):
 def test_one_camera_formats_write_the_first_camera_and_say_so(tmp_path):
     notes = []
     export_model(rig(), "ros", tmp_path / "r.yaml", note=notes.append)
-    assert "one camera per file" in notes[0] and "'left'" in notes[0] and "--camera" in notes[0]
+    assert "one camera per file" in notes[0] and "'left'" in notes[0] and "choose another" in notes[0]
+    assert "--" not in notes[0]                     # the library names no flag; the CLI adds --camera
     assert load_models(tmp_path / "r.yaml").camera_names == ["left"]
     export_model(rig(c1=radial_decentering("right")), "ros", tmp_path / "r2.yaml", camera="right")
     assert load_models(tmp_path / "r2.yaml").camera_names == ["right"]
@@ -340,7 +340,8 @@ def test_inexpressible_models_are_refused_with_what_and_approximated_on_request(
     out = tmp_path / "out.txt"
     with pytest.raises(ValueError, match=expect) as e:
         export_model(single(cam), fmt, out)
-    assert "--approximate" in str(e.value) and "\n" not in str(e.value)
+    assert "approximate=True" in str(e.value) and "--" not in str(e.value) and "\n" not in str(e.value)
+    assert e.value.option == "approximate"          # the CLI turns it into the --approximate hint
     assert not out.exists()
     messages = []
     export_model(single(cam), fmt, out, approximate=True, warn=messages.append)
@@ -619,18 +620,12 @@ def calibration(tmp_path_factory):
     return cal.save_json(tmp_path_factory.mktemp("cal") / "cal.json")
 
 
-def run(*args):
-    from rigcal.cli.app import app
-
-    return CliRunner().invoke(app, [str(a) for a in args])
-
-
 @pytest.mark.parametrize("fmt,name", [("opencv", "o.yml"), ("opencv-json", "o.json"), ("mrcal", "m.cameramodel"),
                                       ("kalibr", "camchain.yaml"), ("ros", "left.yaml")])
-def test_cli_exports_a_saved_calibration_in_every_format(calibration, fmt, name, tmp_path):
+def test_cli_exports_a_saved_calibration_in_every_format(cli, calibration, fmt, name, tmp_path):
     from rigcal.result import Calibration
 
-    r = run("export", calibration, "--format", fmt, "--out", tmp_path / name)
+    r = cli("export", calibration, "--format", fmt, "--out", tmp_path / name)
     assert r.exit_code == 0, r.output
     assert f"wrote {tmp_path / name}" in r.stdout
     cal = Calibration.load_json(calibration)
@@ -658,21 +653,21 @@ def calibration_p3(tmp_path_factory):
     return cal.save_json(tmp_path_factory.mktemp("cal") / "p3.json")
 
 
-def test_cli_camera_option(calibration, tmp_path):
-    r = run("export", calibration, "--format", "ros", "--out", tmp_path / "r.yaml", "--camera", "right")
+def test_cli_camera_option(cli, calibration, tmp_path):
+    r = cli("export", calibration, "--format", "ros", "--out", tmp_path / "r.yaml", "--camera", "right")
     assert r.exit_code == 0 and "one camera per file" not in r.stdout
     assert load_models(tmp_path / "r.yaml").camera_names == ["right"]
-    r = run("export", calibration, "--format", "opencv", "--out", tmp_path / "one.yml", "--camera", "1")
+    r = cli("export", calibration, "--format", "opencv", "--out", tmp_path / "one.yml", "--camera", "1")
     assert r.exit_code == 0
     assert read_fs(tmp_path / "one.yml").getNode("camera_name").string() == "right"
 
 
-def test_cli_refuses_p3_and_approximates_on_request(calibration_p3, tmp_path):
+def test_cli_refuses_p3_and_approximates_on_request(cli, calibration_p3, tmp_path):
     out = tmp_path / "a.yml"
-    r = run("export", calibration_p3, "--format", "opencv", "--out", out)
+    r = cli("export", calibration_p3, "--format", "opencv", "--out", out)
     assert r.exit_code == 2 and "decentering4 (p3 = " in r.stderr and "has no OpenCV equivalent" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
-    r = run("export", calibration_p3, "--format", "opencv", "--out", out, "--approximate")
+    r = cli("export", calibration_p3, "--format", "opencv", "--out", out, "--approximate")
     assert r.exit_code == 0, r.output
     assert "warning:" in r.stderr and "max error" in r.stderr and out.exists()
 
@@ -681,24 +676,24 @@ def test_cli_refuses_p3_and_approximates_on_request(calibration_p3, tmp_path):
     (["--format", "matlab"], "unknown format 'matlab'; the formats are opencv, opencv-json, mrcal, kalibr, ros"),
     (["--format", "opencv", "--camera", "middle"], "no camera 'middle'; the cameras are left, right"),
 ])
-def test_cli_bad_options_exit_2_with_one_line(calibration, args, expect, tmp_path):
-    r = run("export", calibration, "--out", tmp_path / "x.yml", *args)
+def test_cli_bad_options_exit_2_with_one_line(cli, calibration, args, expect, tmp_path):
+    r = cli("export", calibration, "--out", tmp_path / "x.yml", *args)
     assert r.exit_code == 2
     assert expect in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.yml").exists()
 
 
-def test_cli_refuses_to_overwrite(calibration, tmp_path):
+def test_cli_refuses_to_overwrite(cli, calibration, tmp_path):
     out = tmp_path / "o.yml"
     out.write_text("precious")
-    r = run("export", calibration, "--format", "opencv", "--out", out)
+    r = cli("export", calibration, "--format", "opencv", "--out", out)
     assert r.exit_code == 2 and "exists (use --overwrite to replace it)" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and out.read_text() == "precious"
-    r = run("export", calibration, "--format", "opencv", "--out", out, "--overwrite")
+    r = cli("export", calibration, "--format", "opencv", "--out", out, "--overwrite")
     assert r.exit_code == 0 and out.read_text().startswith("%YAML:1.0")
 
 
-def test_cli_unreadable_input_exits_2(tmp_path):
+def test_cli_unreadable_input_exits_2(cli, tmp_path):
     bad = write(tmp_path, "bad.yml", "%YAML:1.0\n---\nimage_width: [1\n")
-    r = run("export", bad, "--format", "opencv", "--out", tmp_path / "o.yml")
+    r = cli("export", bad, "--format", "opencv", "--out", tmp_path / "o.yml")
     assert r.exit_code == 2 and "bad.yml:" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -243,7 +243,24 @@ def test_eye_to_hand_robot_world_methods_agree_with_opencv(method):
 
 def test_check_motion_accepts_good_stations():
     A, B, _, _, _ = noisy(0)
-    check_motion(A, B)
+    assert check_motion(A, B) is None
+    # the stations pass for the right reason: the relative rotations (angles and axes computed
+    # here independently) clear both thresholds, and each test refuses them just past its margin
+    i, j = np.triu_indices(len(A), 1)
+    rel = geo.rotvec_from_matrix(np.swapaxes(A[i, :3, :3], 1, 2) @ A[j, :3, :3])
+    angle = np.degrees(np.linalg.norm(rel, axis=1))
+    assert angle.max() > 2.0
+    axes = rel[angle >= 2.0] / np.linalg.norm(rel[angle >= 2.0], axis=1, keepdims=True)
+    common = np.linalg.eigh(axes.T @ axes)[1][:, -1]
+    spread = np.degrees(np.arccos(np.clip(np.abs(axes @ common), 0.0, 1.0))).max()
+    assert spread > 2.0
+    with pytest.raises(DegenerateMotionError, match="too little rotation"):
+        check_motion(A, B, min_rotation_deg=1.001 * angle.max())
+    with pytest.raises(DegenerateMotionError, match="the axes of the 1 relative robot rotations"):
+        check_motion(A, B, min_rotation_deg=0.999 * angle.max())      # one axis left: parallel to itself
+    assert check_motion(A, B, parallel_tol_deg=0.999 * spread) is None
+    with pytest.raises(DegenerateMotionError, match="rotation axes are parallel"):
+        check_motion(A, B, parallel_tol_deg=1.001 * spread)
 
 
 def test_two_stations_are_too_few():

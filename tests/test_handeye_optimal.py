@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
-from rigcal.geometry import invert_transform, matrix_from_rotvec, rotvec_from_matrix, transform_from_Rt
+from rigcal.geometry import (
+    invert_transform,
+    matrix_from_rotvec,
+    perturb_pose,
+    quaternion_from_matrix,
+    rotvec_from_matrix,
+    rotvec_from_quaternion,
+    transform_from_Rt,
+)
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye, handeye_inputs
 from rigcal.handeye.optimal import error_model_jacobians
-from rigcal.handeye.se3 import log_so3, perturb_pose
 from rigcal.simulate import simulate_scene
 
 FAST = Stage1Options(terms=("radial3", "radial5"), reject=False)
@@ -34,7 +41,9 @@ def test_log_so3_matches_the_quaternion_route_over_the_whole_range():
     w = rng.normal(size=(500, 3))
     w *= (rng.uniform(0, np.pi - 1e-7, 500) / np.linalg.norm(w, axis=1))[:, None]
     w[:5] *= 1e-10
-    assert np.abs(log_so3(matrix_from_rotvec(w)) - w).max() < 1e-9
+    R = matrix_from_rotvec(w)
+    assert np.abs(rotvec_from_matrix(R) - w).max() < 1e-9
+    assert np.abs(rotvec_from_matrix(R) - rotvec_from_quaternion(quaternion_from_matrix(R))).max() < 1e-9
 
 
 def test_error_jacobians_match_central_differences():
@@ -69,6 +78,7 @@ def test_nelder_mead_and_lm_reach_the_same_optimum():
     assert nm.solver["converged"] and nm.solver["ratio_converged"]
 
 
+@pytest.mark.slow
 def test_reported_std_and_ratio_are_honest_over_seeds():
     """RMS over seeds of (error / reported std) near 1 for X and Z; the precision ratio is recovered."""
     sig_t, sig_r = 0.5, 0.05
@@ -85,6 +95,7 @@ def test_reported_std_and_ratio_are_honest_over_seeds():
     assert abs(np.median(ratios) - 1) < 0.15
 
 
+@pytest.mark.slow
 def test_stage3_recovers_the_per_station_robot_errors():
     """Acceptance c: estimated vs true translation-error magnitudes, 20 stations at 1 mm robot noise.
 
@@ -126,6 +137,7 @@ def test_stage3_recovers_the_per_station_robot_errors():
     assert min(corr_oracle) > 0.98
 
 
+@pytest.mark.slow
 def test_eye_to_hand_recovers_both_transforms():
     zs = []
     for seed in range(12):
@@ -192,11 +204,13 @@ def test_result_goes_into_the_json_and_the_par(tmp_path):
     from rigcal.result import Calibration
 
     _, truth, cal = scene_and_cal(4)
-    calibrate_handeye(cal, HandEyeOptions(solver="lm"))
+    cal.handeye = calibrate_handeye(cal, HandEyeOptions(solver="lm"))
     write_outputs(cal, OutputPaths(tmp_path / "c.json", tmp_path / "c.par"))
     back = Calibration.load_json(tmp_path / "c.json")
-    assert back.handeye["setup"] == "eye-in-hand" and len(back.handeye["stage3"]["stations"]) == 15
-    assert np.allclose(back.handeye["T_tcp_cam0"], cal.handeye["T_tcp_cam0"])
+    assert back.handeye.setup == "eye-in-hand" and len(back.handeye.stage3.stations) == 15
+    assert back.handeye.frame_names == ("T_tcp_cam0", "T_world_object")
+    assert np.allclose(back.handeye.X, cal.handeye.X)
     par = read_par(tmp_path / "c.par")
-    T_cam0_tcp = invert_transform(np.asarray(cal.handeye["T_tcp_cam0"]))
+    T_cam0_tcp = invert_transform(cal.handeye.X)
     assert np.allclose(par.T_cam0_tcp, T_cam0_tcp, atol=1e-9)
+    assert np.allclose(cal.handeye.T_cam0_tcp, T_cam0_tcp, atol=1e-12) and cal.handeye.T_world_cam0 is None

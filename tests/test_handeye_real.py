@@ -30,6 +30,9 @@ from rigcal.pipeline.jobs import calibrate_images, run_handeye
 
 OPENCV_MODEL = ("radial3", "radial5", "radial7", "decentering2")
 
+# whole calibrations (detection, Stage 1, hand-eye) of the real robot image sets
+pytestmark = pytest.mark.slow
+
 
 def shared(name: str) -> Path:
     env = os.environ.get("RIGCAL_SHARED_DATA")
@@ -47,8 +50,8 @@ def pose_differences(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
 
 
 def chain_poses(cal, he, eye_to_hand):
-    X, Z = np.array(he[he["X"]]), np.array(he[he["Z"]])
-    st = [cal.station_names.index(n) for n in he["stations"]]
+    X, Z = he.X, he.Z
+    st = he.station_indices(cal.station_names)
     A = np.stack([cal.T_world_tcp[s] for s in st])
     return st, A, station_pose_from_robot(A, X, Z, eye_to_hand)
 
@@ -100,13 +103,13 @@ def test_real_robot_set_meets_the_upstream_thresholds(real_set, method):
     assert cal.rms / 2 < 1.5                                        # Stage 1 itself (upstream's intrinsic test)
     run_handeye(cal, HandEyeOptions(method=method, eye_to_hand=eye_to_hand), folder / "poses", pose_units="m")
     he = cal.handeye
-    assert he["solver"]["converged"]
+    assert he.solver["converged"]
     st, A, T_chain = chain_poses(cal, he, eye_to_hand)
     T_pnp = np.stack([cal.T_cam0_object[s] for s in st])
     pos, ori = pose_differences(T_chain, T_pnp)
     assert pos < pos_max and ori < ori_max, (name, method, pos, ori)
     if method == "reprojection":
-        assert he["stage3"]["reprojection_rms_measured"] / 2 < 1.5
+        assert he.stage3.reprojection_rms() / 2 < 1.5
     # agreement with OpenCV's Park on the same robot poses and station poses
     pos_cv, ori_cv = pose_differences(T_chain, opencv_park_chain(A, T_pnp, eye_to_hand))
     assert pos_cv < pos_max and ori_cv < ori_max, (name, method, pos_cv, ori_cv)

@@ -140,6 +140,7 @@ def normalised_errors(n_seeds, *, eye_to_hand=False, joint=True, true_intrinsics
     return np.array(z)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["joint", "joint_eye_to_hand", "joint_rig", "fixed_stage1_intrinsics"])
 def test_recovers_truth_with_honest_std(kind):
     kw = {"joint": dict(n_seeds=60),
@@ -256,6 +257,7 @@ def test_rejects_bad_input():
         refine_reprojection(dataclasses.replace(cal, T_cam0_object=poses), A, range(6), X, Z)
 
 
+@pytest.mark.slow
 def test_std_under_robot_errors_are_cluster_robust():
     """Robot errors move all points of a station together: the plain LS std were ~20x too small.
 

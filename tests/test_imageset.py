@@ -33,9 +33,9 @@ def test_callab_left_right_with_a_missing_image(tmp_path):
           "shot2.left.png")
     s = group_images([tmp_path])
     assert s.rule == "callab" and s.camera_names == ["left", "right"]
-    assert names(s) == [("0", ["shot0.left.free.png", "shot0.right.free.png"]),
-                        ("1", ["shot1.left.x.png", "shot1.right.x.png"]),
-                        ("2", ["shot2.left.png", None])]
+    assert names(s) == [("shot0", ["shot0.left.free.png", "shot0.right.free.png"]),
+                        ("shot1", ["shot1.left.x.png", "shot1.right.x.png"]),
+                        ("shot2", ["shot2.left.png", None])]
     assert s.n_images == 5 and s.n_stations == 3
 
 
@@ -43,7 +43,7 @@ def test_callab_upper_lower_order_and_numeric_station_order(tmp_path):
     touch(tmp_path, "cal10.lower.a.jpg", "cal10.upper.a.jpg", "cal2.lower.a.jpeg", "cal2.upper.a.JPG")
     s = group_images([tmp_path])
     assert s.camera_names == ["upper", "lower"]
-    assert [k for k, _ in s.stations] == ["2", "10"]          # 2 before 10, not text order
+    assert [k for k, _ in s.stations] == ["cal2", "cal10"]    # 2 before 10, not text order
 
 
 def test_callab_four_word_cameras_order(tmp_path):
@@ -55,13 +55,13 @@ def test_callab_numeric_cameras_in_numeric_order(tmp_path):
     touch(tmp_path, "shot0.10.raw.png", "shot0.2.raw.png", "shot0.0.raw.png", "shot1.2.raw.png")
     s = group_images([tmp_path])
     assert s.camera_names == ["cam0", "cam2", "cam10"]
-    assert names(s) == [("0", ["shot0.0.raw.png", "shot0.2.raw.png", "shot0.10.raw.png"]),
-                        ("1", [None, "shot1.2.raw.png", None])]
+    assert names(s) == [("shot0", ["shot0.0.raw.png", "shot0.2.raw.png", "shot0.10.raw.png"]),
+                        ("shot1", [None, "shot1.2.raw.png", None])]
 
 
 def test_callab_two_images_for_one_camera_and_station_is_an_error(tmp_path):
     touch(tmp_path, "shot0.left.a.png", "shot0.left.b.png", "shot0.right.a.png")
-    with pytest.raises(ValueError, match=r"two images for camera 'left' at station 0") as e:
+    with pytest.raises(ValueError, match=r"two images for camera 'left' at station shot0") as e:
         group_images([tmp_path])
     assert "\n" not in str(e.value)
 
@@ -87,8 +87,9 @@ def test_globs_pair_by_number_and_keep_missing_slots(tmp_path):
           "notes.png")
     s = group_images([tmp_path], {"left": "left*.jpg", "right": "right*.jpg"})
     assert s.rule == "globs" and s.camera_names == ["left", "right"]
-    assert names(s) == [("7", ["left07.jpg", "right07.jpg"]), ("8", ["left8.jpg", "right08.jpg"]),
-                        ("9", ["left09.jpg", None]), ("11", [None, "right11.jpg"])]
+    # the key is the number as the first camera's file writes it (left8 and right08 are one station)
+    assert names(s) == [("07", ["left07.jpg", "right07.jpg"]), ("8", ["left8.jpg", "right08.jpg"]),
+                        ("09", ["left09.jpg", None]), ("11", [None, "right11.jpg"])]
     assert [p.name for p in s.ignored] == ["notes.png"]
 
 
@@ -96,20 +97,21 @@ def test_globs_keep_the_given_camera_order_and_are_case_insensitive(tmp_path):
     touch(tmp_path, "Left_01.JPG", "right_01.jpg")
     s = group_images([tmp_path], {"right": "RIGHT*", "left": "left*.jpg"})
     assert s.camera_names == ["right", "left"]
-    assert names(s) == [("1", ["right_01.jpg", "Left_01.JPG"])]
+    assert names(s) == [("01", ["right_01.jpg", "Left_01.JPG"])]
 
 
 def test_globs_by_folder(tmp_path):
     touch(tmp_path, "cams/a/img001.png", "cams/b/img001.png", "cams/b/img002.png")
     s = group_images([tmp_path / "cams" / "a", tmp_path / "cams" / "b"], {"a": "a/*.png", "b": "b/*.png"})
     assert [(k, [p.parent.name if p else None for p in ps]) for k, ps in s.stations] == \
-        [("1", ["a", "b"]), ("2", [None, "b"])]
+        [("img001", ["a", "b"]), ("img002", [None, "b"])]    # the part the cameras' names share
 
 
 def test_glob_matching_nothing_is_an_error(tmp_path):
     touch(tmp_path, "left01.jpg", "right01.jpg")
-    with pytest.raises(ValueError, match=r"--camera upper=upper\*: the glob matches none of the images"):
+    with pytest.raises(ValueError, match=r"camera 'upper': the glob 'upper\*' matches none of the images$") as e:
         group_images([tmp_path], {"left": "left*", "upper": "upper*"})
+    assert e.value.option == "camera_globs"          # the CLI names its --camera flag from this
 
 
 def test_image_matching_two_globs_is_an_error(tmp_path):
@@ -126,14 +128,14 @@ def test_glob_image_without_number_is_an_error(tmp_path):
 
 def test_globs_two_images_for_one_station_is_an_error(tmp_path):
     touch(tmp_path, "left01.jpg", "left1.png")
-    with pytest.raises(ValueError, match="two images for camera 'left' at station 1"):
+    with pytest.raises(ValueError, match="two images for camera 'left' at station left1"):
         group_images([tmp_path], {"left": "left*"})
 
 
 def test_bundled_opencv_set_with_globs():
     s = group_images([opencv_left_right_path()], {"left": "left*.jpg", "right": "right*.jpg"})
     assert s.n_stations == 13 and s.n_images == 26
-    assert [k for k, _ in s.stations] == [str(i) for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14)]
+    assert [k for k, _ in s.stations] == [f"{i:02d}" for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14)]
     assert all(p.name[-6:] == q.name[-6:] for _, (p, q) in s.stations)
 
 
@@ -150,8 +152,10 @@ def test_single_camera_in_natural_order(tmp_path):
 
 def test_single_camera_rule_refuses_names_of_several_cameras(tmp_path):
     touch(tmp_path, "left01.jpg", "right01.jpg")
-    with pytest.raises(ValueError, match=r"look like 2 cameras.*--camera left='left\*'"):
+    with pytest.raises(ValueError, match=r"look like 2 cameras \(left, right\); say which images belong to which "
+                                         r"camera$") as e:
         group_images([tmp_path])
+    assert e.value.option == "camera_globs" and e.value.suggestion == {"left": "left*", "right": "right*"}
 
 
 def test_one_camera_of_the_bundled_set():

@@ -44,7 +44,7 @@ def parse_m(text: str) -> dict[str, np.ndarray]:
     out = {}
     for line in text.splitlines():
         m = re.fullmatch(r"(\w+) = (.*);", line)
-        if m:
+        if m and not m.group(2).startswith("{"):       # cell arrays (station_names) are not numbers
             rows = m.group(2).strip("[] ").split(";")
             out[m.group(1)] = np.array([[float(t) for t in r.split()] for r in rows if r.split()] or [[]])
     return out
@@ -152,12 +152,25 @@ _PROJECT = ("X = [{X}]'; Xc = Rc_1 * X + Tc_1 * ones(1, columns(X)); xn = Xc(1:2
             "rod_err = max(max(abs(eye(3) + sin(th)*K + (1-cos(th))*K*K - Rc_1)));")
 
 
+def test_station_names_are_written_as_a_cell_array_and_in_the_image_comments():
+    text = format_bouguet_m([LEFT], [POSES[0], None, POSES[2]], station_names=["left01", "it's 2", "a  b"])
+    assert "station_names = {'left01', 'it''s 2', 'a b'};" in text.splitlines()
+    assert "%-- Image #2 (station it's 2):" in text and "%-- Image #3 (station a b):" in text
+    stereo = format_bouguet_m([LEFT, RIGHT], [[POSES[0], T10 @ POSES[0]]], T10, station_names=["07"])
+    assert "station_names = {'07'};" in stereo and "%-- Image #1 (station 07):" in stereo
+    with pytest.raises(ValueError, match="2 station names for 3 stations"):
+        format_bouguet_m([LEFT], [POSES[0], None, POSES[2]], station_names=["a", "b"])
+
+
 @needs_octave
 def test_single_camera_runs_in_octave(tmp_path):
-    path = write_bouguet_m(tmp_path / "Calib_Results.m", [LEFT], [POSES[0], None, POSES[2]])
+    path = write_bouguet_m(tmp_path / "Calib_Results.m", [LEFT], [POSES[0], None, POSES[2]],
+                           station_names=["left01", "left02", "it's 3"])
     X = "; ".join(" ".join(map(repr, p)) for p in TARGET.tolist())
+    names = "n_names = numel(station_names); name3 = double(station_names{3});"
     v = run_octave(path, ["fc", "cc", "alpha_c", "kc", "nx", "ny", "n_ima", "omc_1", "Tc_1", "omc_2",
-                          "active_images", "uv", "rod_err"], _PROJECT.format(X=X))
+                          "active_images", "uv", "rod_err", "n_names", "name3"], _PROJECT.format(X=X) + names)
+    assert v["n_names"][0] == 3 and "".join(map(chr, v["name3"].astype(int))) == "it's 3"
     np.testing.assert_array_equal(v["fc"], [LEFT.fx, LEFT.fy])
     np.testing.assert_array_equal(v["cc"], [LEFT.cx, LEFT.cy])
     assert v["alpha_c"][0] == LEFT.skew / LEFT.fx

@@ -176,10 +176,17 @@ def test_round_trip_special_angles(tmp_path, angles):
     _assert_same_station(station, read_pts(write_pts(tmp_path / "a.pts", station)))
 
 
-def test_station_without_tcp_is_written_as_identity(tmp_path):
+def test_station_without_tcp_is_written_as_a_marked_identity_and_read_back_as_none(tmp_path):
     station = _random_station(np.random.default_rng(9), counts=(3,), tcp=False)
-    back = read_pts(write_pts(tmp_path / "a.pts", station))
-    np.testing.assert_array_equal(back.T_world_tcp, np.eye(4))
+    path = write_pts(tmp_path / "a.pts", station)
+    lines = path.read_text().splitlines()
+    # the format needs the line: the identity is written, and a header comment says it is a placeholder
+    assert "# rigcal: no world->TCP reading" in lines
+    assert [float(x) for x in lines[lines.index("#World to TCP") + 1].split()] == [0.0] * 6
+    assert read_pts(path).T_world_tcp is None
+    # a real identity reading (no marker) stays a reading
+    station.T_world_tcp = np.eye(4)
+    np.testing.assert_array_equal(read_pts(write_pts(tmp_path / "b.pts", station)).T_world_tcp, np.eye(4))
 
 
 def test_folder_round_trip_natural_order(tmp_path):
@@ -190,13 +197,14 @@ def test_folder_round_trip_natural_order(tmp_path):
     assert [p.name for p in paths] == [f"shot{i}.pts" for i in range(12)]
     back = read_pts_folder([tmp_path / "new"])
     assert back.camera_names == ["left", "right"]
-    assert [s.name for s in back.stations] == [f"shot{i}" for i in range(12)]  # shot2 before shot10
+    # shot2.pts before shot10.pts, and each station keeps its own name through the files
+    assert [s.name for s in back.stations] == [f"st{i}" for i in range(12)]
     for a, b in zip(stations, back.stations):
         _assert_same_station(a, b)
     # explicit files in any order, a single folder argument, and duplicates
     files = [tmp_path / "new" / f"shot{i}.pts" for i in (11, 3, 0, 10, 2)]
     again = read_pts_folder(files + [files[0]])
-    assert [s.name for s in again.stations] == ["shot0", "shot2", "shot3", "shot10", "shot11"]
+    assert [s.name for s in again.stations] == ["st0", "st2", "st3", "st10", "st11"]   # natural file order
     assert read_pts_folder(tmp_path / "new").n_stations == 12
 
 
@@ -423,7 +431,7 @@ def test_format_pts_layout():
     station = Station([View([[1.0, 2.0, 0.0]], [[3.25, 4.5]], (720, 576))], None)
     text = format_pts(station, labels=["LEFT CAMERA"])
     assert text.splitlines() == [
-        "CIP", "#World to TCP",
+        "CIP", "# rigcal: no world->TCP reading", "#World to TCP",
         "          0.0          0.0          0.0          0.0          0.0          0.0",
         "#", "# LEFT CAMERA", "#", "# WIDTH  HEIGHT", "         720         576", "# ",
         "# Number of Points", "           1", "# GRID Coordinates            PIXEL Coordinates",
@@ -509,13 +517,19 @@ def test_header_comments_round_trip(tmp_path):
     station = _partial_station()
     path = write_pts(tmp_path / "shot0.pts", station, comments=["rigcal station: 7", "two\nlines"])
     lines = path.read_text().splitlines()
-    assert lines[:4] == ["CIP", "# rigcal station: 7", "# two lines", "#World to TCP"]
+    assert lines[:5] == ["CIP", "# rigcal station: 7", "# two lines", "# rigcal: no world->TCP reading",
+                         "#World to TCP"]
     f = read_pts_file(path)
-    assert f.comments == ["rigcal station: 7", "two lines"] and f.magic == "CIP"
+    assert f.comments == ["rigcal station: 7", "two lines", "rigcal: no world->TCP reading"] and f.magic == "CIP"
+    # the recorded key names the station, not the file stem; the placeholder pose reads back as None
+    assert f.station.name == "7" and f.station.T_world_tcp is None
     assert f.labels == ["LEFT CAMERA", "RIGHT CAMERA"]
     assert read_pts_file(EXAMPLE).comments == []
     ds = Dataset([station, station], ["left", "right"])
     write_pts_folder(ds, tmp_path / "f", comments=[["a"], ["b"]])
-    assert read_pts_file(tmp_path / "f" / "shot1.pts").comments == ["b"]
+    # the station's name is not the file stem: it is recorded, and read back
+    assert read_pts_file(tmp_path / "f" / "shot1.pts").comments == ["rigcal station: p", "b",
+                                                                    "rigcal: no world->TCP reading"]
+    assert read_pts_file(tmp_path / "f" / "shot1.pts").station.name == "p"
     with pytest.raises(ValueError, match="comment lists"):
         write_pts_folder(ds, tmp_path / "g", comments=[["a"]])

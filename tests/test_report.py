@@ -5,11 +5,9 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
 import re
 import shutil
 import subprocess
-import sys
 
 import cv2
 import numpy as np
@@ -51,6 +49,7 @@ def omitted_ids(text):
     return re.findall(r'<p class="omitted" id="omitted-([^"]+)">', text)
 
 
+@pytest.mark.slow
 def test_demo_report_is_self_contained_small_and_complete(demo_report):
     text = demo_report.read_text(encoding="utf-8")
     size = demo_report.stat().st_size
@@ -72,11 +71,15 @@ def test_demo_report_is_self_contained_small_and_complete(demo_report):
         assert im is not None and im.shape[0] > 100 and im.shape[1] > 100 and im.std() > 5
     # the numbers a reader looks for
     for word in ("fx", "k1", "RMS residual", "converged", "times</strong> their length", "Rayleigh", "chi-square",
-                 "shot7", "median depth", "opencv", "numpy", "python", "stage1_seconds", "reject_k"):
+                 "median depth", "opencv", "numpy", "python", "stage1_seconds", "reject_k"):
         assert word in text, word
+    # the stations are named by the images' keys (left07.jpg, right07.jpg: 07), never renumbered
+    named = re.findall(r"<tr><td>(\d\d)</td>", text)
+    assert len(named) >= 10 and set(named) <= {f"{i:02d}" for i in range(1, 15)} and "shot7" not in text
     assert "Warning" not in text
 
 
+@pytest.mark.slow
 def test_not_converged_is_a_visible_warning(demo_cal):
     cal = demo_cal
     saved = cal.solver.converged, cal.solver.termination
@@ -88,6 +91,7 @@ def test_not_converged_is_a_visible_warning(demo_cal):
     assert '<p class="warning">' in summary and "max iterations" in summary and "iteration limit" in summary
 
 
+@pytest.mark.slow
 def test_report_of_an_imported_model_leaves_out_the_data_sections(demo_cal, tmp_path):
     m = ModelSet(cameras=list(demo_cal.cameras), camera_names=list(demo_cal.camera_names),
                  T_cam_cam0=list(demo_cal.T_cam_cam0),
@@ -110,6 +114,7 @@ def test_report_of_an_imported_model_leaves_out_the_data_sections(demo_cal, tmp_
     assert Report.of(ModelSet.from_calibration(demo_cal)).cal is demo_cal
 
 
+@pytest.mark.slow
 def test_explicit_distance_is_used_and_stated(demo_cal):
     part = section_uncertainty(Report.of(demo_cal, distance=2500.0))
     assert part.count("distance 2500 (as asked)") == 2
@@ -120,7 +125,7 @@ def test_explicit_distance_is_used_and_stated(demo_cal):
 def test_handeye_section_for_a_robot_calibration(tmp_path):
     ds, _ = simulate_scene(n_stations=10, robot=True, tcp_sigma_mm=0.5, tcp_sigma_deg=0.05, grid=(8, 6), seed=5)
     cal = calibrate_stage1(ds, Stage1Options(terms=("radial3", "radial5"), reject=False))
-    calibrate_handeye(cal, HandEyeOptions(solver="lm"))
+    cal.handeye = calibrate_handeye(cal, HandEyeOptions(solver="lm"))
     text = write_report(cal, tmp_path / "he.html").read_text(encoding="utf-8")
     assert "handeye" in section_ids(text) and "outliers" in omitted_ids(text)   # reject=False: said so
     assert "outlier rejection was off" in text
@@ -131,6 +136,7 @@ def test_handeye_section_for_a_robot_calibration(tmp_path):
     assert he.count("<img") == 1 and "<tr>" in he
 
 
+@pytest.mark.slow
 def test_existing_report_is_not_replaced_without_overwrite(demo_cal, tmp_path):
     out = tmp_path / "r.html"
     out.write_text("precious")
@@ -143,12 +149,12 @@ def test_existing_report_is_not_replaced_without_overwrite(demo_cal, tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
-def test_report_command(demo_cal, tmp_path):
+@pytest.mark.slow
+def test_report_command(rigcal_process, demo_cal, tmp_path):
     src = demo_cal.save_json(tmp_path / "stereo.json")
 
     def rigcal(*args):
-        return subprocess.run([sys.executable, "-m", "rigcal.cli", "report", *map(str, args)], capture_output=True,
-                              text=True, timeout=300, env=dict(os.environ, COLUMNS="200"))
+        return rigcal_process("report", *args, columns=200)
     r = rigcal(src, "-o", tmp_path / "r.html", "--distance", "800")
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and "distance 800 (as asked)" in (tmp_path / "r.html").read_text(encoding="utf-8")
@@ -162,7 +168,8 @@ def test_report_command(demo_cal, tmp_path):
     assert not (tmp_path / "bad.html").exists()
 
 
-def test_report_command_on_another_tools_model(tmp_path):
+@pytest.mark.slow
+def test_report_command_on_another_tools_model(rigcal_process, tmp_path):
     """An OpenCV calibration file (as cv2.FileStorage writes it) through `rigcal report`: cameras only."""
     path = tmp_path / "camera.yml"
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
@@ -171,8 +178,7 @@ def test_report_command_on_another_tools_model(tmp_path):
     fs.write("camera_matrix", np.array([[533.7, 0, 341.7], [0, 533.6, 235.1], [0, 0, 1]]))
     fs.write("distortion_coefficients", np.array([[-0.2825, 0.0372, 0.00103, -0.00018, 0.1468]]))
     fs.release()
-    r = subprocess.run([sys.executable, "-m", "rigcal.cli", "report", str(path), "-o", str(tmp_path / "cv.html")],
-                       capture_output=True, text=True, timeout=300, env=dict(os.environ, COLUMNS="200"))
+    r = rigcal_process("report", path, "-o", tmp_path / "cv.html", columns=200)
     assert r.returncode == 0, r.stderr
     text = (tmp_path / "cv.html").read_text(encoding="utf-8")
     assert section_ids(text) == ["summary", "distortion", "settings"]
@@ -221,6 +227,7 @@ def _run_chromium(exe, profile, *args):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_chromium() is None, reason="chromium is not installed (apt-get install chromium): "
                                                  "the headless-browser check of the report is skipped")
 def test_demo_report_opens_in_headless_chromium_without_errors_and_shows_every_section(demo_report, tmp_path):

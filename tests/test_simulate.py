@@ -336,6 +336,7 @@ def _tcp_errors(tr):
     return D[:, :3, 3], np.rad2deg(rotvec_from_matrix(D[:, :3, :3]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("eye_to_hand", [False, True])
 def test_robot_noise_per_axis_statistics(eye_to_hand):
     n = 2000

@@ -64,18 +64,21 @@ def stereo():
     return normalised_errors(2, range(200))
 
 
+@pytest.mark.slow
 def test_single_camera_reaches_the_cramer_rao_bound(mono):
     z_crb, _, _, _ = mono
     ratio = np.sqrt(np.mean(z_crb ** 2, axis=0))          # RMS error / CRB std, per parameter
     assert np.all(ratio <= 1.1), dict(zip(CHECKED, ratio.round(3)))
 
 
+@pytest.mark.slow
 def test_stereo_rig_reaches_the_cramer_rao_bound(stereo):
     z_crb, _, _, _ = stereo
     ratio = np.sqrt(np.mean(z_crb ** 2, axis=0))
     assert np.all(ratio <= 1.1), ratio.round(3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["mono", "stereo"])
 def test_reported_standard_deviations_match_the_spread(which, request):
     _, z_std, _, _ = request.getfixturevalue(which)
@@ -88,6 +91,7 @@ def stereo_outliers():
     return normalised_errors(2, range(100), outlier_fraction=0.03)
 
 
+@pytest.mark.slow
 def test_outlier_rejection_finds_gross_errors_and_keeps_good_points(stereo_outliers):
     z_crb, _, found, wrong = stereo_outliers
     assert found.mean() >= 0.95 and found.min() >= 0.9

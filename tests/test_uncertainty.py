@@ -7,27 +7,24 @@ compares the spread of the projections of fixed points with the predicted std, i
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from rigcal import geometry as geo
 from rigcal.analysis.uncertainty import (
     NoCovarianceError,
     camera_frame_points,
+    camera_projection_std,
     nine_points,
     projection_covariance,
     projection_covariance_boards,
-    projection_std,
     projection_std_map,
     std_from_covariance,
 )
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import CameraModel
-from rigcal.cli.app import app
 from rigcal.dataset import Dataset, Station, View
 from rigcal.result import ModelSet
 from rigcal.simulate import simulate_scene
 
-runner = CliRunner()
 FAST = Stage1Options(terms=("radial3", "radial5"), reject=False)
 
 
@@ -88,7 +85,7 @@ def test_std_scalars_are_rms_per_axis_and_the_largest_eigenvalue():
     np.testing.assert_allclose(worst, np.sqrt(np.linalg.eigvalsh(C)[:, -1]))
     cam = full_camera()
     Sigma = random_spd(len(cam.params), rng, 1e-3)
-    rms2, worst2 = projection_std(cam, Sigma, nine_points(cam), 500.0)
+    rms2, worst2 = camera_projection_std(cam, Sigma, nine_points(cam), 500.0)
     r3, w3 = std_from_covariance(projection_covariance(cam, Sigma, nine_points(cam), 500.0))
     np.testing.assert_allclose(rms2, r3)
     np.testing.assert_allclose(worst2, w3)
@@ -134,7 +131,7 @@ def test_std_map_matches_the_pointwise_std(small_cal):
     assert u.shape == (5,) and v.shape == (4,) and std.shape == (4, 5)
     assert u[0] == 0 and u[-1] == cal.cameras[1].width - 1 and v[-1] == cal.cameras[1].height - 1
     uu, vv = np.meshgrid(u, v)
-    rms, worst = projection_std(cal.cameras[1], cal.camera_covariance(1), np.stack([uu, vv], -1).reshape(-1, 2), 500.0)
+    rms, worst = camera_projection_std(cal.cameras[1], cal.camera_covariance(1), np.stack([uu, vv], -1).reshape(-1, 2), 500.0)
     np.testing.assert_allclose(std.ravel(), rms)
     _, _, w = projection_std_map(ms, 1, 500.0, grid=(5, 4), kind="worst")
     np.testing.assert_allclose(w.ravel(), worst)
@@ -202,7 +199,7 @@ def _recalibration_spread(n_cameras, camera, distances, N=200, sigma=0.3, seed=3
             p0 = np.mean([_move(T, po, D is None) for T, po in zip(cal.T_cam0_object, p_obj)], axis=0)
             q[D, "camera"].append(est.project(p))
             q[D, "boards"].append(est.project(_move(cal.T_cam_cam0[camera], p0, D is None)))
-            pred[D, "camera"].append(projection_std(est, cal.camera_covariance(camera), q9, D)[0])
+            pred[D, "camera"].append(camera_projection_std(est, cal.camera_covariance(camera), q9, D)[0])
             pred[D, "boards"].append(std_from_covariance(projection_covariance_boards(cal, camera, q9, D))[0])
     out = {}
     for key in q:
@@ -213,6 +210,7 @@ def _recalibration_spread(n_cameras, camera, distances, N=200, sigma=0.3, seed=3
     return out
 
 
+@pytest.mark.slow
 def test_predicted_std_matches_the_spread_of_recalibrations():
     """Acceptance: the predicted projection std at the nine points matches the empirical spread over
     N = 200 simulated re-calibrations (12 stations, 0.3 px) within 15 %, in both frames.  The RMS of
@@ -225,6 +223,7 @@ def test_predicted_std_matches_the_spread_of_recalibrations():
     assert np.all(res[500.0, "boards"][1] < res[500.0, "camera"][1])
 
 
+@pytest.mark.slow
 def test_predicted_std_of_a_rig_camera_matches_the_spread_of_recalibrations():
     """The same for the second camera of a stereo rig (its rig extrinsics enter the boards frame),
     near (500, about the calibration distance) and at infinity (rotations only)."""
@@ -249,34 +248,30 @@ def result_json(small_cal, tmp_path_factory):
     return path
 
 
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
-
-
-def test_cli_prints_the_grid_and_the_summary(result_json, small_cal):
+def test_cli_prints_the_grid_and_the_summary(cli, result_json, small_cal):
     cal, _ = small_cal
-    r = run("uncertainty", result_json, "--distance", "500", "--camera", "right", "--grid", "4x3")
+    r = cli("uncertainty", result_json, "--distance", "500", "--camera", "right", "--grid", "4x3")
     assert r.exit_code == 0, r.output
     assert "camera right" in r.output and "median" in r.output and "1279" in r.output
     _, _, std = projection_std_map(ModelSet.from_calibration(cal), 1, 500.0, grid=(4, 3))
     assert f"max {std.max():.4g} px" in r.output
-    r = run("uncertainty", result_json, "--distance", "inf", "--frame", "boards", "--worst")
+    r = cli("uncertainty", result_json, "--distance", "inf", "--frame", "boards", "--worst")
     assert r.exit_code == 0, r.output
     assert "worst-direction" in r.output and "boards frame" in r.output and "infinity" in r.output
 
 
-def test_cli_errors(result_json, small_cal, monkeypatch, tmp_path):
-    r = run("uncertainty", result_json, "--distance", "500", "--camera", "middle")
+def test_cli_errors(cli, result_json, small_cal, monkeypatch, tmp_path):
+    r = cli("uncertainty", result_json, "--distance", "500", "--camera", "middle")
     assert r.exit_code == 2 and "no camera 'middle'" in r.output and "left, right" in r.output
-    r = run("uncertainty", tmp_path / "missing.json", "--distance", "500")
+    r = cli("uncertainty", tmp_path / "missing.json", "--distance", "500")
     assert r.exit_code == 2 and "no such file" in r.output
-    r = run("uncertainty", result_json, "--distance", "-1")
+    r = cli("uncertainty", result_json, "--distance", "-1")
     assert r.exit_code == 2 and "positive" in r.output
-    r = run("uncertainty", result_json, "--distance", "500", "--frame", "world")
+    r = cli("uncertainty", result_json, "--distance", "500", "--frame", "world")
     assert r.exit_code == 2 and "--frame" in r.output
     bad = tmp_path / "bad.json"
     bad.write_text("{\"format\": \"something else\"}")
-    r = run("uncertainty", bad, "--distance", "500")
+    r = cli("uncertainty", bad, "--distance", "500")
     assert r.exit_code == 2 and "bad.json" in r.output
 
     cal, _ = small_cal
@@ -284,9 +279,9 @@ def test_cli_errors(result_json, small_cal, monkeypatch, tmp_path):
                     source="imported.yaml", format="opencv")
     import rigcal.cli.analysis as analysis
     monkeypatch.setattr(analysis, "load_model_set", lambda path: bare)
-    r = run("uncertainty", result_json, "--distance", "500")
+    r = cli("uncertainty", result_json, "--distance", "500")
     assert r.exit_code == 2 and "no parameter covariance" in r.output
     bare.covariances = [cal.camera_covariance(0), cal.camera_covariance(1)]
-    r = run("uncertainty", result_json, "--distance", "500", "--frame", "boards")
+    r = cli("uncertainty", result_json, "--distance", "500", "--frame", "boards")
     assert r.exit_code == 2 and "rigcal calibration" in r.output
-    assert run("uncertainty", result_json, "--distance", "500").exit_code == 0
+    assert cli("uncertainty", result_json, "--distance", "500").exit_code == 0

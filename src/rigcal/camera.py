@@ -27,7 +27,19 @@ thinprism4    s2, s4
 ============  =========
 
 Every Jacobian function is named ``dx_<function>`` and sits beside the function it differentiates.
-This module imports nothing of rigcal (numpy only; OpenCV only to resample images).
+Array arguments are shape-checked at the boundary (:func:`rigcal.geometry.check_shape`, O(1)): a wrong
+shape raises :class:`rigcal.errors.InputError` (a ``ValueError``) naming the function and what it got.
+This module imports only :mod:`rigcal.geometry` and :mod:`rigcal.errors` of rigcal (numpy; OpenCV only
+to resample images).
+
+>>> cam = CameraModel(640, 480, fx=500.0, fy=500.0, cx=319.5, cy=239.5, terms=("radial3",),
+...                   distortion={"k1": -0.1})
+>>> uv = cam.project([[0.1, -0.05, 1.0], [0.0, 0.0, 2.0]])
+>>> uv.round(3)
+array([[369.438, 214.531],
+       [319.5  , 239.5  ]])
+>>> np.allclose(cam.project(cam.unproject(uv)), uv)
+True
 """
 
 from __future__ import annotations
@@ -38,6 +50,9 @@ from typing import Iterable, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from rigcal.errors import InputError
+from rigcal.geometry import check_shape
 
 Array = NDArray[np.float64]
 
@@ -79,11 +94,70 @@ def params_of_terms(terms: Iterable[str]) -> tuple[str, ...]:
 
 
 # --------------------------------------------------------------------------------------------
+# regular grids of pixels over an image
+# --------------------------------------------------------------------------------------------
+
+#: the two spans of :func:`pixel_grid`: first to last pixel centre, or the whole image to its edges
+GRID_EXTENTS = ("centres", "edges")
+
+
+def pixel_grid(image_size: tuple[int, int], grid: tuple[int, int], extent: str = "centres"
+               ) -> tuple[Array, Array, Array]:
+    """A regular ``nu x nv`` grid of pixel positions over an image of ``image_size = (width, height)``.
+
+    ``grid = (nu, nv)`` (each >= 2) samples along u and v.  ``extent="centres"`` spans the first to
+    the last pixel centre, ``u`` in ``[0, width - 1]``; ``extent="edges"`` the whole image,
+    ``[-0.5, width - 0.5]`` (pixel (0, 0) is the centre of the upper-left pixel).  Returns
+    ``(u (nu,), v (nv,), uv (nv, nu, 2))`` with ``uv[j, i] = (u[i], v[j])``: row by row from the
+    top, so ``uv.reshape(-1, 2)`` runs along u first.
+
+    >>> u, v, uv = pixel_grid((640, 480), (3, 2))
+    >>> u, v
+    (array([  0. , 319.5, 639. ]), array([  0., 479.]))
+    >>> uv.shape, uv[1, 2].tolist()
+    ((2, 3, 2), [639.0, 479.0])
+    >>> pixel_grid((640, 480), (2, 2), extent="edges")[0].tolist()
+    [-0.5, 639.5]
+    """
+    nu, nv = int(grid[0]), int(grid[1])
+    if nu < 2 or nv < 2:
+        raise InputError(f"the grid needs at least 2 x 2 points, got {nu}x{nv}")
+    if extent not in GRID_EXTENTS:
+        raise InputError(f"extent must be one of {', '.join(GRID_EXTENTS)}, got {extent!r}")
+    w, h = float(image_size[0]), float(image_size[1])
+    lo, hi_w, hi_h = (0.0, w - 1.0, h - 1.0) if extent == "centres" else (-0.5, w - 0.5, h - 0.5)
+    u = np.linspace(lo, hi_w, nu)
+    v = np.linspace(lo, hi_h, nv)
+    uu, vv = np.meshgrid(u, v)
+    return u, v, np.stack([uu, vv], axis=-1)
+
+
+def grid_shape(image_size: tuple[int, int], n_long: int) -> tuple[int, int]:
+    """``(nu, nv)``: ``n_long`` samples along the image's longer side and the other in proportion (>= 2).
+
+    >>> grid_shape((640, 480), 65), grid_shape((480, 640), 65)
+    ((65, 49), (49, 65))
+    """
+    w, h = int(image_size[0]), int(image_size[1])
+    n_long = int(n_long)
+    if w >= h:
+        return n_long, max(2, int(round(n_long * h / w)))
+    return max(2, int(round(n_long * w / h))), n_long
+
+
+# --------------------------------------------------------------------------------------------
 # distortion of normalised coordinates
 # --------------------------------------------------------------------------------------------
 
 def distort(xy: ArrayLike, coeffs: Mapping[str, float]) -> Array:
-    """Distorted normalised coordinates ``(..., 2)`` of undistorted ``xy`` (module docstring model)."""
+    """Distorted normalised coordinates ``(..., 2)`` of undistorted ones ``xy`` (..., 2) (module docstring model).
+
+    ``coeffs`` maps coefficient names (:data:`DISTORTION_PARAMS`) to values; absent ones are zero.
+
+    >>> distort([[0.1, 0.2]], {"k1": -0.2})            # (1 + k1 r^2) (x, y), r^2 = 0.05
+    array([[0.099, 0.198]])
+    """
+    xy = check_shape(xy, (2,), "xy", "distort")
     return dx_distort(xy, coeffs, jacobians=False)[0]
 
 
@@ -184,8 +258,12 @@ def dx_distort(xy: ArrayLike, coeffs: Mapping[str, float], jacobians: bool = Tru
     Returns ``(xy_d, J_xy, J_c)``: ``xy_d`` (..., 2); ``J_xy = d xy_d / d xy`` (..., 2, 2);
     ``J_c = d xy_d / d c`` (..., 2, len(params)) for the coefficients named in ``params`` (default:
     all of :data:`DISTORTION_PARAMS`, in that order).
+
+    >>> xy_d, J_xy, J_c = dx_distort([0.1, 0.2], {"k1": -0.2}, params=("k1",))
+    >>> J_xy.shape, J_c.round(6).tolist()                 # d xy_d / d k1 = r^2 (x, y)
+    ((2, 2), [[0.005], [0.01]])
     """
-    xy = np.asarray(xy, dtype=float)
+    xy = check_shape(xy, (2,), "xy", "dx_distort")
     params = tuple(params)
     xd, yd, j00, j01, j10, j11, Jc = _distortion_components(xy[..., 0], xy[..., 1], coeffs, params,
                                                             jacobians)
@@ -222,9 +300,14 @@ def undistort(xy_d: ArrayLike, coeffs: Mapping[str, float], max_iterations: int 
     polynomial is invertible, and where Newton landed beyond the fold of the distortion
     (:func:`radial_fold_radius`, or a Jacobian of :func:`distort` with a non-positive determinant: a
     spurious solution on the far branch, as with strong barrel distortion and k2 > 0); those points
-    are returned as NaN rather than as a silently wrong value.
+    are returned as NaN rather than as a silently wrong value.  ``xy_d`` is (..., 2); ``xy`` (..., 2),
+    ``converged`` (...,).
+
+    >>> xy, ok = undistort(distort([[0.1, 0.2]], {"k1": -0.2}), {"k1": -0.2})
+    >>> xy.round(12), ok
+    (array([[0.1, 0.2]]), array([ True]))
     """
-    xy_d = np.asarray(xy_d, dtype=float)
+    xy_d = check_shape(xy_d, (2,), "xy_d", "undistort")
     xy = xy_d.copy()
     for _ in range(max_iterations):
         f, J, _ = dx_distort(xy, coeffs)
@@ -307,19 +390,41 @@ class CameraModel:
 
     # ----- projection -----
     def project(self, p_cam: ArrayLike) -> Array:
-        """Pixels ``(..., 2)`` of camera-frame points ``(..., 3)``; points with Z <= 0 give NaN."""
-        return self.dx_project(p_cam, jacobians=False)[0]
+        """Pixels ``(..., 2)`` of points ``p_cam`` (..., 3) in the camera frame; points with Z <= 0 give NaN.
+
+        >>> cam = CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5, terms=())
+        >>> cam.project([[0.1, -0.1, 1.0], [1.0, 0.0, -1.0]])
+        array([[369.5, 189.5],
+               [  nan,   nan]])
+        >>> cam.project(np.zeros((5, 2)))
+        Traceback (most recent call last):
+        ...
+        rigcal.errors.InputError: project: points must have shape (..., 3), got (5, 2)
+        """
+        return self._dx_project(check_shape(p_cam, (3,), "points", "project"), jacobians=False)[0]
 
     def dx_project(self, p_cam: ArrayLike, jacobians: bool = True
                    ) -> tuple[Array, Array | None, Array | None]:
-        """Projection and its Jacobians.
+        """Projection of camera-frame points ``p_cam`` (..., 3) and its Jacobians.
 
         Returns ``(uv, J_p, J_theta)``: ``uv`` (..., 2); ``J_p = d uv / d p_cam`` (..., 2, 3);
         ``J_theta = d uv / d params`` (..., 2, P) in the order of :attr:`param_names`.
         With ``A = [[fx, skew], [0, fy]]``: ``J_p = A J_xy J_n`` where ``J_n = d (X/Z, Y/Z) / d p``, and
         the distortion columns of ``J_theta`` are ``A J_c``.  Points with Z <= 0 give NaN.
+        ``jacobians=False`` returns ``(uv, None, None)``.
+
+        >>> cam = CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5, terms=())
+        >>> uv, J_p, J_theta = cam.dx_project([0.0, 0.0, 2.0])
+        >>> J_p                                    # d u / d X = fx / Z
+        array([[250.,   0.,  -0.],
+               [  0., 250.,  -0.]])
+        >>> J_theta.shape, cam.param_names
+        ((2, 5), ('fx', 'fy', 'cx', 'cy', 'skew'))
         """
-        p = np.asarray(p_cam, dtype=float)
+        return self._dx_project(check_shape(p_cam, (3,), "points", "dx_project"), jacobians)
+
+    def _dx_project(self, p: Array, jacobians: bool) -> tuple[Array, Array | None, Array | None]:
+        """:meth:`dx_project` on a checked float array ``p`` (..., 3)."""
         Z = p[..., 2]
         inv_z = 1.0 / np.where(Z <= 0, np.nan, Z)
         x = p[..., 0] * inv_z
@@ -356,27 +461,52 @@ class CameraModel:
         return uv, J_p, J_theta
 
     def normalised_from_pixels(self, uv: ArrayLike) -> Array:
-        """Distorted normalised coordinates ``(x_d, y_d)`` of pixels (inverse of the affine part)."""
-        uv = np.asarray(uv, dtype=float)
+        """Distorted normalised coordinates ``(x_d, y_d)`` (..., 2) of pixels ``uv`` (..., 2): the inverse affine map.
+
+        >>> CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5).normalised_from_pixels([369.5, 189.5])
+        array([ 0.1, -0.1])
+        """
+        uv = check_shape(uv, (2,), "pixels", "normalised_from_pixels")
         yd = (uv[..., 1] - self.cy) / self.fy
         xd = (uv[..., 0] - self.cx - self.skew * yd) / self.fx
         return np.stack([xd, yd], axis=-1)
 
     def unproject(self, uv: ArrayLike) -> Array:
-        """Rays ``(..., 3)`` with z = 1 through pixels ``uv`` (iterative undistortion; NaN where it fails)."""
+        """Rays ``(..., 3)`` in the camera frame, with z = 1, through pixels ``uv`` (..., 2).
+
+        Iterative undistortion (:func:`undistort`); NaN where it does not converge.
+
+        >>> cam = CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5, terms=("radial3",), distortion={"k1": -0.1})
+        >>> cam.unproject([[319.5, 239.5]])
+        array([[0., 0., 1.]])
+        >>> cam.unproject(np.zeros((5, 3)))
+        Traceback (most recent call last):
+        ...
+        rigcal.errors.InputError: unproject: pixels must have shape (..., 2), got (5, 3)
+        """
+        uv = check_shape(uv, (2,), "pixels", "unproject")
         xy, _ = undistort(self.normalised_from_pixels(uv), self.distortion)
         return np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
 
     def undistort_points(self, uv: ArrayLike) -> Array:
-        """Pixels of an ideal (distortion-free) camera with the same ``K`` that sees the same rays."""
+        """Pixels (..., 2) of an ideal (distortion-free) camera with the same ``K`` seeing the rays of ``uv`` (..., 2).
+
+        >>> cam = CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5, terms=("radial3",), distortion={"k1": -0.1})
+        >>> cam.undistort_points(cam.project([0.2, 0.1, 1.0])).round(9)
+        array([419.5, 289.5])
+        """
+        uv = check_shape(uv, (2,), "pixels", "undistort_points")
         ray = self.unproject(uv)
         x, y = ray[..., 0], ray[..., 1]
         return np.stack([self.fx * x + self.skew * y + self.cx, self.fy * y + self.cy], axis=-1)
 
     def undistort_image(self, image: NDArray, interpolation: int | None = None) -> NDArray:
-        """Resample ``image`` into the ideal pinhole camera with the same ``K`` (OpenCV remap)."""
+        """Resample ``image`` (h, w) or (h, w, channels) into the ideal pinhole camera with this ``K`` (cv2.remap)."""
         import cv2  # image resampling only; the model itself is rigcal's
 
+        image = np.asarray(image)
+        if image.ndim not in (2, 3):
+            raise InputError(f"undistort_image: image must have shape (h, w) or (h, w, channels), got {image.shape}")
         h, w = image.shape[:2]
         vv, uu = np.mgrid[0:h, 0:w].astype(float)
         yd = (vv - self.cy) / self.fy

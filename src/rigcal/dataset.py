@@ -1,10 +1,14 @@
 """Observations: which camera saw which target point where, at which station.
 
 * :class:`View` — one camera's points at one station: object points (target frame, e.g. mm), image
-  points (pixels, (0, 0) = centre of the upper-left pixel), point ids, image size (width, height).
-  A view may hold 0 points (the camera did not see the target there).
-* :class:`Station` — one placement of the rig / robot: one view per camera in rig order, and the
-  optional positioning-system reading ``T_world_tcp`` (maps TCP points into the world frame).
+  points (pixels, (0, 0) = centre of the upper-left pixel), point ids, image size (width, height)
+  and, when the points came from an image, that image's path.  A view may hold 0 points (the camera
+  did not see the target there).
+* :class:`Station` — one placement of the rig / robot: its key ``name`` (the user's own name for it,
+  never a renumbering: the image stem ``Image3`` for one camera, the part a rig's image names share,
+  ``07`` for ``left07.jpg``/``right07.jpg`` or ``shot3`` for CalLab's ``shot3.left.png``, the file's
+  own name for a ``.pts`` file), one view per camera in rig order, and the positioning-system
+  reading ``T_world_tcp`` (maps TCP points into the world frame), ``None`` when there is none.
 * :class:`Dataset` — the stations and the camera names; :meth:`Dataset.observations` flattens it
   into the arrays the solver works on.
 """
@@ -12,33 +16,45 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
+from rigcal.errors import InputError
 
 Array = NDArray[np.float64]
 
 
 @dataclass
 class View:
-    """One camera's detected points at one station."""
+    """One camera's detected points at one station.
+
+    >>> v = View(object_points=[[0, 0, 0], [20, 0, 0]], image_points=[[100.5, 80.0], [140.0, 80.5]],
+    ...          image_size=(640, 480))
+    >>> v.n_points, v.point_ids.tolist(), v.image_path is None
+    (2, [0, 1], True)
+    """
 
     object_points: Array            # (N, 3) in the target frame
     image_points: Array             # (N, 2) pixels
     image_size: tuple[int, int]     # (width, height)
     point_ids: NDArray[np.int64] | None = None  # (N,) stable ids (index in the target); default 0..N-1
+    image_path: Path | None = None  # the image the points were detected in, when they came from one
 
     def __post_init__(self) -> None:
         self.object_points = np.asarray(self.object_points, dtype=float).reshape(-1, 3)
         self.image_points = np.asarray(self.image_points, dtype=float).reshape(-1, 2)
         if len(self.object_points) != len(self.image_points):
-            raise ValueError(f"{len(self.object_points)} object points but {len(self.image_points)} image points")
+            raise InputError(f"{len(self.object_points)} object points but {len(self.image_points)} image points")
         if self.point_ids is None:
             self.point_ids = np.arange(len(self.object_points), dtype=np.int64)
         self.point_ids = np.asarray(self.point_ids, dtype=np.int64).reshape(-1)
         if len(self.point_ids) != len(self.object_points):
-            raise ValueError("point_ids must have one id per point")
+            raise InputError("point_ids must have one id per point")
         self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
+        if self.image_path is not None:
+            self.image_path = Path(self.image_path)
 
     @property
     def n_points(self) -> int:
@@ -47,11 +63,15 @@ class View:
 
 @dataclass
 class Station:
-    """One placement: a :class:`View` per camera (rig order) and the optional ``T_world_tcp`` reading."""
+    """One placement: its key ``name``, a :class:`View` per camera (rig order) and the robot reading.
+
+    ``T_world_tcp`` (4, 4) maps TCP points into the world frame; ``None`` when the station has no
+    reading (it stays ``None`` through every file rigcal writes and reads back).
+    """
 
     views: list[View]
     T_world_tcp: Array | None = None
-    name: str = ""
+    name: str = ""                  # the station's key: the user's own name for it (module docstring)
 
     def __post_init__(self) -> None:
         if self.T_world_tcp is not None:
@@ -74,22 +94,31 @@ class Observations:
 
 @dataclass
 class Dataset:
-    """Stations of a camera rig looking at a calibration target."""
+    """Stations of a camera rig looking at a calibration target.
+
+    >>> view = View([[0, 0, 0], [20, 0, 0], [0, 20, 0]], [[10, 10], [50, 10], [10, 50]], (640, 480))
+    >>> ds = Dataset([Station([view], name="Image1"), Station([view], name="Image2")], ["left"])
+    >>> ds.n_stations, ds.n_cameras, ds.image_size(0)
+    (2, 1, (640, 480))
+    >>> obs = ds.observations()                  # one row per observed point
+    >>> len(obs), obs.station.tolist(), obs.image_points.shape
+    (6, [0, 0, 0, 1, 1, 1], (6, 2))
+    """
 
     stations: list[Station]
     camera_names: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.stations:
-            raise ValueError("a dataset needs at least one station")
+            raise InputError("a dataset needs at least one station")
         n = len(self.stations[0].views)
         for i, s in enumerate(self.stations):
             if len(s.views) != n:
-                raise ValueError(f"station {i} has {len(s.views)} cameras, station 0 has {n}")
+                raise InputError(f"station {i} has {len(s.views)} cameras, station 0 has {n}")
         if not self.camera_names:
             self.camera_names = [f"cam{i}" for i in range(n)]
         if len(self.camera_names) != n:
-            raise ValueError(f"{len(self.camera_names)} camera names for {n} cameras")
+            raise InputError(f"{len(self.camera_names)} camera names for {n} cameras")
 
     @property
     def n_cameras(self) -> int:
@@ -121,6 +150,11 @@ class Dataset:
         """True when every object point lies on one plane z = const (a planar target)."""
         z = np.concatenate([v.object_points[:, 2] for s in self.stations for v in s.views])
         return bool(z.size == 0 or np.ptp(z) <= tol * max(1.0, np.abs(z).max()))
+
+    @property
+    def station_names(self) -> list[str]:
+        """The stations' keys, in station order."""
+        return [s.name for s in self.stations]
 
     def has_tcp(self) -> bool:
         """True when every station carries a world->TCP reading."""

@@ -15,12 +15,19 @@ Each kind also derives from the builtin exception a Python user would expect (``
 input and data, ``RuntimeError`` for convergence, ``FileExistsError`` for an existing output), so
 code written against those keeps working.  Messages are one line, name the problem and the data
 (file, line, camera, station), and never a command-line flag: the CLI adds the flag hint.
+
+How a front end finds its hint: every error may carry ``option``, the name of the library
+parameter the problem is about (the keyword a Python caller would change: ``"overwrite"``,
+``"camera_globs"``, ``"poses"``, ``"pattern"``, ...), and ``suggestion``, a value of it that would
+do (e.g. ``{"left": "left*", "right": "right*"}`` for ``camera_globs``).  Neither is part of
+``str(e)``; :func:`rigcal.cli._common.message_for` turns them into the flag hint.
 """
 
 from __future__ import annotations
 
 import re
 from os import PathLike
+from typing import Any
 
 __all__ = ["RigcalError", "InputError", "FormatError", "OutputExistsError", "DegenerateDataError",
            "ConvergenceError", "one_line"]
@@ -32,11 +39,33 @@ def one_line(text: object) -> str:
 
 
 class RigcalError(Exception):
-    """Base of every error rigcal raises on purpose; ``str(e)`` is one line."""
+    """Base of every error rigcal raises on purpose; ``str(e)`` is one line.
+
+    ``option`` (keyword only): the library parameter the problem concerns, or None; ``suggestion``:
+    a value for it that would help, or None (module docstring).  Both survive pickling.
+    """
+
+    option: str | None = None
+    suggestion: Any = None
+
+    def __init__(self, *args: object, option: str | None = None, suggestion: Any = None) -> None:
+        super().__init__(*args)
+        self.option = option
+        self.suggestion = suggestion
 
 
 class InputError(RigcalError, ValueError):
-    """The input (a file, an option value, a path) cannot be used as given."""
+    """The input (a file, an option value, a path, an array's shape) cannot be used as given.
+
+    One ``except`` catches every kind, and code written against ``ValueError`` keeps working:
+
+    >>> from rigcal.geometry import matrix_from_rotvec
+    >>> try:
+    ...     matrix_from_rotvec([1.0, 2.0])
+    ... except RigcalError as e:
+    ...     print(type(e).__name__, isinstance(e, ValueError), "|", e)
+    InputError True | matrix_from_rotvec: r must have shape (..., 3), got (2,)
+    """
 
 
 class DegenerateDataError(InputError):
@@ -50,19 +79,24 @@ class ConvergenceError(RigcalError, RuntimeError):
 class OutputExistsError(InputError, FileExistsError):
     """An output file exists and replacing it was not allowed (``overwrite=False``).
 
-    ``path`` is the file; the message names it.  The CLI adds how to allow the replacement.
+    ``path`` is the file; ``message`` says what is wrong (default ``"{path} exists"``).  ``option``
+    is ``"overwrite"``, the parameter that allows the replacement: ``str(e)`` then ends with
+    ``"; pass overwrite=True to replace it"``, which the CLI replaces by its flag.
     """
 
-    def __init__(self, path: str | PathLike[str], message: str | None = None) -> None:
+    def __init__(self, path: str | PathLike[str], message: str | None = None, *,
+                 option: str | None = "overwrite", suggestion: Any = None) -> None:
         self.path = str(path)
         self.message = one_line(message if message is not None else f"{self.path} exists")
-        super().__init__(self.message)
+        super().__init__(self.message, option=option, suggestion=suggestion)
 
     def __str__(self) -> str:
+        if self.option == "overwrite":
+            return f"{self.message}; pass overwrite=True to replace it"
         return self.message
 
     def __reduce__(self):  # picklable across dask workers despite the extra argument
-        return (type(self), (self.path, self.message))
+        return (type(self), (self.path, self.message), self.__dict__)
 
 
 class FormatError(InputError):
@@ -71,13 +105,19 @@ class FormatError(InputError):
     ``str(e)`` is one line: ``"{path}:{line}: {message}"``, or ``"{path}: {message}"`` when the
     problem concerns the file as a whole (``line is None``).  Newlines in ``message`` are folded
     into spaces so the one-line promise holds for any message.
+
+    >>> str(FormatError("shot3.pts", 7, "expected 5 numbers\\n(x y z u v), got 4"))
+    'shot3.pts:7: expected 5 numbers (x y z u v), got 4'
+    >>> isinstance(FormatError("a.par", None, "empty file"), InputError)
+    True
     """
 
-    def __init__(self, path: str | PathLike[str], line: int | None, message: str) -> None:
+    def __init__(self, path: str | PathLike[str], line: int | None, message: str, *,
+                 option: str | None = None, suggestion: Any = None) -> None:
         self.path = str(path)
         self.line = None if line is None else int(line)
         self.message = one_line(message)
-        super().__init__(str(self))
+        super().__init__(str(self), option=option, suggestion=suggestion)
 
     def __str__(self) -> str:
         if self.line is None:
@@ -85,4 +125,4 @@ class FormatError(InputError):
         return f"{self.path}:{self.line}: {self.message}"
 
     def __reduce__(self):  # keep pickling (e.g. across dask workers) working with our signature
-        return (type(self), (self.path, self.line, self.message))
+        return (type(self), (self.path, self.line, self.message), self.__dict__)

@@ -9,14 +9,40 @@ Conventions (see docs/conventions.md):
 * Rotation vectors are axis * angle (radians); quaternions are w-first ``[w, x, y, z]``.
 * CalLab's "Euler ZYX (movable frame)" is ``R = Rz(rz) @ Ry(ry) @ Rx(rx)``.
 
+SO(3) and SE(3), the one helper set of rigcal (Stage 1, hand-eye and the analyses all use it):
+
+* ``hat(v) = [v]x`` with ``[v]x u = v x u``; ``exp([r]x) = matrix_from_rotvec(r)`` (Rodrigues) and
+  its inverse ``log = rotvec_from_matrix`` (angle in [0, pi]).
+* **Perturbation convention** (docs/conventions.md): a pose ``T_a_b = (R, t)`` is moved by a
+  6-vector ``xi = (w, d)`` as ``R <- exp([w]x) R``, ``t <- t + d`` (:func:`perturb_pose`): ``w`` in
+  radians about the axes of the pose's *target* frame ``a``, ``d`` in length units.  Every
+  covariance of a pose in rigcal (station poses, rig extrinsics, hand-eye X and Z) is that of
+  ``xi``.  To first order the perturbation is the left twist ``T <- (I + hat(a, b)) T``, with
+  ``hat(a, b) = [[[a]x, b], [0, 0]]`` (4x4) and ``(a, b) = (w, d + [t]x w)``
+  (:func:`twist_of_perturbation`), on which the adjoint acts
+  (:func:`adjoint`).  A point ``q = R x`` turned by ``w`` moves by ``-[q]x w``
+  (:func:`chain_left_rotation`).
+* The pose error of a prediction against a measurement is ``e = (log R_D, t_D)`` of
+  ``D = T_meas^-1 T_pred`` (:func:`pose_error_vector`), in the measured frame.
+
 Every function broadcasts over leading dimensions: a ``(..., 3)`` rotation vector gives a
-``(..., 3, 3)`` matrix.  This module imports nothing of rigcal.
+``(..., 3, 3)`` matrix.  Public functions check the shapes of their array arguments (O(1)) and raise
+:class:`rigcal.errors.InputError` (a ``ValueError``) that says what they got; the ``check_*``
+validators below do it.  This module imports nothing of rigcal but :mod:`rigcal.errors` (a leaf).
+
+>>> R = matrix_from_rotvec([0.0, 0.0, np.pi / 2])      # 90 deg about z maps x onto y
+>>> np.round(R @ [1.0, 0.0, 0.0], 12) + 0.0
+array([0., 1., 0.])
+>>> np.allclose(rotvec_from_matrix(R), [0, 0, np.pi / 2])
+True
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from rigcal.errors import InputError
 
 Array = NDArray[np.float64]
 
@@ -27,33 +53,99 @@ _EPS = 1e-12
 # validators at the boundary
 # --------------------------------------------------------------------------------------------
 
-def check_rotation_matrix(R: ArrayLike, tol: float = 1e-6) -> Array:
-    """Return ``R`` as float array after checking it is a proper rotation (orthonormal, det +1)."""
-    R = np.asarray(R, dtype=float)
-    if R.shape[-2:] != (3, 3):
-        raise ValueError(f"a rotation matrix must be 3x3, got shape {R.shape}")
-    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max() if R.size else 0.0
-    if err > tol or (R.size and np.any(np.linalg.det(R) < 0)):
-        raise ValueError(f"not a proper rotation matrix (orthonormality error {err:.2e})")
+def _shape_spec(trailing: tuple[int, ...], leading: int | None) -> str:
+    """``"(..., 3)"``, ``"(n, 4, 4)"`` or ``"(3, 3)"``: the shape a check asks for."""
+    lead = ["..."] if leading is None else (["n"] if leading == 1 else [f"n{i}" for i in range(leading)])
+    dims = lead + [str(d) for d in trailing]
+    return "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
+
+
+def check_shape(a: ArrayLike, trailing: tuple[int, ...], name: str, where: str | None = None,
+                leading: int | None = None, kind: str | None = None) -> Array:
+    """``a`` as a float array, after checking that its shape ends in ``trailing``.
+
+    ``leading=None`` allows any number of leading (batch) dimensions, ``(..., *trailing)``; an int
+    asks for exactly that many (``1``: a stack ``(n, *trailing)``; ``0``: ``trailing`` itself).
+    Otherwise raises :class:`~rigcal.errors.InputError` naming ``where`` (the public function),
+    ``name`` (the argument), what it must be (``kind``, e.g. ``"a 4x4 transform"``) and the shape
+    it got.  O(1) beyond the conversion to an array.
+
+    >>> check_shape(np.zeros((5, 3)), (3,), "points", "project").shape
+    (5, 3)
+    >>> check_shape(np.zeros((5, 2)), (3,), "points", "project")
+    Traceback (most recent call last):
+    ...
+    rigcal.errors.InputError: project: points must have shape (..., 3), got (5, 2)
+    """
+    prefix = f"{where}: " if where else ""
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{prefix}{name} must be an array of numbers with shape "
+                         f"{_shape_spec(trailing, leading)} ({e})") from None
+    nd = len(trailing)
+    if (arr.ndim < nd or arr.shape[arr.ndim - nd:] != trailing
+            or (leading is not None and arr.ndim != nd + leading)):
+        must = f"be {kind}: shape" if kind else "have shape"
+        raise InputError(f"{prefix}{name} must {must} {_shape_spec(trailing, leading)}, got {arr.shape}")
+    return arr
+
+
+def _first_bad(bad: NDArray[np.bool_]) -> str:
+    """``"[i, j]"``: the batch index of the first True of ``bad`` (``""`` for an unbatched check)."""
+    if bad.ndim == 0:
+        return ""
+    return "[" + ", ".join(str(int(i)) for i in np.unravel_index(int(np.flatnonzero(bad)[0]), bad.shape)) + "]"
+
+
+def check_rotation_matrix(R: ArrayLike, tol: float = 1e-6, name: str | None = None) -> Array:
+    """Return ``R`` (..., 3, 3) as float array after checking each is a proper rotation (orthonormal, det +1).
+
+    ``name`` (e.g. ``"R"``) starts the error message; for a stack the message names the first bad
+    element, ``R[4]``.
+
+    >>> check_rotation_matrix(np.diag([1.0, 1.0, -1.0]))
+    Traceback (most recent call last):
+    ...
+    rigcal.errors.InputError: not a proper rotation matrix (orthonormality error 0.00e+00, det -1)
+    """
+    R = check_shape(R, (3, 3), name or "R", kind="a 3x3 rotation matrix")
+    if R.size == 0:
+        return R
+    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
+    det = np.linalg.det(R)
+    bad = ~(err <= tol) | (det < 0)                    # NaN is bad too
+    if np.any(bad):
+        i = _first_bad(bad)
+        head = f"{name}{i}: " if name else (f"element {i}: " if i else "")
+        raise InputError(f"{head}not a proper rotation matrix (orthonormality error {float(err[bad].flat[0]):.2e}, "
+                         f"det {float(det[bad].flat[0]):.3g})")
     return R
 
 
-def check_transform(T: ArrayLike, tol: float = 1e-6, name: str = "a transform") -> Array:
-    """Return ``T`` as float array after checking it is a finite rigid 4x4 transform.
+def check_transform(T: ArrayLike, tol: float = 1e-6, name: str = "a transform", leading: int | None = None
+                    ) -> Array:
+    """Return ``T`` (..., 4, 4) as float array after checking each is a finite rigid transform.
 
-    ``name`` starts the error message (e.g. ``"T_cam1_cam0"``).
+    ``name`` starts the error message (e.g. ``"T_cam1_cam0"``); for a batch the message names the
+    first bad element (``A[4]``).  ``leading`` as in :func:`check_shape`: ``0`` asks for one
+    (4, 4) transform, ``1`` for a stack (n, 4, 4), None (default) for any batch shape.
+
+    >>> T = np.eye(4)
+    >>> T[3, 0] = 1.0
+    >>> check_transform(np.stack([np.eye(4), T]), name="A")
+    Traceback (most recent call last):
+    ...
+    rigcal.errors.InputError: A[1]: the last row of a rigid transform must be [0 0 0 1]
     """
-    T = np.asarray(T, dtype=float)
-    if T.shape[-2:] != (4, 4):
-        raise ValueError(f"{name} must be 4x4, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise ValueError(f"{name} has non-finite values")
-    try:
-        check_rotation_matrix(T[..., :3, :3], tol)
-    except ValueError as e:
-        raise ValueError(f"{name}: {e}") from None
-    if np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max() > tol:
-        raise ValueError(f"{name}: the last row of a rigid transform must be [0 0 0 1]")
+    T = check_shape(T, (4, 4), name, leading=leading, kind="a 4x4 transform")
+    finite = np.isfinite(T).all(axis=(-2, -1))
+    if not np.all(finite):
+        raise InputError(f"{name}{_first_bad(~finite)} has non-finite values")
+    check_rotation_matrix(T[..., :3, :3], tol, name)
+    row = np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=-1)
+    if np.any(row > tol):
+        raise InputError(f"{name}{_first_bad(row > tol)}: the last row of a rigid transform must be [0 0 0 1]")
     return T
 
 
@@ -61,9 +153,16 @@ def check_transform(T: ArrayLike, tol: float = 1e-6, name: str = "a transform") 
 # rotations
 # --------------------------------------------------------------------------------------------
 
-def skew(v: ArrayLike) -> Array:
-    """Cross-product matrix ``[v]_x`` with ``[v]_x @ w == cross(v, w)``; ``(..., 3) -> (..., 3, 3)``."""
-    v = np.asarray(v, dtype=float)
+def hat(v: ArrayLike) -> Array:
+    """Cross-product matrix ``[v]x`` (..., 3, 3) of vectors ``v`` (..., 3): ``[v]x @ u == cross(v, u)``.
+
+    ``[v]x = [[0, -v_z, v_y], [v_z, 0, -v_x], [-v_y, v_x, 0]]``, the element of so(3) whose
+    exponential is :func:`matrix_from_rotvec`.
+
+    >>> hat([1.0, 2.0, 3.0]) @ [4.0, 5.0, 6.0]
+    array([-3.,  6., -3.])
+    """
+    v = check_shape(v, (3,), "v", "hat")
     S = np.zeros(v.shape[:-1] + (3, 3))
     S[..., 0, 1] = -v[..., 2]
     S[..., 0, 2] = v[..., 1]
@@ -75,32 +174,99 @@ def skew(v: ArrayLike) -> Array:
 
 
 def matrix_from_rotvec(r: ArrayLike) -> Array:
-    """Rodrigues' formula ``R = I + sin(a) [k]_x + (1 - cos(a)) [k]_x^2`` with ``r = a k``.
+    """``exp([r]x)``: rotation matrices (..., 3, 3) of rotation vectors ``r`` (..., 3) (axis * angle, rad).
 
-    Uses the Taylor series for tiny angles so that the result is smooth at ``r = 0``.
+    Rodrigues' formula ``R = I + sin(a) [k]x + (1 - cos(a)) [k]x^2`` with ``r = a k``, ``|k| = 1``;
+    the Taylor series for tiny angles keeps the result smooth at ``r = 0``.  ``R`` maps points of the
+    rotated frame into the reference one (``p_a = R p_b`` for ``R_a_b``).
+
+    >>> np.round(matrix_from_rotvec([0.0, 0.0, np.pi / 2]), 12) + 0.0
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    >>> matrix_from_rotvec(np.ones(4))
+    Traceback (most recent call last):
+    ...
+    rigcal.errors.InputError: matrix_from_rotvec: r must have shape (..., 3), got (4,)
     """
-    r = np.asarray(r, dtype=float)
+    r = check_shape(r, (3,), "r", "matrix_from_rotvec")
     theta2 = np.sum(r * r, axis=-1)[..., None, None]
     theta = np.sqrt(theta2)
     small = theta2 < 1e-12
     safe = np.where(small, 1.0, theta)
     a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
     b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    K = skew(r)
+    K = hat(r)
     return np.eye(3) + a * K + b * (K @ K)
 
 
+#: above this angle (rad) :func:`rotvec_from_matrix` takes the quaternion route (sin(theta) -> 0 at pi)
+_LOG_NEAR_PI = 3.0
+
+
 def rotvec_from_matrix(R: ArrayLike) -> Array:
-    """Inverse of :func:`matrix_from_rotvec`; angle in [0, pi], robust near 0 and near pi."""
-    R = np.asarray(R, dtype=float)
-    # Going through the quaternion is numerically stable over the whole range.
-    q = quaternion_from_matrix(R)
-    return rotvec_from_quaternion(q)
+    """``log``: rotation vectors (..., 3) of rotation matrices (..., 3, 3); the angle is in [0, pi].
+
+    The inverse of :func:`matrix_from_rotvec`.  With ``v = vee(R - R^T) / 2 = sin(theta) k`` and
+    ``cos(theta) = (tr R - 1) / 2``, ``theta = atan2(|v|, cos(theta))`` and ``r = theta v / |v|``
+    (series ``1 + theta^2 / 6`` for tiny ``|v|``).  Near pi ``|v|`` vanishes and loses the axis, so
+    above 3 rad the quaternion route (Shepperd's method, :func:`quaternion_from_matrix`) takes over:
+    accurate over the whole range, and several times faster than the quaternion route everywhere.
+
+    >>> np.round(rotvec_from_matrix(matrix_from_rotvec([0.1, -0.2, 0.3])), 12)
+    array([ 0.1, -0.2,  0.3])
+    >>> float(np.linalg.norm(rotvec_from_matrix(np.diag([1.0, -1.0, -1.0]))))    # pi about x
+    3.14159...
+    """
+    R = check_shape(R, (3, 3), "R", "rotvec_from_matrix")
+    v = 0.5 * np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                        R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    s = np.linalg.norm(v, axis=-1)
+    c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
+    th = np.arctan2(s, c)
+    tiny = s <= 1e-8
+    f = np.where(tiny, 1.0 + th ** 2 / 6.0, th / np.where(tiny, 1.0, s))
+    w = v * f[..., None]
+    far = th > _LOG_NEAR_PI
+    if np.any(far):
+        w[far] = rotvec_from_quaternion(quaternion_from_matrix(R[far]))
+    return w
+
+
+def inverse_left_jacobian_so3(phi: ArrayLike) -> Array:
+    """``J_l^-1(phi)`` (..., 3, 3) of rotation vectors ``phi`` (..., 3).
+
+    The derivative of the log under a left perturbation:
+    ``log(exp([a]x) exp([phi]x)) = phi + J_l^-1(phi) a + O(a^2)``, with
+    ``J_l^-1 = I - [phi]x / 2 + (1 / theta^2 - cot(theta / 2) / (2 theta)) [phi]x^2``
+    (Barfoot, "State Estimation for Robotics", 2017, eq. 7.76; finite up to 2 pi) and the series
+    ``1 / 12 + theta^2 / 720`` below 1e-4 rad.
+
+    >>> inverse_left_jacobian_so3(np.zeros(3))
+    array([[1., 0., 0.],
+           [0., 1., 0.],
+           [0., 0., 1.]])
+    """
+    phi = check_shape(phi, (3,), "phi", "inverse_left_jacobian_so3")
+    th = np.linalg.norm(phi, axis=-1)
+    K = hat(phi)
+    small = th < 1e-4
+    ts = np.where(small, 1.0, th)
+    c = np.where(small, 1.0 / 12.0 + th ** 2 / 720.0,
+                 1.0 / ts ** 2 - np.cos(0.5 * ts) / (2.0 * ts * np.sin(0.5 * ts)))
+    return np.eye(3) - 0.5 * K + c[..., None, None] * (K @ K)
 
 
 def quaternion_from_matrix(R: ArrayLike) -> Array:
-    """Unit quaternion ``[w, x, y, z]`` (w >= 0) of a rotation matrix (Shepperd's method, batched)."""
-    R = np.asarray(R, dtype=float)
+    """Unit quaternions ``[w, x, y, z]`` (..., 4), w >= 0, of rotation matrices (..., 3, 3).
+
+    Shepperd's method: the largest of ``4w^2 = 1 + tr R``, ``4x^2 = 1 + R_00 - R_11 - R_22``, ... picks
+    the component that divides the others, so it is accurate for every rotation.
+
+    >>> np.round(quaternion_from_matrix(matrix_from_rotvec([0.0, 0.0, np.pi / 2])), 6)
+    array([0.707107, 0.      , 0.      , 0.707107])
+    """
+    R = check_shape(R, (3, 3), "R", "quaternion_from_matrix")
     shape = R.shape[:-2]
     R = R.reshape(-1, 3, 3)
     tr = np.trace(R, axis1=1, axis2=2)
@@ -130,11 +296,17 @@ def quaternion_from_matrix(R: ArrayLike) -> Array:
 
 
 def matrix_from_quaternion(q: ArrayLike) -> Array:
-    """Rotation matrix of a (not necessarily unit) quaternion ``[w, x, y, z]``."""
-    q = np.asarray(q, dtype=float)
+    """Rotation matrices (..., 3, 3) of quaternions ``[w, x, y, z]`` (..., 4), normalised first.
+
+    >>> np.round(matrix_from_quaternion([1.0, 0.0, 0.0, 1.0]), 12) + 0.0     # 90 deg about z
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    """
+    q = check_shape(q, (4,), "q", "matrix_from_quaternion")
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(n < _EPS):
-        raise ValueError("a zero quaternion has no rotation")
+        raise InputError("matrix_from_quaternion: a zero quaternion has no rotation")
     w, x, y, z = np.moveaxis(q / n, -1, 0)
     R = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
                   2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
@@ -143,8 +315,14 @@ def matrix_from_quaternion(q: ArrayLike) -> Array:
 
 
 def rotvec_from_quaternion(q: ArrayLike) -> Array:
-    """Rotation vector of a unit quaternion ``[w, x, y, z]``; the angle is taken in [0, pi]."""
-    q = np.asarray(q, dtype=float)
+    """Rotation vectors (..., 3) of unit quaternions ``[w, x, y, z]`` (..., 4); the angle is in [0, pi].
+
+    ``r = 2 atan2(|q_v|, w) q_v / |q_v|`` after turning ``q`` to ``w >= 0``.
+
+    >>> np.round(rotvec_from_quaternion([np.cos(0.25), 0.0, np.sin(0.25), 0.0]), 12) + 0.0
+    array([0. , 0.5, 0. ])
+    """
+    q = check_shape(q, (4,), "q", "rotvec_from_quaternion")
     q = np.where(q[..., :1] < 0, -q, q)
     v = q[..., 1:]
     s = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -155,8 +333,12 @@ def rotvec_from_quaternion(q: ArrayLike) -> Array:
 
 
 def quaternion_from_rotvec(r: ArrayLike) -> Array:
-    """Unit quaternion ``[w, x, y, z]`` of a rotation vector."""
-    r = np.asarray(r, dtype=float)
+    """Unit quaternions ``[w, x, y, z]`` (..., 4) of rotation vectors (..., 3): ``(cos(a/2), sin(a/2) k)``.
+
+    >>> np.round(quaternion_from_rotvec([0.0, 0.0, np.pi / 2]), 6)
+    array([0.707107, 0.      , 0.      , 0.707107])
+    """
+    r = check_shape(r, (3,), "r", "quaternion_from_rotvec")
     theta = np.linalg.norm(r, axis=-1, keepdims=True)
     small = theta < 1e-8
     half = np.where(small, 0.5 - theta ** 2 / 48.0, np.sin(theta / 2) / np.where(small, 1.0, theta))
@@ -164,8 +346,20 @@ def quaternion_from_rotvec(r: ArrayLike) -> Array:
 
 
 def matrix_from_euler_zyx(rx: ArrayLike, ry: ArrayLike, rz: ArrayLike) -> Array:
-    """CalLab's movable-frame Euler ZYX: ``R = Rz(rz) @ Ry(ry) @ Rx(rx)`` (angles in radians)."""
-    rx, ry, rz = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (rx, ry, rz)))
+    """CalLab's movable-frame Euler ZYX: ``R = Rz(rz) @ Ry(ry) @ Rx(rx)`` (angles in radians).
+
+    ``rx``, ``ry``, ``rz`` are scalars or arrays that broadcast to one shape ``S``; returns (*S, 3, 3).
+
+    >>> R = matrix_from_euler_zyx(0.0, 0.0, np.pi / 2)
+    >>> np.allclose(R, matrix_from_rotvec([0.0, 0.0, np.pi / 2]))
+    True
+    """
+    angles = [check_shape(a, (), name, "matrix_from_euler_zyx") for a, name in ((rx, "rx"), (ry, "ry"), (rz, "rz"))]
+    try:
+        rx, ry, rz = np.broadcast_arrays(*angles)
+    except ValueError:
+        raise InputError(f"matrix_from_euler_zyx: the shapes of rx, ry, rz do not broadcast: "
+                         f"{', '.join(str(a.shape) for a in angles)}") from None
     cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
     R = np.stack([cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
                   sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
@@ -177,8 +371,12 @@ def euler_zyx_from_matrix(R: ArrayLike) -> Array:
     """Inverse of :func:`matrix_from_euler_zyx`: ``(..., 3)`` array ``[rx, ry, rz]`` in radians.
 
     At gimbal lock (ry = +-pi/2) rx is set to 0 and rz absorbs the remaining rotation.
+    ``R`` is (..., 3, 3).
+
+    >>> np.round(euler_zyx_from_matrix(matrix_from_euler_zyx(0.3, -0.2, 1.1)), 12)
+    array([ 0.3, -0.2,  1.1])
     """
-    R = np.asarray(R, dtype=float)
+    R = check_shape(R, (3, 3), "R", "euler_zyx_from_matrix")
     sy = -R[..., 2, 0]
     ry = np.arcsin(np.clip(sy, -1.0, 1.0))
     cy = np.sqrt(R[..., 0, 0] ** 2 + R[..., 1, 0] ** 2)
@@ -189,7 +387,12 @@ def euler_zyx_from_matrix(R: ArrayLike) -> Array:
 
 
 def rotation_angle(R: ArrayLike) -> Array:
-    """Rotation angle (radians, in [0, pi]) of rotation matrices."""
+    """Rotation angles (...,), radians in [0, pi], of rotation matrices (..., 3, 3).
+
+    >>> float(rotation_angle(matrix_from_rotvec([0.0, 0.3, 0.4])))
+    0.5
+    """
+    R = check_shape(R, (3, 3), "R", "rotation_angle")
     return np.linalg.norm(rotvec_from_matrix(R), axis=-1)
 
 
@@ -198,8 +401,14 @@ def rotation_angle(R: ArrayLike) -> Array:
 # --------------------------------------------------------------------------------------------
 
 def transform_from_rt(rt: ArrayLike) -> Array:
-    """4x4 ``T`` from ``rt = [r, t]`` (rotation vector then translation); ``(..., 6) -> (..., 4, 4)``."""
-    rt = np.asarray(rt, dtype=float)
+    """4x4 ``T_a_b`` from ``rt_a_b = [r, t]`` (rotation vector, then translation); ``(..., 6) -> (..., 4, 4)``.
+
+    ``p_a = R(r) p_b + t``.
+
+    >>> transform_from_rt([0, 0, 0, 1, 2, 3])[:3, 3]
+    array([1., 2., 3.])
+    """
+    rt = check_shape(rt, (6,), "rt", "transform_from_rt")
     T = np.zeros(rt.shape[:-1] + (4, 4))
     T[..., :3, :3] = matrix_from_rotvec(rt[..., :3])
     T[..., :3, 3] = rt[..., 3:]
@@ -208,16 +417,32 @@ def transform_from_rt(rt: ArrayLike) -> Array:
 
 
 def rt_from_transform(T: ArrayLike) -> Array:
-    """``rt = [r, t]`` from a 4x4 rigid transform; ``(..., 4, 4) -> (..., 6)``."""
-    T = np.asarray(T, dtype=float)
+    """``rt_a_b = [r, t]`` (..., 6) of rigid transforms ``T_a_b`` (..., 4, 4); inverse of :func:`transform_from_rt`.
+
+    >>> np.round(rt_from_transform(transform_from_rt([0.1, 0.2, 0.3, 4, 5, 6])), 12)
+    array([0.1, 0.2, 0.3, 4. , 5. , 6. ])
+    """
+    T = check_shape(T, (4, 4), "T", "rt_from_transform")
     return np.concatenate([rotvec_from_matrix(T[..., :3, :3]), T[..., :3, 3]], axis=-1)
 
 
 def transform_from_Rt(R: ArrayLike, t: ArrayLike) -> Array:
-    """4x4 ``T`` with rotation ``R`` (..., 3, 3) and translation ``t`` (..., 3)."""
-    R = np.asarray(R, dtype=float)
-    t = np.asarray(t, dtype=float)
-    T = np.zeros(np.broadcast_shapes(R.shape[:-2], t.shape[:-1]) + (4, 4))
+    """4x4 ``T`` (..., 4, 4) with rotation ``R`` (..., 3, 3) and translation ``t`` (..., 3); batches broadcast.
+
+    >>> transform_from_Rt(np.eye(3), [1.0, 2.0, 3.0])
+    array([[1., 0., 0., 1.],
+           [0., 1., 0., 2.],
+           [0., 0., 1., 3.],
+           [0., 0., 0., 1.]])
+    """
+    R = check_shape(R, (3, 3), "R", "transform_from_Rt")
+    t = check_shape(t, (3,), "t", "transform_from_Rt")
+    try:
+        batch = np.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    except ValueError:
+        raise InputError(f"transform_from_Rt: the batch shapes of R {R.shape} and t {t.shape} do not "
+                         "broadcast") from None
+    T = np.zeros(batch + (4, 4))
     T[..., :3, :3] = R
     T[..., :3, 3] = t
     T[..., 3, 3] = 1.0
@@ -225,26 +450,182 @@ def transform_from_Rt(R: ArrayLike, t: ArrayLike) -> Array:
 
 
 def invert_transform(T_a_b: ArrayLike) -> Array:
-    """``T_b_a`` from ``T_a_b`` using the rigid structure (no general matrix inverse)."""
-    T = np.asarray(T_a_b, dtype=float)
+    """``T_b_a = (R^T, -R^T t)`` (..., 4, 4) from ``T_a_b = (R, t)`` (..., 4, 4), without a general inverse.
+
+    >>> T_a_b = transform_from_rt([0.1, 0.2, 0.3, 4, 5, 6])
+    >>> np.allclose(invert_transform(T_a_b) @ T_a_b, np.eye(4))
+    True
+    """
+    T = check_shape(T_a_b, (4, 4), "T_a_b", "invert_transform")
     R = T[..., :3, :3]
     Rt = np.swapaxes(R, -1, -2)
     return transform_from_Rt(Rt, -(Rt @ T[..., :3, 3:])[..., 0])
 
 
 def transform_points(T_a_b: ArrayLike, p_b: ArrayLike) -> Array:
-    """``p_a = R p_b + t`` for points ``(..., N, 3)`` and transforms ``(..., 4, 4)``."""
-    T = np.asarray(T_a_b, dtype=float)
-    p = np.asarray(p_b, dtype=float)
+    """Points ``p_a = R p_b + t`` (..., N, 3) of points ``p_b`` (..., N, 3) in frame b, ``T_a_b`` (..., 4, 4).
+
+    >>> transform_points(transform_from_rt([0, 0, np.pi / 2, 1, 0, 0]), [[1.0, 0.0, 0.0]]).round(12) + 0.0
+    array([[1., 1., 0.]])
+    """
+    T = check_shape(T_a_b, (4, 4), "T_a_b", "transform_points")
+    p = check_shape(p_b, (3,), "p_b", "transform_points")
     return p @ np.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
 
 
 def pose_error(T_a: ArrayLike, T_b: ArrayLike) -> tuple[Array, Array]:
-    """Rotation angle (rad) and translation distance between two poses of the same frames."""
-    T_a = np.asarray(T_a, dtype=float)
-    T_b = np.asarray(T_b, dtype=float)
-    dR = np.swapaxes(T_a[..., :3, :3], -1, -2) @ T_b[..., :3, :3]
-    return rotation_angle(dR), np.linalg.norm(T_a[..., :3, 3] - T_b[..., :3, 3], axis=-1)
+    """Rotation angle (rad) and translation distance (...,) between two poses (..., 4, 4) of the same frames.
+
+    The norms of the two halves of :func:`pose_error_vector` ``(T_a, T_b)``: the angle of
+    ``R_a^T R_b`` and ``|t_a - t_b|``.
+
+    >>> angle, distance = pose_error(np.eye(4), transform_from_rt([0, 0, 0.1, 3, 4, 0]))
+    >>> float(angle), float(distance)
+    (0.1, 5.0)
+    """
+    T_a = check_shape(T_a, (4, 4), "T_a", "pose_error")
+    T_b = check_shape(T_b, (4, 4), "T_b", "pose_error")
+    e, _ = pose_error_vector(T_a, T_b)
+    return np.linalg.norm(e[..., :3], axis=-1), np.linalg.norm(e[..., 3:], axis=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# perturbations of poses: the left perturbation, twists, adjoints, pose errors (SE(3))
+# --------------------------------------------------------------------------------------------
+
+def perturb_pose(T: ArrayLike, xi: ArrayLike) -> Array:
+    """Poses (..., 4, 4) moved by perturbations ``xi = (w, d)`` (..., 6): ``R <- exp([w]x) R``, ``t <- t + d``.
+
+    The perturbation convention of rigcal (module docstring): ``w`` (rad) turns the pose about the
+    axes of its target frame ``a`` (of ``T_a_b``), ``d`` shifts its translation.  The batch shapes of
+    ``T`` and ``xi`` broadcast.
+
+    >>> perturb_pose(np.eye(4), [0, 0, 0, 1.0, 2.0, 3.0])[:3, 3]
+    array([1., 2., 3.])
+    """
+    T = check_shape(T, (4, 4), "T", "perturb_pose")
+    xi = check_shape(xi, (6,), "xi", "perturb_pose")
+    out = np.array(np.broadcast_to(T, np.broadcast_shapes(T.shape, xi.shape[:-1] + (4, 4))), dtype=float)
+    out[..., :3, :3] = matrix_from_rotvec(xi[..., :3]) @ out[..., :3, :3]
+    out[..., :3, 3] = out[..., :3, 3] + xi[..., 3:]
+    return out
+
+
+def twist_of_perturbation(T: ArrayLike) -> Array:
+    """(..., 6, 6) map from a perturbation ``(w, d)`` of poses ``T`` (..., 4, 4) to its left twist.
+
+    :func:`perturb_pose` moves ``T`` to first order as ``T <- (I + hat(a, b)) T`` with the twist
+    ``(a, b) = (w, d + [t]x w)``, so the map is ``[[I, 0], [[t]x, I]]``.
+
+    >>> P = twist_of_perturbation(transform_from_rt([0, 0, 0, 1.0, 0, 0]))
+    >>> P @ [0, 0, 1.0, 0, 0, 0]                     # w = z, d = 0: the twist (w, t x w)
+    array([ 0.,  0.,  1.,  0., -1.,  0.])
+    """
+    t = check_shape(T, (4, 4), "T", "twist_of_perturbation")[..., :3, 3]
+    P = np.zeros(t.shape[:-1] + (6, 6))
+    P[..., :3, :3] = np.eye(3)
+    P[..., 3:, 3:] = np.eye(3)
+    P[..., 3:, :3] = hat(t)
+    return P
+
+
+def adjoint(T: ArrayLike) -> Array:
+    """Adjoint (..., 6, 6) of poses ``T = (R, t)`` (..., 4, 4) acting on left twists ``(a, b)``.
+
+    ``T hat(a, b) T^-1 = hat(R a, R b + [t]x R a)``, i.e. ``Ad(T) = [[R, 0], [[t]x R, R]]``: a twist
+    expressed in T's source frame, carried into its target frame.
+
+    >>> np.allclose(adjoint(np.eye(4)), np.eye(6))
+    True
+    """
+    T = check_shape(T, (4, 4), "T", "adjoint")
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    Ad = np.zeros(T.shape[:-2] + (6, 6))
+    Ad[..., :3, :3] = R
+    Ad[..., 3:, 3:] = R
+    Ad[..., 3:, :3] = hat(t) @ R
+    return Ad
+
+
+def dx_inverse_pose(T: ArrayLike) -> Array:
+    """(..., 6, 6) derivative of the perturbation of ``T^-1`` w.r.t. a perturbation ``(w, d)`` of ``T`` (..., 4, 4).
+
+    With ``T = (R, t)`` perturbed as ``R <- exp([w]x) R``, ``t <- t + d``, the inverse ``(R^T, -R^T t)``
+    moves, in the same convention, by ``w' = -R^T w`` and ``d' = -R^T d - R^T [t]x w``:
+    ``[[-R^T, 0], [-R^T [t]x, -R^T]]``.
+
+    >>> np.allclose(dx_inverse_pose(np.eye(4)), -np.eye(6))
+    True
+    """
+    T = check_shape(T, (4, 4), "T", "dx_inverse_pose")
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    J = np.zeros(T.shape[:-2] + (6, 6))
+    J[..., :3, :3] = -Rt
+    J[..., 3:, 3:] = -Rt
+    J[..., 3:, :3] = -Rt @ hat(T[..., :3, 3])
+    return J
+
+
+def pose_error_vector(T_meas: ArrayLike, T_pred: ArrayLike) -> tuple[Array, Array]:
+    """Error ``e = (log R_D, t_D)`` (..., 6) of predicted poses against measured ones, and ``D`` (..., 4, 4).
+
+    ``D = T_meas^-1 T_pred`` is the discrepancy in the measured pose's source frame; ``log R_D`` (rad)
+    is the rotation vector of :func:`rotvec_from_matrix` and ``t_D = R_meas^T (t_pred - t_meas)``, whose
+    norm is the distance of the two origins.  The batch shapes of the two poses broadcast.
+
+    >>> e, D = pose_error_vector(np.eye(4), transform_from_rt([0, 0, 0.1, 1.0, 0, 0]))
+    >>> np.round(e, 12)
+    array([0. , 0. , 0.1, 1. , 0. , 0. ])
+    """
+    T_meas = check_shape(T_meas, (4, 4), "T_meas", "pose_error_vector")
+    T_pred = check_shape(T_pred, (4, 4), "T_pred", "pose_error_vector")
+    Rt = np.swapaxes(T_meas[..., :3, :3], -1, -2)
+    D = np.zeros(np.broadcast_shapes(T_meas.shape, T_pred.shape))
+    D[..., :3, :3] = Rt @ T_pred[..., :3, :3]
+    D[..., :3, 3] = np.einsum("...ij,...j->...i", Rt, T_pred[..., :3, 3] - T_meas[..., :3, 3])
+    D[..., 3, 3] = 1.0
+    e = np.concatenate([rotvec_from_matrix(D[..., :3, :3]), D[..., :3, 3]], axis=-1)
+    return e, D
+
+
+def dx_error_vector(e: ArrayLike) -> Array:
+    """(..., 6, 6) derivative of the pose error ``e(D)`` (..., 6) w.r.t. a left twist ``(a, b)`` of ``D``.
+
+    ``D <- (I + hat(a, b)) D`` changes ``log R_D`` by ``J_l^-1(log R_D) a``
+    (:func:`inverse_left_jacobian_so3`) and ``t_D`` by ``a x t_D + b``: ``[[J_l^-1, 0], [-[t_D]x, I]]``.
+
+    >>> np.allclose(dx_error_vector(np.zeros(6)), np.eye(6))
+    True
+    """
+    e = check_shape(e, (6,), "e", "dx_error_vector")
+    E = np.zeros(e.shape[:-1] + (6, 6))
+    E[..., :3, :3] = inverse_left_jacobian_so3(e[..., :3])
+    E[..., 3:, :3] = -hat(e[..., 3:])
+    E[..., 3:, 3:] = np.eye(3)
+    return E
+
+
+def chain_left_rotation(J: ArrayLike, q: ArrayLike) -> Array:
+    """``J @ -[q]x`` (..., k, 3): a Jacobian ``J = d f / d q`` (..., k, 3) chained through a left turn of ``q``.
+
+    ``q`` is (..., 3); the batch shapes of ``J`` and ``q`` broadcast.  A point ``q = R x`` whose
+    rotation is perturbed as ``R <- exp([w]x) R`` moves by ``-[q]x w``, so ``d f / d w = J @ -[q]x``;
+    row ``i`` of the result is ``cross(q, J[i])``, computed without forming ``[q]x``.
+
+    >>> chain_left_rotation([[1.0, 0.0, 0.0]], [0.0, 0.0, 2.0])      # f = x of q = (0, 0, 2)
+    array([[0., 2., 0.]])
+    """
+    J = check_shape(J, (3,), "J", "chain_left_rotation")
+    q = check_shape(q, (3,), "q", "chain_left_rotation")
+    if J.ndim < 2:
+        raise InputError(f"chain_left_rotation: J must have shape (..., k, 3), got {J.shape}")
+    qx, qy, qz = q[..., None, 0], q[..., None, 1], q[..., None, 2]
+    a0, a1, a2 = J[..., 0], J[..., 1], J[..., 2]
+    out = np.empty(np.broadcast_shapes(J.shape, q.shape[:-1] + (1, 3)))
+    out[..., 0] = qy * a2 - qz * a1
+    out[..., 1] = qz * a0 - qx * a2
+    out[..., 2] = qx * a1 - qy * a0
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -254,10 +635,15 @@ def pose_error(T_a: ArrayLike, T_b: ArrayLike) -> tuple[Array, Array]:
 def average_rotations(R: ArrayLike, weights: ArrayLike | None = None) -> Array:
     """Chordal L2 mean of rotations (n, 3, 3): the rotation nearest (Frobenius) to the weighted sum.
 
-    Hartley et al., "Rotation averaging", IJCV 2013, section 5.
+    Hartley et al., "Rotation averaging", IJCV 2013, section 5.  ``weights`` (n,) default to 1.
+
+    >>> R = matrix_from_rotvec([[0.0, 0.0, 0.1], [0.0, 0.0, 0.3]])
+    >>> np.round(rotvec_from_matrix(average_rotations(R)), 12) + 0.0
+    array([0. , 0. , 0.2])
     """
-    R = np.asarray(R, dtype=float)
-    w = np.ones(len(R)) if weights is None else np.asarray(weights, dtype=float)
+    R = check_shape(R, (3, 3), "R", "average_rotations", leading=1)
+    w = (np.ones(len(R)) if weights is None
+         else check_shape(weights, (len(R),), "weights", "average_rotations", leading=0))
     M = np.einsum("n,nij->ij", w, R)
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
@@ -267,15 +653,21 @@ def average_rotations(R: ArrayLike, weights: ArrayLike | None = None) -> Array:
 def robust_average_transforms(T: ArrayLike, iterations: int = 20) -> tuple[Array, Array]:
     """Robust mean of rigid transforms (n, 4, 4) that should all be the same pose.
 
-    Starts from the element-wise median pose and iterates a re-weighted mean whose weights
-    down-weight poses far from the current estimate (Cauchy weights on a combined angle/distance
-    discrepancy scaled by its median), so a minority of bad stations cannot drag the result.
-    Returns the averaged transform and the final weight of each input (near 0 for outliers).
+    Starts from the medoid (the input with the smallest median discrepancy to the others) and
+    iterates a re-weighted mean whose weights down-weight poses far from the current estimate
+    (Cauchy weights on a combined angle/distance discrepancy scaled by its median), so a minority
+    of bad stations cannot drag the result.  Returns the averaged transform (4, 4) and the final
+    weight (n,) of each input (near 0 for outliers).
+
+    >>> T = transform_from_rt([[0, 0, 0.1, 1, 0, 0], [0, 0, 0.1, 1, 0, 0], [0, 0, 2.0, 9, 9, 9]])
+    >>> T_mean, w = robust_average_transforms(T)
+    >>> bool(np.allclose(T_mean, T[0])), bool(w[2] < 1e-3 * w[0])
+    (True, True)
     """
-    T = np.asarray(T, dtype=float)
+    T = check_shape(T, (4, 4), "T", "robust_average_transforms", leading=1)
     n = len(T)
     if n == 0:
-        raise ValueError("no transforms to average")
+        raise InputError("robust_average_transforms: no transforms to average")
     R, t = T[:, :3, :3], T[:, :3, 3]
     # start: the input that has the smallest median discrepancy to all others (a medoid)
     ang = rotation_angle(np.einsum("aji,bjk->abik", R, R))
@@ -328,10 +720,22 @@ def homography_dlt(src: ArrayLike, dst: ArrayLike, mask: ArrayLike | None = None
     ``src``, ``dst``: (..., N, 2); ``mask``: (..., N) booleans marking valid points (padding is
     allowed so that many views of different sizes are solved in one batched SVD). Hartley &
     Zisserman, Multiple View Geometry, algorithm 4.2. Returns (..., 3, 3) with ``H[2, 2] = 1``.
+
+    >>> src = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    >>> np.round(homography_dlt(src, 2.0 * src + [3.0, 4.0]), 9) + 0.0
+    array([[2., 0., 3.],
+           [0., 2., 4.],
+           [0., 0., 1.]])
     """
-    src = np.asarray(src, dtype=float)
-    dst = np.asarray(dst, dtype=float)
+    src = check_shape(src, (2,), "src", "homography_dlt")
+    dst = check_shape(dst, (2,), "dst", "homography_dlt")
+    if src.ndim < 2 or dst.shape != src.shape:
+        raise InputError(f"homography_dlt: src and dst must have one shape (..., N, 2), got {src.shape} and "
+                         f"{dst.shape}")
     mask = np.ones(src.shape[:-1], bool) if mask is None else np.asarray(mask, bool)
+    if mask.shape != src.shape[:-1]:
+        raise InputError(f"homography_dlt: mask must have shape {src.shape[:-1]} (one flag per point), "
+                         f"got {mask.shape}")
     Ns, Nd = _normalising_similarity(src, mask), _normalising_similarity(dst, mask)
     xs = src @ np.swapaxes(Ns[..., :2, :2], -1, -2) + Ns[..., None, :2, 2]
     xd = dst @ np.swapaxes(Nd[..., :2, :2], -1, -2) + Nd[..., None, :2, 2]
@@ -353,8 +757,13 @@ def rq(M: ArrayLike) -> tuple[Array, Array]:
     """RQ decomposition ``M = K @ R`` of a 3x3 matrix with K upper triangular, diag(K) > 0, R orthonormal.
 
     Computed from the QR decomposition of the row-reversed transpose (Hartley & Zisserman A4.1.1).
+    Returns ``(K, R)``, both (3, 3).
+
+    >>> K, R = rq(np.diag([2.0, 3.0, 1.0]) @ matrix_from_rotvec([0.1, 0.2, 0.3]))
+    >>> np.round(np.diag(K), 12)
+    array([2., 3., 1.])
     """
-    M = np.asarray(M, dtype=float)
+    M = check_shape(M, (3, 3), "M", "rq", leading=0)
     P = np.eye(3)[::-1]
     Q, Rr = np.linalg.qr((P @ M).T)
     K = P @ Rr.T @ P

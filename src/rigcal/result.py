@@ -5,6 +5,11 @@ station poses ``T_cam0_object``), how well (covariance of the free parameters, p
 standard deviations, residuals of every observation, the dropped outliers) and what produced it (the
 solver's report, the settings, rigcal's version, the inputs).  Saving and loading is loss-free:
 floats are written with Python's shortest round-trip representation.
+
+A :class:`HandEyeResult` (Stages 2 and 3, produced by :func:`rigcal.handeye.calibrate.calibrate_handeye`)
+carries the hand-eye transforms X, Z of ``A_s X = Z B_s``, their covariance, the positioning system's
+precision and the per-station Stage 3 figures (:class:`PositioningAccuracy`); a calibration holds it
+in ``Calibration.handeye`` and writes it under the JSON's ``handeye`` key.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,9 +27,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal import __version__
+from rigcal._version import __version__
 from rigcal.camera import CameraModel
 from rigcal.dataset import Observations
+from rigcal.errors import InputError
+from rigcal.geometry import invert_transform, matrix_from_rotvec
 from rigcal.solve.lm import SolverReport
 
 Array = NDArray[np.float64]
@@ -62,6 +70,272 @@ class ParameterCovariance:
         return dict(zip(self.names, np.sqrt(np.clip(np.diag(self.matrix), 0, None)).tolist()))
 
 
+# ------------------------------------------------------------------------------------------ hand-eye
+
+#: the hand-eye set-ups: camera rig on the TCP (target fixed) or fixed in the world (target on the TCP)
+HANDEYE_SETUPS = ("eye-in-hand", "eye-to-hand")
+
+
+def frame_names(eye_to_hand: bool) -> tuple[str, str]:
+    """Names of X and Z in the result: (``T_tcp_cam0``, ``T_world_object``) or the eye-to-hand pair."""
+    return ("T_tcp_object", "T_world_cam0") if eye_to_hand else ("T_tcp_cam0", "T_world_object")
+
+
+@dataclass
+class PositioningAccuracy:
+    """Stage 3: per-station world->TCP errors, the system's estimated precision and the corrected poses.
+
+    Row ``k`` of every array belongs to station ``stations[k]`` (a station name of the calibration).
+    ``e_k = error_vectors[k] = (w, t)`` is the robot's share of the discrepancy between its reading
+    ``A_k = T_world_tcp_measured[k]`` and the pose the camera saw, in the TCP frame (w a rotation
+    vector in rad, t in length units); the corrected reading is ``A_k @ exp(e_k)`` with
+    ``exp(e) = [[exp([w]x), t], [0, 1]]`` (:mod:`rigcal.handeye.stage3`).
+    """
+
+    stations: list[str]
+    error_vectors: Array               # (n, 6) robot error (w rad, t) in the TCP frame
+    translation_error: Array           # (n,) |t| in length units
+    rotation_error_deg: Array          # (n,) |w| in degrees
+    sigma_t: float                     # estimated std per axis of the position, length units
+    sigma_r_deg: float                 # estimated std per axis of the orientation, degrees
+    T_world_tcp_measured: Array        # (n, 4, 4)
+    T_world_tcp_corrected: Array       # (n, 4, 4)
+    reprojection_rms_measured: Array   # (n,) px: points projected through X, Z and the measured pose
+    reprojection_rms_corrected: Array  # (n,) px: ... and the corrected pose
+
+    @property
+    def translation_error_rms(self) -> float:
+        """RMS over the stations of ``|t_k|`` (length units)."""
+        return float(np.sqrt(np.mean(self.translation_error ** 2)))
+
+    @property
+    def rotation_error_rms_deg(self) -> float:
+        """RMS over the stations of ``|w_k|`` (degrees)."""
+        return float(np.sqrt(np.mean(self.rotation_error_deg ** 2)))
+
+    def reprojection_rms(self, corrected: bool = False) -> float:
+        """RMS (px) over the stations with points of the per-station reprojection RMS through X, Z and
+        the measured (or, with ``corrected``, the corrected) robot poses; NaN when no station has any."""
+        return _finite_rms(self.reprojection_rms_corrected if corrected else self.reprojection_rms_measured)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (docs/result-json.md, ``handeye.stage3``); the measured poses are not in it."""
+        return {
+            "sigma_t": self.sigma_t, "sigma_r_deg": self.sigma_r_deg,
+            "translation_error_rms": self.translation_error_rms,
+            "rotation_error_rms_deg": self.rotation_error_rms_deg,
+            "reprojection_rms_measured": self.reprojection_rms(),
+            "reprojection_rms_corrected": self.reprojection_rms(corrected=True),
+            "stations": [{"name": name, "translation_error": float(self.translation_error[k]),
+                          "rotation_error_deg": float(self.rotation_error_deg[k]),
+                          "error_vector": self.error_vectors[k].tolist(),
+                          "T_world_tcp_corrected": self.T_world_tcp_corrected[k].tolist(),
+                          "reprojection_rms_measured": float(self.reprojection_rms_measured[k]),
+                          "reprojection_rms_corrected": float(self.reprojection_rms_corrected[k])}
+                         for k, name in enumerate(self.stations)],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "hand-eye result: stage3") -> PositioningAccuracy:
+        """The JSON form of :meth:`to_dict` back as arrays (every stored number exactly).
+
+        The measured readings are not stored: they are recovered as ``T_world_tcp_corrected[k] @
+        exp(e_k)^-1``, equal to the originals to rounding (about 1e-15 relative).  The summary RMS
+        values of the JSON are derived and not read.  Raises :class:`rigcal.errors.InputError` (a
+        ``ValueError``) naming the entry for anything malformed.
+        """
+        rows = _he_list(_he_need(d, "stations", where), f"{where}.stations")
+        for k, row in enumerate(rows):
+            if not isinstance(row, Mapping):
+                raise InputError(f"{where}.stations[{k}]: a JSON {type(row).__name__}, not an object")
+        n = len(rows)
+        where_s = f"{where}.stations[]"
+        names = [_he_str(_he_need(r, "name", where_s), f"{where_s}.name") for r in rows]
+
+        def column(key: str, shape: tuple[int, ...], allow_null: bool = False) -> Array:
+            return _he_array([_he_need(r, key, where_s) for r in rows], (n, *shape), f"{where_s}.{key}", allow_null)
+
+        e = column("error_vector", (6,))
+        corrected = column("T_world_tcp_corrected", (4, 4))
+        D = np.tile(np.eye(4), (n, 1, 1))
+        if n:
+            D[:, :3, :3] = matrix_from_rotvec(e[:, :3])
+            D[:, :3, 3] = e[:, 3:]
+        return cls(stations=names, error_vectors=e, translation_error=column("translation_error", ()),
+                   rotation_error_deg=column("rotation_error_deg", ()),
+                   sigma_t=_he_float(_he_need(d, "sigma_t", where), f"{where}.sigma_t"),
+                   sigma_r_deg=_he_float(_he_need(d, "sigma_r_deg", where), f"{where}.sigma_r_deg"),
+                   T_world_tcp_measured=corrected @ invert_transform(D), T_world_tcp_corrected=corrected,
+                   reprojection_rms_measured=column("reprojection_rms_measured", (), allow_null=True),
+                   reprojection_rms_corrected=column("reprojection_rms_corrected", (), allow_null=True))
+
+
+@dataclass
+class HandEyeResult:
+    """A hand-eye calibration (Stage 2) and the positioning accuracy it implies (Stage 3).
+
+    In the generic form ``A_s X = Z B_s`` with the robot readings ``A_s = T_world_tcp``:
+
+    * eye-in-hand (rig on the TCP, target fixed): ``X = T_tcp_cam0``, ``Z = T_world_object``;
+    * eye-to-hand (rig fixed, target on the TCP): ``X = T_tcp_object``, ``Z = T_world_cam0``
+
+    (``T_a_b`` maps points of frame b into frame a; :attr:`frame_names` gives the pair).  ``X``, ``Z``
+    are (4, 4).  ``covariance`` (P, P) is that of the parameters ``names`` (``X.rx`` ... ``X.tz``,
+    ``Z.rx`` ... ``Z.tz``: a rotation as a small turn about each axis in rad, then the translation;
+    then e.g. ``pattern.scale``), None for the closed forms.  ``sigma_t`` (length units) and
+    ``sigma_r`` (rad) are the positioning system's estimated per-axis precision; ``solver`` is the
+    minimiser's report (``termination``, ``converged``, ``iterations``, for the optimal method
+    ``ratio_iterations``, ``ratio_converged``, ...).  ``cameras`` are the re-estimated camera models
+    of a joint reprojection fit (None otherwise).  :meth:`to_dict` / :meth:`from_dict` are the JSON
+    form of docs/result-json.md (``handeye``).
+    """
+
+    setup: str                              # "eye-in-hand" or "eye-to-hand"
+    method: str
+    X: Array                                # (4, 4) T_tcp_cam0 or T_tcp_object
+    Z: Array                                # (4, 4) T_world_object or T_world_cam0
+    stations: list[str]                     # names of the stations used, in the order of stage3's rows
+    names: list[str] = field(default_factory=list)          # parameter names of ``covariance``
+    covariance: Array | None = None
+    pattern_scale: dict[str, float | None] | None = None    # {"scale", "std"} or {"sx", "sy", "sx_std", "sy_std"}
+    sigma_t: float = float("nan")
+    sigma_r: float = float("nan")
+    solver: dict[str, Any] = field(default_factory=dict)
+    stage3: PositioningAccuracy | None = None
+    cameras: list[CameraModel] | None = None  # joint reprojection: the re-estimated intrinsics
+    warnings: list[str] = field(default_factory=list)
+    implausible: bool = False               # the robot errors are too large for a right set-up
+    seconds: float = 0.0
+
+    @property
+    def eye_to_hand(self) -> bool:
+        return self.setup == "eye-to-hand"
+
+    @property
+    def frame_names(self) -> tuple[str, str]:
+        """The names of X and Z: (``T_tcp_cam0``, ``T_world_object``) or (``T_tcp_object``, ``T_world_cam0``)."""
+        return frame_names(self.eye_to_hand)     # the module-level function
+
+    @property
+    def T_cam0_tcp(self) -> Array | None:
+        """(4, 4) maps TCP points into cam0 (``X^-1``, CalLab's ``Rc``, ``Tc``); None for eye-to-hand."""
+        return None if self.eye_to_hand else invert_transform(self.X)
+
+    @property
+    def T_world_cam0(self) -> Array | None:
+        """(4, 4) maps cam0 points into the world (robot base) frame (``Z``); None for eye-in-hand,
+        where the camera moves with the TCP."""
+        return self.Z if self.eye_to_hand else None
+
+    @property
+    def sigma_r_deg(self) -> float:
+        return math.degrees(self.sigma_r)
+
+    @property
+    def ratio_per_rad(self) -> float | None:
+        """The precision ratio ``sigma_t / sigma_r`` (length units per rad); None when sigma_r is not positive."""
+        return self.sigma_t / self.sigma_r if self.sigma_r > 0 else None
+
+    @property
+    def solver_converged(self) -> bool:
+        """The minimisation converged and (optimal method) the precision ratio is self-consistent."""
+        return bool(self.solver.get("converged", True) and self.solver.get("ratio_converged", True))
+
+    @property
+    def converged(self) -> bool:
+        """Stage 2 ended well: :attr:`solver_converged` and the result is not :attr:`implausible`."""
+        return self.solver_converged and not self.implausible
+
+    def std(self) -> dict[str, float]:
+        """Standard deviation of every parameter in ``names`` (empty without a covariance)."""
+        if self.covariance is None:
+            return {}
+        return dict(zip(self.names, np.sqrt(np.clip(np.diag(self.covariance), 0, None)).tolist()))
+
+    def station_indices(self, calibration_station_names: Sequence[str]) -> list[int]:
+        """Indices of :attr:`stations` among a calibration's station names (ValueError naming a missing one)."""
+        names = list(calibration_station_names)
+        missing = [s for s in self.stations if s not in names]
+        if missing:
+            raise InputError(f"hand-eye station(s) {', '.join(missing[:5])} are not stations of the calibration")
+        return [names.index(s) for s in self.stations]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (docs/result-json.md, ``handeye``); :meth:`from_dict` reads it back."""
+        xn, zn = self.frame_names
+        d: dict[str, Any] = {
+            "setup": self.setup, "method": self.method, xn: self.X.tolist(), zn: self.Z.tolist(),
+            "X": xn, "Z": zn, "stations": self.stations,
+            "parameters": self.names, "covariance": None if self.covariance is None else self.covariance.tolist(),
+            "std": self.std(), "sigma_t": self.sigma_t, "sigma_r_deg": self.sigma_r_deg,
+            "ratio_per_rad": self.ratio_per_rad,
+            "pattern_scale": self.pattern_scale, "solver": self.solver,
+            "stage3": None if self.stage3 is None else self.stage3.to_dict(), "seconds": self.seconds,
+            "warnings": list(self.warnings), "implausible": self.implausible,
+        }
+        if self.cameras is not None:
+            d["cameras"] = [c.to_dict() for c in self.cameras]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Any) -> HandEyeResult:
+        """The JSON form of :meth:`to_dict` back, arrays as numpy, every stored number exactly.
+
+        ``std`` and ``ratio_per_rad`` are derived (from the covariance, the sigmas) and not read;
+        ``sigma_r`` is recovered from ``sigma_r_deg`` bit for bit (the radians whose degrees and
+        ratio are the stored ones).  Keys added in later versions (``warnings``, ``implausible``,
+        ``cameras``) may be absent.  The Stage 3 measured poses: :meth:`PositioningAccuracy.from_dict`.
+        Raises :class:`rigcal.errors.InputError` (a ``ValueError``) naming the entry for anything
+        malformed.
+        """
+        where = "hand-eye result"
+        if not isinstance(d, Mapping):
+            raise InputError(f"{where}: a JSON {type(d).__name__}, not an object")
+        setup = _he_need(d, "setup", where)
+        if setup not in HANDEYE_SETUPS:
+            raise InputError(f"{where}: setup {setup!r} is not one of {', '.join(HANDEYE_SETUPS)}")
+        xn, zn = frame_names(setup == "eye-to-hand")
+        for key, name in (("X", xn), ("Z", zn)):
+            if d.get(key) != name:
+                raise InputError(f"{where}: {key} is {d.get(key)!r}, but an {setup} result calls it {name!r}")
+        names = [_he_str(x, f"{where}.parameters") for x in _he_list(d.get("parameters") or [], f"{where}.parameters")]
+        cov = d.get("covariance")
+        stations = [_he_str(x, f"{where}.stations") for x in _he_list(_he_need(d, "stations", where),
+                                                                      f"{where}.stations")]
+        sigma_t = _he_float(_he_need(d, "sigma_t", where), f"{where}.sigma_t")
+        ratio = d.get("ratio_per_rad")
+        sigma_r = _sigma_r_from_json(_he_float(_he_need(d, "sigma_r_deg", where), f"{where}.sigma_r_deg"),
+                                     sigma_t, None if ratio is None else _he_float(ratio, f"{where}.ratio_per_rad"))
+        stage3 = None if d.get("stage3") is None else PositioningAccuracy.from_dict(d["stage3"], f"{where}: stage3")
+        if stage3 is not None and stage3.stations != stations:
+            raise InputError(f"{where}: the Stage 3 stations ({', '.join(stage3.stations[:5])}) are not the "
+                             f"result's ({', '.join(stations[:5])})")
+        cameras = None
+        if d.get("cameras") is not None:
+            cameras = []
+            for k, c in enumerate(_he_list(d["cameras"], f"{where}.cameras")):
+                try:
+                    cameras.append(CameraModel.from_dict(c))
+                except (KeyError, TypeError, ValueError, AttributeError) as e:
+                    raise InputError(f"{where}.cameras[{k}]: not a camera model ({e})") from None
+        return cls(
+            setup=setup, method=_he_str(_he_need(d, "method", where), f"{where}.method"),
+            X=_he_array(_he_need(d, xn, where), (4, 4), f"{where}.{xn}"),
+            Z=_he_array(_he_need(d, zn, where), (4, 4), f"{where}.{zn}"),
+            stations=stations, names=names,
+            covariance=None if cov is None else _he_array(cov, (len(names), len(names)), f"{where}.covariance"),
+            pattern_scale=None if d.get("pattern_scale") is None else
+            {str(k): None if v is None else _he_float(v, f"{where}.pattern_scale.{k}")
+             for k, v in _he_mapping(d["pattern_scale"], f"{where}.pattern_scale").items()},
+            sigma_t=sigma_t, sigma_r=sigma_r,
+            solver=dict(_he_mapping(d.get("solver") or {}, f"{where}.solver")),
+            stage3=stage3, cameras=cameras,
+            warnings=[_he_str(w, f"{where}.warnings") for w in _he_list(d.get("warnings") or [], f"{where}.warnings")],
+            implausible=_he_bool(d.get("implausible", False), f"{where}.implausible"),
+            seconds=_he_float(d.get("seconds", 0.0), f"{where}.seconds"),
+        )
+
+
 @dataclass
 class Calibration:
     cameras: list[CameraModel]
@@ -80,7 +354,7 @@ class Calibration:
     settings: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
-    handeye: dict[str, Any] | None = None
+    handeye: HandEyeResult | None = None     # Stages 2 and 3, attached by rigcal.pipeline.jobs.run_handeye
 
     def __post_init__(self) -> None:
         self.provenance.setdefault("created", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
@@ -189,7 +463,7 @@ class Calibration:
             "solver": self.solver.to_dict(),
             "settings": self.settings,
             "timing": self.timing,
-            "handeye": self.handeye,
+            "handeye": None if self.handeye is None else self.handeye.to_dict(),
         }
 
     @classmethod
@@ -231,7 +505,7 @@ class Calibration:
             settings=d.get("settings", {}),
             timing=d.get("timing", {}),
             provenance=dict(d.get("provenance", {})),
-            handeye=d.get("handeye"),
+            handeye=None if d.get("handeye") is None else HandEyeResult.from_dict(d["handeye"]),
         )
 
     def save_json(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
@@ -269,6 +543,11 @@ class ModelSet:
                    T_cam_cam0=[np.asarray(T, float) for T in cal.T_cam_cam0],
                    covariances=[cal.camera_covariance(c) for c in range(len(cal.cameras))],
                    source=source, format="rigcal", calibration=cal)
+
+    @classmethod
+    def of(cls, source: "ModelSet | Calibration") -> "ModelSet":
+        """``source`` itself when it is a ModelSet, else the models of a :class:`Calibration`."""
+        return source if isinstance(source, ModelSet) else cls.from_calibration(source)
 
     def camera_index(self, name_or_index: str | int | None) -> int:
         """Index of a camera given by name or index (None: the first); ValueError naming the choices."""
@@ -325,4 +604,90 @@ def _arr(x: Any, shape: tuple[int, ...] | None = (4, 4)) -> Array:
                   (np.nan if row is None else row) for row in x], dtype=float) if len(x) else np.zeros((0,))
     if shape is not None:
         a = a.reshape(shape)
+    return a
+
+
+# ------------------------------------------------------------------ reading a hand-eye entry
+
+def _finite_rms(x: Array) -> float:
+    """RMS of the finite entries of ``x`` (NaN when there are none)."""
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
+
+
+def _sigma_r_from_json(deg: float, sigma_t: float, ratio: float | None) -> float:
+    """The rotation precision (rad) whose ``math.degrees`` is the stored ``deg`` exactly and, when the
+    ratio was stored, with ``sigma_t / sigma_r == ratio``: ``math.radians(deg)`` alone is off by an
+    ulp for about one value in seven, which would change the JSON written again."""
+    first = math.radians(deg)
+    if not math.isfinite(first):
+        return first
+    candidates = [first]
+    lo = hi = first
+    for _ in range(4):
+        lo, hi = math.nextafter(lo, -math.inf), math.nextafter(hi, math.inf)
+        candidates += [lo, hi]
+    same = [c for c in candidates if math.degrees(c) == deg]
+    if ratio is not None:
+        both = [c for c in same if c > 0 and sigma_t / c == ratio]
+        if both:
+            return both[0]
+    return same[0] if same else first
+
+
+def _he_need(d: Any, key: str, where: str) -> Any:
+    if not isinstance(d, Mapping):
+        raise InputError(f"{where}: a JSON {type(d).__name__}, not an object")
+    if key not in d:
+        raise InputError(f"{where}: no {key!r}")
+    return d[key]
+
+
+def _he_list(x: Any, where: str) -> list[Any]:
+    if not isinstance(x, list):
+        raise InputError(f"{where}: a JSON {type(x).__name__}, not a list")
+    return x
+
+
+def _he_mapping(x: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(x, Mapping):
+        raise InputError(f"{where}: a JSON {type(x).__name__}, not an object")
+    return x
+
+
+def _he_str(x: Any, where: str) -> str:
+    if not isinstance(x, str):
+        raise InputError(f"{where}: {x!r} is not a string")
+    return x
+
+
+def _he_bool(x: Any, where: str) -> bool:
+    if not isinstance(x, bool):
+        raise InputError(f"{where}: {x!r} is not true or false")
+    return x
+
+
+def _he_float(x: Any, where: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise InputError(f"{where}: {x!r} is not a number")
+    return float(x)
+
+
+def _he_array(x: Any, shape: tuple[int, ...], where: str, allow_null: bool = False) -> Array:
+    """Nested lists of numbers (null -> NaN with ``allow_null``) as a float array of exactly ``shape``."""
+    def check(v: Any) -> Any:
+        if isinstance(v, list):
+            return [check(y) for y in v]
+        if v is None and allow_null:
+            return math.nan
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"{where}: {v!r} is not a number")
+        return v
+    checked = check(x)
+    try:
+        a = np.array(checked, dtype=float)
+    except ValueError as e:            # ragged nesting
+        raise InputError(f"{where}: not a rectangular array of numbers ({e})") from None
+    if a.shape != shape:
+        raise InputError(f"{where}: shape {a.shape}, expected {shape}")
     return a

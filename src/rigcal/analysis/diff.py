@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,17 +43,15 @@ from numpy.typing import ArrayLike, NDArray
 from rigcal.analysis.uncertainty import (
     camera_frame_points,
     check_covariance,
-    image_grid,
     nine_points,
     point_projection_covariance,
     std_from_covariance,
 )
-from rigcal.camera import CameraModel
-from rigcal.geometry import matrix_from_rotvec, rotation_angle, skew
+from rigcal.camera import CameraModel, pixel_grid
+from rigcal.errors import DegenerateDataError, InputError
+from rigcal.geometry import chain_left_rotation, matrix_from_rotvec, rotation_angle
+from rigcal.result import Calibration, ModelSet
 from rigcal.solve.dense import dense_levenberg_marquardt
-
-if TYPE_CHECKING:  # pragma: no cover
-    from rigcal.result import ModelSet
 
 Array = NDArray[np.float64]
 
@@ -116,7 +114,7 @@ def _rotate_project(b: CameraModel, R: Array, p: Array) -> tuple[Array, Array]:
     """Pixels of ``R p`` in B and their Jacobian (N, 2, 3) w.r.t. a left rotation increment."""
     pr = p @ R.T
     uv, J_p, _ = b.dx_project(pr)
-    return uv, -J_p @ skew(pr)
+    return uv, chain_left_rotation(J_p, pr)
 
 
 def _fit_rotation(b: CameraModel, p: Array, q: Array) -> tuple[Array, dict[str, Any]]:
@@ -179,15 +177,15 @@ def model_difference(a: CameraModel, b: CameraModel, distance: float | None = No
     models' projection std at the nine points and the predicted std of the difference.
     """
     if a.width != b.width or a.height != b.height:
-        raise ValueError(f"the models have different image sizes ({a.width}x{a.height} and "
+        raise InputError(f"the models have different image sizes ({a.width}x{a.height} and "
                          f"{b.width}x{b.height})")
-    u, v, q = image_grid(a, grid)
+    u, v, q = pixel_grid(a.image_size, grid)
     qf = q.reshape(-1, 2)
     p = camera_frame_points(a, qf, distance)
     ok = np.all(np.isfinite(p), axis=1)
     ok[ok] &= np.all(np.isfinite(b.project(p[ok])), axis=1)
     if ok.sum() < 3:
-        raise ValueError("fewer than 3 grid points can be unprojected by A and projected by B")
+        raise DegenerateDataError("fewer than 3 grid points can be unprojected by A and projected by B")
     R, fit = (_fit_rotation(b, p[ok], qf[ok]) if fit_rotation else (np.eye(3), {}))
     vec = np.full_like(qf, np.nan)
     vec[ok] = b.project(p[ok] @ R.T) - qf[ok]
@@ -210,14 +208,17 @@ def model_difference(a: CameraModel, b: CameraModel, distance: float | None = No
     return result
 
 
-def diff_models(models_a: "ModelSet", models_b: "ModelSet", camera_a: int | str | None = None,
-                camera_b: int | str | None = None, distance: float | None = None,
-                grid: tuple[int, int] = (20, 15), fit_rotation: bool = True) -> DiffResult:
-    """:func:`model_difference` of one camera of each :class:`ModelSet` (covariances used when both have one).
+def diff_models(models_a: "ModelSet | Calibration", models_b: "ModelSet | Calibration",
+                camera_a: int | str | None = None, camera_b: int | str | None = None,
+                distance: float | None = None, grid: tuple[int, int] = (20, 15),
+                fit_rotation: bool = True) -> DiffResult:
+    """:func:`model_difference` of one camera of each of two calibrations or :class:`ModelSet` s
+    (covariances used when both have one).
 
     ``camera_b`` defaults to the camera of B with A's camera's name, else to the same index.
     Raises ValueError naming the choices for an unknown camera.
     """
+    models_a, models_b = ModelSet.of(models_a), ModelSet.of(models_b)
     ca = models_a.camera_index(camera_a)
     if camera_b is None:
         name = models_a.camera_names[ca]

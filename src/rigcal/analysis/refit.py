@@ -16,11 +16,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from rigcal.camera import CameraModel, params_of_terms
+from rigcal.camera import CameraModel, grid_shape, params_of_terms, pixel_grid
 
 Array = NDArray[np.float64]
 
-__all__ = ["restricted", "image_grid", "projection_error", "refit"]
+__all__ = ["restricted", "projection_error", "refit"]
 
 
 def restricted(camera: CameraModel, terms: Sequence[str], keep_skew: bool) -> CameraModel:
@@ -30,21 +30,10 @@ def restricted(camera: CameraModel, terms: Sequence[str], keep_skew: bool) -> Ca
                                distortion={p: camera.distortion.get(p, 0.0) for p in params_of_terms(terms)})
 
 
-def image_grid(camera: CameraModel, n_long: int) -> Array:
-    """A regular grid of pixels over the image (corners included), ``n_long`` along the longer side."""
-    w, h = camera.width, camera.height
-    if w >= h:
-        nx, ny = n_long, max(2, int(round(n_long * h / w)))
-    else:
-        nx, ny = max(2, int(round(n_long * w / h))), n_long
-    u, v = np.meshgrid(np.linspace(0.0, w - 1.0, nx), np.linspace(0.0, h - 1.0, ny))
-    return np.stack([u.ravel(), v.ravel()], axis=-1)
-
-
 def projection_error(original: CameraModel, other: CameraModel, n_long: int = 257) -> tuple[float, float]:
     """Max and RMS pixel distance between ``original``'s pixels and ``other``'s projection of the same rays
-    over a grid covering the image."""
-    uv = image_grid(original, n_long)
+    over a grid of pixel centres covering the image, ``n_long`` along its longer side."""
+    uv = pixel_grid(original.image_size, grid_shape(original.image_size, n_long))[2].reshape(-1, 2)
     rays = original.unproject(uv)
     ok = np.all(np.isfinite(rays), axis=-1)
     d = np.linalg.norm(other.project(rays[ok]) - uv[ok], axis=-1)
@@ -60,7 +49,7 @@ def refit(original: CameraModel, terms: Sequence[str], keep_skew: bool, n_long: 
     start = restricted(original, terms, keep_skew)
     names = start.param_names
     free = [i for i, n in enumerate(names) if n != "skew" or keep_skew]
-    uv = image_grid(original, n_long)
+    uv = pixel_grid(original.image_size, grid_shape(original.image_size, n_long))[2].reshape(-1, 2)
     rays = original.unproject(uv)
     ok = np.all(np.isfinite(rays), axis=-1)
     rays, uv = rays[ok], uv[ok]

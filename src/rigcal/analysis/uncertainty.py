@@ -46,23 +46,20 @@ isotropic ``C`` the std of either coordinate) and the worst-direction std ``sqrt
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rigcal.camera import CameraModel
+from rigcal.camera import CameraModel, pixel_grid
 from rigcal.errors import InputError
-from rigcal.geometry import skew
-
-if TYPE_CHECKING:  # pragma: no cover
-    from rigcal.result import Calibration, ModelSet
+from rigcal.geometry import chain_left_rotation
+from rigcal.result import Calibration, ModelSet
 
 Array = NDArray[np.float64]
 
 __all__ = ["camera_frame_points", "check_covariance", "models_projection_covariance", "point_projection_covariance",
-           "projection_covariance", "projection_covariance_boards", "projection_std", "std_from_covariance", "projection_std_map",
-           "nine_points", "image_grid", "FRAMES", "NoCovarianceError"]
+           "projection_covariance", "projection_covariance_boards", "projection_std", "camera_projection_std", "std_from_covariance", "projection_std_map",
+           "nine_points", "FRAMES", "NoCovarianceError"]
 
 #: the two definitions of "the same point" (module docstring)
 FRAMES = ("camera", "boards")
@@ -90,21 +87,10 @@ def nine_points(camera: CameraModel) -> Array:
     return np.stack([uu.ravel(), vv.ravel()], axis=1)
 
 
-def image_grid(camera: CameraModel, grid: tuple[int, int]) -> tuple[Array, Array, Array]:
-    """``(u (nu,), v (nv,), q (nv, nu, 2))``: ``nu x nv`` pixels from the first to the last pixel centre."""
-    nu, nv = int(grid[0]), int(grid[1])
-    if nu < 2 or nv < 2:
-        raise ValueError(f"the grid needs at least 2 x 2 points, got {nu}x{nv}")
-    u = np.linspace(0.0, camera.width - 1.0, nu)
-    v = np.linspace(0.0, camera.height - 1.0, nv)
-    vv, uu = np.meshgrid(v, u, indexing="ij")
-    return u, v, np.stack([uu, vv], axis=-1)
-
-
 def _check_distance(distance: float | None) -> float:
     d = math.inf if distance is None else float(distance)
     if not d > 0 or math.isnan(d):
-        raise ValueError(f"the distance must be positive (or None / inf for points at infinity), got {distance}")
+        raise InputError(f"the distance must be positive (or None / inf for points at infinity), got {distance}")
     return d
 
 
@@ -130,7 +116,7 @@ def check_covariance(camera: CameraModel, cov_params: ArrayLike | None) -> Array
     cov = np.asarray(cov_params, dtype=float)
     P = len(camera.param_names)
     if cov.shape != (P, P):
-        raise ValueError(f"the covariance of camera {camera.name!r} must be ({P}, {P}) in the order "
+        raise InputError(f"the covariance of camera {camera.name!r} must be ({P}, {P}) in the order "
                          f"{', '.join(camera.param_names)}; got shape {cov.shape}")
     return cov
 
@@ -216,7 +202,7 @@ def projection_covariance_boards(cal: "Calibration", camera: int, uv: ArrayLike,
     A[:, :, intr] = J_th @ cal.free_maps[camera]
     if rig:
         pr = p - t_r if finite else p                                  # R_r p0 (direction at infinity)
-        A[:, :, rig[:3]] = -J_p @ skew(pr)
+        A[:, :, rig[:3]] = chain_left_rotation(J_p, pr)
         if finite:
             A[:, :, rig[3:]] = J_p
     p0 = (p - t_r) @ R_r if finite else p @ R_r                         # R_r^T (p - t_r)
@@ -224,7 +210,7 @@ def projection_covariance_boards(cal: "Calibration", camera: int, uv: ArrayLike,
     for k, s in enumerate(stations):
         t_i = np.asarray(cal.T_cam0_object[s], float)[:3, 3]
         o = Pg + 6 * k
-        A[:, :, o:o + 3] = -JR @ skew(p0 - t_i if finite else p0)
+        A[:, :, o:o + 3] = chain_left_rotation(JR, p0 - t_i if finite else p0)
         if finite:
             A[:, :, o + 3:o + 6] = JR
     return np.einsum("nip,pq,njq->nij", A, cov, A)
@@ -243,8 +229,8 @@ def std_from_covariance(C: ArrayLike) -> tuple[Array, Array]:
     return np.sqrt(np.maximum(half_tr, 0.0)), np.sqrt(np.maximum(lam_max, 0.0))
 
 
-def projection_std(camera: CameraModel, cov_params: ArrayLike, uv: ArrayLike,
-                   distance: float | None = None) -> tuple[Array, Array]:
+def camera_projection_std(camera: CameraModel, cov_params: ArrayLike, uv: ArrayLike,
+                          distance: float | None = None) -> tuple[Array, Array]:
     """``(rms (N,), worst (N,))`` pixel std of :func:`projection_covariance` (camera frame).
 
     ``rms = sqrt(trace(C) / 2)`` is the RMS over the two axes, ``worst = sqrt(lambda_max(C))`` the
@@ -253,12 +239,39 @@ def projection_std(camera: CameraModel, cov_params: ArrayLike, uv: ArrayLike,
     return std_from_covariance(projection_covariance(camera, cov_params, uv, distance))
 
 
+def projection_std(models: "ModelSet | Calibration", uv: ArrayLike | None = None, camera: int | str | None = None,
+                   distance: float | None = None, frame: str = "camera", kind: str = "rms") -> Array:
+    """The pixel std of the projection of fixed points, for one camera of a calibration.
+
+    ``models`` is a :class:`~rigcal.result.Calibration` or a :class:`~rigcal.result.ModelSet` (any file
+    :func:`rigcal.load` reads); ``uv`` (N, 2) pixels of that camera (default: the 3 x 3
+    :func:`nine_points`), the points at depth ``distance`` (camera z, target units; None: infinity),
+    held fixed in the camera frame (``frame="camera"``) or relative to the observed boards
+    (``frame="boards"``, rigcal calibrations only; module docstring).  Returns (N,) pixels: the RMS
+    per axis ``sqrt(trace(C) / 2)`` (``kind="rms"``) or the worst-direction std (``kind="worst"``).
+    Raises :class:`NoCovarianceError` when the camera has no covariance.
+
+    >>> import rigcal
+    >>> cal = rigcal.calibrate(rigcal.simulate_scene(n_stations=8, seed=3)[0])
+    >>> std = rigcal.projection_std(cal, distance=1000.0)
+    >>> std.shape, bool((std > 0).all())
+    ((9,), True)
+    """
+    if kind not in ("rms", "worst"):
+        raise InputError(f"kind must be 'rms' or 'worst', got {kind!r}")
+    models = ModelSet.of(models)
+    c = models.camera_index(camera)
+    q = nine_points(models.cameras[c]) if uv is None else np.asarray(uv, dtype=float).reshape(-1, 2)
+    rms, worst = std_from_covariance(models_projection_covariance(models, c, q, distance, frame))
+    return rms if kind == "rms" else worst
+
+
 def models_projection_covariance(models: "ModelSet", camera: int | str, uv: ArrayLike,
                                  distance: float | None = None, frame: str = "camera") -> Array:
     """Projection covariance of one camera of a :class:`ModelSet` in either ``frame`` (module docstring)."""
     c = models.camera_index(camera)
     if frame not in FRAMES:
-        raise ValueError(f"unknown frame {frame!r}; use one of {', '.join(FRAMES)}")
+        raise InputError(f"unknown frame {frame!r}; use one of {', '.join(FRAMES)}", option="frame")
     if frame == "boards":
         if models.calibration is None:
             raise NoCovarianceError("the boards-frame uncertainty needs a rigcal calibration (station poses "
@@ -283,9 +296,9 @@ def projection_std_map(models: "ModelSet", camera: int, distance: float | None,
     when the camera has no covariance.
     """
     if kind not in ("rms", "worst"):
-        raise ValueError(f"kind must be 'rms' or 'worst', got {kind!r}")
+        raise InputError(f"kind must be 'rms' or 'worst', got {kind!r}")
     c = models.camera_index(camera)
-    u, v, q = image_grid(models.cameras[c], grid)
+    u, v, q = pixel_grid(models.cameras[c].image_size, grid)
     C = models_projection_covariance(models, c, q.reshape(-1, 2), distance, frame)
     rms, worst = std_from_covariance(C)
     std = (rms if kind == "rms" else worst).reshape(len(v), len(u))

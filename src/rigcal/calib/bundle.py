@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from rigcal import geometry as geo
 from rigcal.camera import CameraModel
+from rigcal.errors import InputError
 from rigcal.solve.lm import BlockLayout
 
 Array = NDArray[np.float64]
@@ -43,7 +44,7 @@ class IntrinsicsOptions:
         names = camera.param_names
         unknown = [f for f in self.fixed if f not in names and f not in ("skew",)]
         if unknown:
-            raise ValueError(f"cannot fix {unknown}: camera {camera.name} has parameters {list(names)}")
+            raise InputError(f"cannot fix {unknown}: camera {camera.name} has parameters {list(names)}")
         cols = []
         fixed = set(self.fixed)
         if not self.estimate_skew:
@@ -150,18 +151,18 @@ class RigProblem:
             o, F = self.intrinsic_offsets[c], self.free_maps[c].shape[1]
             # d uv / d p_cam0 (camera 0 is the rig frame: R = I by the gauge)
             J_p0 = J_p if c == 0 else J_p @ state.R_cam_cam0[c]
-            # d p_cam0 / d (rotation perturbation) = -[q]_x, and row-vector a @ -[q]_x = q x a
+            # d p_cam0 / d (rotation perturbation) = -[q]_x (geometry.chain_left_rotation)
             if isinstance(rows, slice):
-                Jb[rows, :, :3] = _cross_rows(q[rows], J_p0)
+                Jb[rows, :, :3] = geo.chain_left_rotation(J_p0, q[rows])
                 Jb[rows, :, 3:] = J_p0
             else:
-                Jb[rows] = np.concatenate([_cross_rows(q[rows], J_p0), J_p0], axis=-1)
+                Jb[rows] = np.concatenate([geo.chain_left_rotation(J_p0, q[rows]), J_p0], axis=-1)
             Jg_c = Jg[rows] if isinstance(rows, slice) else np.zeros((J_p.shape[0], 2, self.n_global))
             Jg_c[:, :, o:o + F] = J_th @ self.free_maps[c]
             if c > 0:
                 ro = self.rig_offsets[c - 1]
                 pc = p[rows] - state.t_cam_cam0[c]                   # R_c p_cam0
-                Jg_c[:, :, ro:ro + 3] = _cross_rows(pc, J_p)
+                Jg_c[:, :, ro:ro + 3] = geo.chain_left_rotation(J_p, pc)
                 Jg_c[:, :, ro + 3:ro + 6] = J_p
             if not isinstance(rows, slice):
                 Jg[rows] = Jg_c
@@ -190,14 +191,3 @@ class RigProblem:
         for cam in self.cameras[1:]:
             names += [f"{cam.name}.rig.{k}" for k in ("rx", "ry", "rz", "tx", "ty", "tz")]
         return names
-
-
-def _cross_rows(q: Array, J: Array) -> Array:
-    """``cross(q, J[:, k, :])`` for each row k: equals ``J @ -[q]_x``.  q (M, 3), J (M, k, 3)."""
-    qx, qy, qz = q[:, None, 0], q[:, None, 1], q[:, None, 2]
-    a0, a1, a2 = J[..., 0], J[..., 1], J[..., 2]
-    out = np.empty(J.shape)
-    out[..., 0] = qy * a2 - qz * a1
-    out[..., 1] = qz * a0 - qx * a2
-    out[..., 2] = qx * a1 - qy * a0
-    return out

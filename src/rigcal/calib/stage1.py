@@ -22,7 +22,7 @@ from rigcal.camera import DEFAULT_TERMS, CameraModel, check_terms
 from rigcal.dataset import Dataset, Observations
 from rigcal.errors import ConvergenceError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
-from rigcal.solve import cauchy_weights, covariance_from_normal_equations, levenberg_marquardt, robust_rms_norm
+from rigcal.solve import cauchy_weights, covariance_after_solve, levenberg_marquardt, robust_rms_norm
 
 Array = NDArray[np.float64]
 
@@ -151,11 +151,9 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             state, report, ne, prob, station_ids = solve(keep)
     elapsed_solve = time.perf_counter() - t0
 
-    n_res = 2 * len(prob.block)
-    n_par = prob.n_global + 6 * prob.n_blocks
-    sigma2 = 2.0 * ne.cost / max(n_res - n_par, 1)
     try:
-        cov = covariance_from_normal_equations(ne, sigma2)
+        # sigma^2 = 2 cost / (2 M - n_global - 6 n_stations), then sigma^2 (J^T J)^-1 by the Schur complement
+        cov = covariance_after_solve(ne)
     except np.linalg.LinAlgError as e:
         raise CalibrationError("the parameters are not all observable from these data (singular normal "
                                "matrix): fix some distortion terms or add stations") from e
@@ -184,7 +182,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         T_cam0_object=T_cam0_object,
         station_names=[s.name for s in dataset.stations],
         T_world_tcp=[s.T_world_tcp for s in dataset.stations],
-        covariance=ParameterCovariance(prob.global_names(), cov.global_cov, station_std, sigma2, station_cov,
+        covariance=ParameterCovariance(prob.global_names(), cov.global_cov, station_std, cov.sigma2, station_cov,
                                        station_cross),
         free_maps=prob.free_maps,
         residuals=r_all,

@@ -4,13 +4,15 @@ place where library errors become exit codes (:func:`exit_on_error`).
 Exit codes: 0 success, 2 bad input (unreadable or malformed files, invalid options, data that cannot
 be calibrated), 1 the estimation failed or did not converge.  The library raises
 :class:`rigcal.errors.RigcalError` with messages that name the data, never a flag; the hints that
-point at a flag (``--overwrite``) are added here.
+point at a flag are added here (:func:`message_for`): the error's ``option`` names the library
+parameter the problem is about, :data:`FLAG_HINTS` says how the command line sets it.
 """
 
 from __future__ import annotations
 
+import re
 from contextlib import contextmanager
-from typing import Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import typer
 from rich.console import Console
@@ -45,13 +47,58 @@ def say(line: str) -> None:
     console.print(str(line), **_PLAIN)
 
 
+def _camera_hint(suggestion: Any) -> str:
+    if isinstance(suggestion, Mapping) and suggestion:
+        return "e.g. " + " ".join(f"--camera {name}='{glob}'" for name, glob in suggestion.items())
+    return "--camera NAME=GLOB"
+
+
+#: the command-line hint for each library parameter an error can name (:attr:`RigcalError.option`);
+#: a callable is given the error's ``suggestion``
+FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
+    "overwrite": "use --overwrite to replace it",
+    "camera_globs": _camera_hint,
+    "poses": "give them with --poses FILE",
+    "pose_units": "--pose-units",
+    "length_unit": "--length-unit",
+    "angle_units": "--angle-units",
+    "workers": "--workers",
+    "robot": "add --robot",
+    "joint": "--joint",
+    "overlays": "--overlays",
+    "pattern": "give --pattern SPEC or --kind corners|circles",
+    "kind": "--kind corners|circles",
+    "approximate": "--approximate refits it",
+    "image_size": "give it with --image-size WxH",
+    "extrinsics": "give it with --extrinsics FILE",
+    "camera": "choose one with --camera",
+}
+
+
+def flag_hint(error: BaseException) -> str | None:
+    """The hint naming the flag of the parameter ``error`` is about (its ``option``), or None."""
+    hint = FLAG_HINTS.get(getattr(error, "option", None) or "")
+    if callable(hint):
+        hint = hint(getattr(error, "suggestion", None))
+    return hint
+
+
+def with_hint(text: str, hint: str | None) -> str:
+    """``text (hint)``; just ``text`` without a hint or when ``text`` names the hint's flag already."""
+    flag = None if hint is None else re.search(r"--[a-z][a-z-]*", hint)
+    if hint is None or (flag is not None and flag.group(0) in text):
+        return text
+    return f"{text} ({hint})"
+
+
 def message_for(error: BaseException) -> str:
     """The one line shown for a library error, with the command-line hint where one helps."""
-    if isinstance(error, OutputExistsError):
-        return f"{error} (use --overwrite to replace it)"
-    if isinstance(error, FileExistsError) and "--overwrite" not in str(error):
-        text = str(error).split(";")[0]
-        return f"{text} (use --overwrite to replace it)"
+    if isinstance(error, OutputExistsError):        # the flag instead of "pass overwrite=True"
+        return with_hint(error.message, flag_hint(error))
+    if isinstance(error, RigcalError):
+        return with_hint(str(error), flag_hint(error))
+    if isinstance(error, FileExistsError):          # a builtin one: "x exists; pass overwrite ..."
+        return with_hint(str(error).split(";")[0], FLAG_HINTS["overwrite"])
     if isinstance(error, FileNotFoundError) and error.filename is not None and not error.args[1:]:
         return str(error)
     if isinstance(error, OSError) and error.filename is not None and error.strerror:
@@ -64,17 +111,24 @@ def exit_code_for(error: BaseException) -> int:
     return EXIT_FAILED if isinstance(error, ConvergenceError) else EXIT_BAD_INPUT
 
 
+#: what :func:`exit_on_error` catches by default
+EXPECTED_ERRORS: tuple[type[BaseException], ...] = (RigcalError, ValueError, OSError)
+
+
 @contextmanager
-def exit_on_error(prefix: str = "", code: int | None = None) -> Iterator[None]:
+def exit_on_error(prefix: str = "", code: int | None = None,
+                  kinds: tuple[type[BaseException], ...] = EXPECTED_ERRORS) -> Iterator[None]:
     """Turn the errors a command expects into one ``error:`` line and its exit code.
 
     :class:`RigcalError` (and the builtin ``ValueError``/``OSError`` a library call can raise on bad
     input) are caught; anything else is a bug and keeps its traceback.  ``prefix`` is put before the
-    message (e.g. ``"a half could not be calibrated: "``); ``code`` overrides the exit code.
+    message (e.g. ``"a half could not be calibrated: "``); ``code`` overrides the exit code;
+    ``kinds`` narrows what is caught (an inner ``exit_on_error(prefix, kinds=(SomeError,))`` gives
+    one kind its own prefix).
     """
     try:
         yield
-    except (RigcalError, ValueError, OSError) as e:
+    except kinds as e:
         raise fail(prefix + message_for(e), exit_code_for(e) if code is None else code) from None
 
 
@@ -91,10 +145,8 @@ def parse_pair(text: str, what: str, maximum: int = 100_000) -> tuple[int, int]:
 
 def camera_globs(values: Sequence[str]) -> Mapping[str, str] | None:
     """The ``--camera NAME=GLOB`` options as ``{name: glob}`` (None when there are none)."""
-    try:
+    with exit_on_error():
         return parse_camera_option(values) or None
-    except ValueError as e:
-        raise fail(str(e)) from None
 
 
 def check_workers(workers: int | None) -> None:

@@ -19,10 +19,8 @@ from rich.table import Table
 from rigcal.analysis.crossvalidate import crossvalidate
 from rigcal.analysis.diff import diff_models
 from rigcal.analysis.uncertainty import NoCovarianceError, projection_std_map
-from rigcal.calib.init import InitialisationError
-from rigcal.calib.stage1 import CalibrationError
 from rigcal.cli import options as opt
-from rigcal.cli._common import EXIT_FAILED, console, fail, parse_pair, warn
+from rigcal.cli._common import EXIT_FAILED, console, exit_on_error, fail, parse_pair, warn
 from rigcal.io.importers import load_models
 from rigcal.io.pts import find_pts_files, read_pts_folder
 from rigcal.pipeline.jobs import stage1_options
@@ -52,10 +50,8 @@ def _models(path: Path):
 
 def _camera(models, name: Optional[str], what: str = "--camera") -> int:
 
-    try:
+    with exit_on_error(f"{what}: "):
         return models.camera_index(name)
-    except ValueError as e:
-        raise fail(f"{what}: {e}") from None
 
 
 def _distance(value: Optional[float]) -> Optional[float]:
@@ -149,12 +145,8 @@ def uncertainty_command(
     d = _distance(distance)
     if frame not in ("camera", "boards"):
         raise fail(f"--frame must be camera or boards, got {frame!r}")
-    try:
+    with exit_on_error(), exit_on_error(f"{result}: ", kinds=(NoCovarianceError,)):
         u, v, std = projection_std_map(models, c, d, (nu, nv), frame=frame, kind="worst" if worst else "rms")
-    except NoCovarianceError as e:
-        raise fail(f"{result}: {e}") from None
-    except ValueError as e:
-        raise fail(str(e)) from None
     what = "worst-direction std" if worst else "std (RMS per axis)"
     title = (f"Projection {what}, pixels — camera {models.camera_names[c]}, distance {_fmt_distance(d)}, "
              f"{frame} frame")
@@ -188,10 +180,8 @@ def diff_command(
     ca = _camera(ma, camera, "--camera")
     cb = None if camera_b is None else _camera(mb, camera_b, "--camera-b")
     nu, nv = parse_pair(grid, "--grid", maximum=1000)
-    try:
+    with exit_on_error():
         d = diff_models(ma, mb, ca, cb, _distance(distance), (nu, nv), not no_fit_rotation)
-    except ValueError as e:
-        raise fail(str(e)) from None
     d.names = (f"{a.name}:{d.names[0]}", f"{b.name}:{d.names[1]}")
     _print_diff(console, d)
     if plot is not None:
@@ -214,37 +204,26 @@ def crossvalidate_command(
 ) -> None:
     """Calibrate the even and the odd stations separately and difference the two models of each camera."""
 
-    try:
+    with exit_on_error():
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,
                                  fix_aspect_ratio, fix, max_iterations)
-    except ValueError as e:
-        raise fail(str(e)) from None
     nu, nv = parse_pair(grid, "--grid", maximum=1000)
     if nu < 2 or nv < 2:
         raise fail(f"--grid needs at least 2x2 pixels, got {grid!r}")
     d = _distance(distance)
-    try:
+    with exit_on_error():
         dataset = read_pts_folder(find_pts_files(list(paths)))
-    except ValueError as e:
-        raise fail(str(e)) from None
     if dataset.n_stations < 2:
         raise fail(f"cross-validation needs at least 2 stations (one per half), got {dataset.n_stations}")
-    try:
-        with console.status("calibrating the two halves..."):
-            cal_a, cal_b, d0 = crossvalidate(dataset, options, 0, d, (nu, nv), not no_fit_rotation)
-    except CalibrationError as e:
-        raise fail(f"a half could not be calibrated: {e}", EXIT_FAILED) from None
-    except (InitialisationError, ValueError) as e:
-        raise fail(f"a half could not be calibrated: {e}") from None
+    with exit_on_error("a half could not be calibrated: "), console.status("calibrating the two halves..."):
+        cal_a, cal_b, d0 = crossvalidate(dataset, options, 0, d, (nu, nv), not no_fit_rotation)
     console.print(f"{dataset.n_stations} stations: even half {len(dataset.stations[0::2])} "
                   f"(RMS {cal_a.rms:.4f} px), odd half {len(dataset.stations[1::2])} (RMS {cal_b.rms:.4f} px)",
                   highlight=False)
     ma, mb = ModelSet.from_calibration(cal_a, "even"), ModelSet.from_calibration(cal_b, "odd")
     for c in range(len(cal_a.cameras)):
-        try:
+        with exit_on_error(f"camera {cal_a.camera_names[c]}: "):
             res = d0 if c == 0 else diff_models(ma, mb, c, c, d, (nu, nv), not no_fit_rotation)
-        except ValueError as e:
-            raise fail(f"camera {cal_a.camera_names[c]}: {e}") from None
         res.names = (f"{cal_a.camera_names[c]} (even)", f"{cal_b.camera_names[c]} (odd)")
         console.rule(f"camera {cal_a.camera_names[c]}")
         _print_diff(console, res)

@@ -68,8 +68,8 @@ def _handeye(cal, method, eye_to_hand, poses, pose_units, length_unit, angle_uni
     opts = HandEyeOptions(method=method, eye_to_hand=eye_to_hand, solver=solver, estimate_pattern_scale=scale,
                           joint=joint, camera_covariance=not no_camera_covariance)
     with exit_on_error(), console.status("hand-eye calibration..."):
-        run_handeye(cal, opts, poses, pose_units, length_unit, angle_units)
-    console.print(handeye_summary(cal.handeye))
+        result = run_handeye(cal, opts, poses, pose_units, length_unit, angle_units)
+    console.print(handeye_summary(result))
     matched = cal.provenance.get("poses_matched")
     if poses is not None and matched:
         if matched["matched"] < matched["stations"]:
@@ -80,8 +80,10 @@ def _handeye(cal, method, eye_to_hand, poses, pose_units, length_unit, angle_uni
                  + ", ".join(map(str, matched["unused_in_file"][:10])))
         if matched["by"] == "number":
             warn("station names and pose names differ: matched by their trailing numbers")
-    for w in cal.handeye.get("warnings", []):
+    for w in result.warnings:
         warn(w)
+    if result.implausible:
+        warn("the set-up and the units are set by --eye-to-hand, --pose-units, --angle-units and --length-unit")
 
 
 def _check_handeye_options(method, eye_to_hand, solver, scale, joint, pose_units, length_unit, angle_units,
@@ -181,10 +183,8 @@ def _write_outputs(cal, outputs, overwrite: bool) -> None:
 
 
 def _handeye_converged(cal) -> bool:
-    """Stage 2 ended well: converged, the ratio self-consistent, the result plausible."""
-    he = cal.handeye or {}
-    solver = he.get("solver") or {}
-    return bool(solver.get("converged", True) and solver.get("ratio_converged", True) and not he.get("implausible"))
+    """Stage 2 ended well (or was not run): converged, the ratio self-consistent, the result plausible."""
+    return cal.handeye is None or cal.handeye.converged
 
 
 def handeye_command(
@@ -206,6 +206,8 @@ def handeye_command(
         raise fail(f"{outputs.missing_folders()[0]}: no such folder")
     if result.is_dir():
         raise fail(f"{result}: is a folder, not a rigcal JSON calibration")
+    _check_handeye_options(method, eye_to_hand, solver, estimate_pattern_scale, joint, pose_units, length_unit,
+                           angle_units, poses)
     try:
         cal = Calibration.load_json(result)
     except FileNotFoundError:

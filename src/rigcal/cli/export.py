@@ -12,7 +12,7 @@ from typing import Optional
 
 import typer
 
-from rigcal.cli._common import console, fail, parse_pair, warn
+from rigcal.cli._common import console, exit_on_error, fail, parse_pair, warn
 from rigcal.io.exporters import FORMATS, export_model
 from rigcal.io.importers import load_models
 
@@ -54,21 +54,19 @@ def register(app) -> None:
         if not out.resolve().parent.is_dir():
             raise fail(f"{out.parent}: no such folder")
         size = None if image_size is None else parse_pair(image_size, "--image-size")
-        try:
+        with exit_on_error():
             models = load_models(result, image_size=size, extrinsics=extrinsics)
-        except ValueError as e:
-            raise fail(str(e)) from None
         notes: list[str] = []
-        try:
+        with exit_on_error():
             path = export_model(models, fmt, out, camera, approximate, overwrite,
                                 translation_scale=translation_scale, warn=warn, note=notes.append)
-        except (ValueError, FileExistsError, OSError) as e:
-            raise fail(str(e)) from None
         if fmt == "kalibr" and translation_scale == 1.0:
             notes.append("Kalibr reads translations in metres; these are in the target's length unit "
                          "(for a target in mm pass --translation-scale 0.001)")
         for n in notes:
-            console.print(f"note: {n}", highlight=False, soft_wrap=True)
+            if "one camera per file" in n:
+                n += " (--camera NAME)"
+            console.print(f"note: {n}", highlight=False, soft_wrap=True, markup=False)
         console.print(f"wrote {path}", highlight=False, soft_wrap=True)
 
 

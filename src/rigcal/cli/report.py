@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from rigcal.cli._common import fail, say
+from rigcal.cli._common import exit_on_error, fail, say
 from rigcal.io.importers import load_models
 from rigcal.result import ModelSet
 
@@ -45,10 +45,8 @@ def report(
         source = load_source(result)
     except (ValueError, KeyError, TypeError, json.JSONDecodeError, OSError) as e:
         raise fail(f"{result}: not a readable calibration or camera model ({e})") from None
-    try:
+    with exit_on_error():
         path = write_report(source, out, overwrite=overwrite, distance=distance)
-    except (FileExistsError, OSError, ValueError) as e:
-        raise fail(str(e)) from None
     say(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 

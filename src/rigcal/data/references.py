@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.data import opencv_left_right_path
+from rigcal.errors import FormatError
 
 Array = NDArray[np.float64]
 
@@ -43,7 +44,7 @@ def opencv_left_reference(folder: Path | None = None) -> OpenCVReference:
     path = (folder or opencv_left_right_path()) / "reference" / "left_intrinsics.yml"
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     if not fs.isOpened():
-        raise FileNotFoundError(f"cannot read {path}")
+        raise FormatError(path, None, "cv2.FileStorage cannot read the file")
     try:
         return OpenCVReference(fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat().ravel(),
                                float(fs.getNode("avg_reprojection_error").real()), int(fs.getNode("flags").real()))
@@ -57,8 +58,8 @@ def bouguet_camera_matrix(camera: str, folder: Path | None = None) -> Array:
     text = path.read_text()
     m = re.search(r"intrinsics:\s*\[(.*?)\]\s*\]", text, re.S)
     if m is None:
-        raise ValueError(f"{path}: no 'intrinsics:' matrix")
+        raise FormatError(path, None, "no 'intrinsics:' matrix")
     numbers = [float(x) for x in re.findall(r"[-+]?\d+\.?\d*(?:[eE][-+]?\d+)?", m.group(1))]
     if len(numbers) != 9:
-        raise ValueError(f"{path}: the intrinsics matrix has {len(numbers)} numbers, not 9")
+        raise FormatError(path, None, f"the intrinsics matrix has {len(numbers)} numbers, not 9")
     return np.array(numbers).reshape(3, 3)

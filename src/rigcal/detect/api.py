@@ -16,6 +16,7 @@ from rigcal.detect.ellipse_bias import correct_projection_bias
 from rigcal.detect.image import as_gray, load_image, to_float, to_uint8
 from rigcal.detect.patterns import PatternSpec, parse_pattern
 from rigcal.detect.subpix import nearest_neighbour_distance, refine_corners
+from rigcal.errors import InputError
 
 _DETECTORS = {"chessboard": detect_chessboard, "circles": detect_circles,
               "acircles": detect_circles, "charuco": detect_charuco}
@@ -62,7 +63,7 @@ def refine_points(gray: NDArray, image_points: ArrayLike, spec: PatternSpec | st
     if len(pts) == 0:
         return pts.copy()
     if window is not None and int(window) < 1:
-        raise ValueError(f"window must be a positive number of pixels, got {window}")
+        raise InputError(f"window must be a positive number of pixels, got {window}")
     if s.kind in ("chessboard", "charuco"):
         return refine_corners(to_float(g), pts, None if window is None else int(window))
     g8 = to_uint8(g)
@@ -74,7 +75,7 @@ def refine_points(gray: NDArray, image_points: ArrayLike, spec: PatternSpec | st
     if object_points is not None:
         xyz = np.asarray(object_points, dtype=np.float64).reshape(-1, 3)
         if len(xyz) != len(pts):
-            raise ValueError(f"{len(xyz)} object points for {len(pts)} image points")
+            raise InputError(f"{len(xyz)} object points for {len(pts)} image points")
         planar = np.ptp(xyz[:, 2]) <= 1e-9 * max(1.0, float(np.abs(xyz).max()))
         if planar:  # the correction models a planar target (one homography); 3-D targets skip it
             centres = correct_projection_bias(centres, areas, xyz[:, :2])

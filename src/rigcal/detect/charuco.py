@@ -28,22 +28,22 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.detect.detection import Detection, empty_detection, make_detection
 from rigcal.detect.image import image_size, to_uint8
 from rigcal.detect.patterns import PatternSpec, aruco_dictionary_names
+from rigcal.errors import InputError
 
 MIN_CORNERS = 4
 
 
 def charuco_board(spec: PatternSpec, legacy: bool = False):
     """The ``cv2.aruco.CharucoBoard`` of a charuco spec."""
-    import cv2
-
     if spec.kind != "charuco":
-        raise ValueError(f"not a charuco pattern: {spec}")
+        raise InputError(f"not a charuco pattern: {spec}")
     name = aruco_dictionary_names()[str(spec.dictionary)]
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
     board = cv2.aruco.CharucoBoard((spec.cols, spec.rows), spec.pitch, float(spec.marker), dictionary)
@@ -52,8 +52,6 @@ def charuco_board(spec: PatternSpec, legacy: bool = False):
 
 
 def _detect_once(gray8: NDArray[np.uint8], spec: PatternSpec, legacy: bool, refine_markers: bool):
-    import cv2
-
     board = charuco_board(spec, legacy)
     params = cv2.aruco.CharucoParameters()
     params.tryRefineMarkers = bool(refine_markers)

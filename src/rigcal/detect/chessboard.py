@@ -26,6 +26,7 @@ use an odd x even board if the ids must be consistent across images (OpenCV's ad
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -37,8 +38,6 @@ from rigcal.detect.subpix import refine_corners
 
 def find_chessboard_corners(gray8: NDArray[np.uint8], cols: int, rows: int) -> NDArray[np.float64] | None:
     """OpenCV's corners (cols*rows, 2) in OpenCV's order, or None if the board is not found."""
-    import cv2
-
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     ok, corners = cv2.findChessboardCorners(gray8, (cols, rows), flags=flags)
     if not ok or corners is None or len(corners) != cols * rows:

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -71,8 +72,6 @@ def refine_circle_centres(gray8: NDArray[np.uint8], grayf: NDArray[np.float32],
 def _refine_one(gray8: NDArray[np.uint8], grayf: NDArray[np.float32], centre: NDArray[np.float64],
                 spacing: float, dark: bool) -> tuple[NDArray[np.float64], float, bool] | None:
     """(centre, area, ok) of one blob; a blob cut by the image border gives its visible area, ok False."""
-    import cv2
-
     if not (np.all(np.isfinite(centre)) and np.isfinite(spacing) and spacing > 0):
         return None
     h_img, w_img = gray8.shape
@@ -120,8 +119,6 @@ def _nearest_component(cents: NDArray[np.float64], stats: NDArray[np.int32],
 
 def _weighted_centroid(pf: NDArray[np.float32], lab: NDArray[np.int32], seed: int, dark: bool,
                        x0: int, y0: int) -> tuple[NDArray[np.float64], float] | None:
-    import cv2
-
     comp = (lab == seed).astype(np.uint8)
     k = 2 * GROW_PX + 1
     grown = cv2.dilate(comp, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import warnings
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -65,8 +66,6 @@ _NEIGHBOURS = 8
 
 def blob_detector(strict: bool, dark: bool, size: tuple[int, int], n_points: int):
     """The ``cv2.SimpleBlobDetector`` of one attempt (see the module docstring)."""
-    import cv2
-
     p = cv2.SimpleBlobDetector_Params()
     p.blobColor = 0 if dark else 255
     # a grid of n dots fits in the image: spacing^2 * n <= w * h and a dot is < spacing across
@@ -81,8 +80,6 @@ def blob_detector(strict: bool, dark: bool, size: tuple[int, int], n_points: int
 
 def detect_circles(gray: NDArray, spec: PatternSpec, refine: bool = True) -> Detection:
     """All ``spec.n_points`` circle centres of a (a)symmetric grid, or 0 points with the reason."""
-    import cv2
-
     size = image_size(gray)
     g8, gf = to_uint8(gray), to_float(gray)
     flags = cv2.CALIB_CB_SYMMETRIC_GRID if spec.kind == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID

@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.detect.patterns import PatternSpec
+from rigcal.errors import InputError
 
 
 @dataclass
@@ -34,7 +35,7 @@ class Detection:
         self.object_points = np.asarray(self.object_points, dtype=np.float64).reshape(-1, 3)
         n = len(self.point_ids)
         if len(self.image_points) != n or len(self.object_points) != n:
-            raise ValueError(f"Detection needs one image and one object point per id: {n} ids, "
+            raise InputError(f"Detection needs one image and one object point per id: {n} ids, "
                              f"{len(self.image_points)} image points, {len(self.object_points)} object points")
 
     @property

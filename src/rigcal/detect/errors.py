@@ -24,4 +24,4 @@ class DetectionError(InputError):
         return self.message
 
     def __reduce__(self):  # picklable across dask workers despite the extra argument
-        return (type(self), (self.message, self.path))
+        return (type(self), (self.message, self.path), self.__dict__)

@@ -22,10 +22,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.detect.errors import DetectionError
+from rigcal.errors import InputError
 
 
 def load_image(path: str | os.PathLike[str]) -> NDArray:
@@ -34,8 +36,6 @@ def load_image(path: str | os.PathLike[str]) -> NDArray:
     Raises :class:`DetectionError` ``"cannot read image <path>: <reason>"`` (one line) for a
     missing, unreadable, empty (0-byte) or corrupt / undecodable file.
     """
-    import cv2
-
     p = Path(path)
 
     def fail(reason: str) -> DetectionError:
@@ -62,25 +62,23 @@ def load_image(path: str | os.PathLike[str]) -> NDArray:
 
 def as_gray(img: NDArray) -> NDArray:
     """A 2-D grayscale view or copy of ``img`` (H x W, H x W x 1, BGR or BGRA), dtype preserved."""
-    import cv2
-
     a = np.asarray(img)
     if a.dtype == bool:
         a = a.astype(np.uint8) * 255
     if a.dtype == np.float64:
         a = a.astype(np.float32)
     if a.dtype not in (np.uint8, np.uint16, np.float32):
-        raise ValueError(f"unsupported pixel type {a.dtype}")
+        raise InputError(f"unsupported pixel type {a.dtype}")
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[:, :, 0]
     if a.ndim == 2:
         if a.shape[0] == 0 or a.shape[1] == 0:
-            raise ValueError("empty image (0 pixels)")
+            raise InputError("empty image (0 pixels)")
         return np.ascontiguousarray(a)
     if a.ndim == 3 and a.shape[2] in (3, 4):
         code = cv2.COLOR_BGR2GRAY if a.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
         return cv2.cvtColor(np.ascontiguousarray(a), code)
-    raise ValueError(f"unsupported image shape {a.shape} (expected H x W, H x W x 3 or H x W x 4)")
+    raise InputError(f"unsupported image shape {a.shape} (expected H x W, H x W x 3 or H x W x 4)")
 
 
 def to_uint8(gray: NDArray) -> NDArray[np.uint8]:

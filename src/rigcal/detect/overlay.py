@@ -12,6 +12,7 @@ ROS-Industrial 10x10 dots in 640x480 images) the picture is enlarged by an integ
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -19,6 +20,7 @@ from rigcal.detect.detection import Detection
 from rigcal.detect.image import as_gray, to_uint8
 from rigcal.detect.patterns import PatternSpec
 from rigcal.detect.subpix import nearest_neighbour_distance
+from rigcal.errors import InputError
 
 _SHIFT = 4
 _ONE = 1 << _SHIFT
@@ -28,8 +30,6 @@ MAX_SCALE = 4
 
 
 def _bgr(image: NDArray) -> NDArray[np.uint8]:
-    import cv2
-
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[2] in (3, 4) and a.dtype == np.uint8:
         return a[:, :, :3].copy()
@@ -41,8 +41,6 @@ def _bgr(image: NDArray) -> NDArray[np.uint8]:
 
 def _colours(n: int) -> NDArray[np.uint8]:
     """n BGR colours along a blue -> green -> red hue ramp."""
-    import cv2
-
     hue = np.linspace(120, 0, max(n, 1)).astype(np.uint8)   # OpenCV hue: 0..180
     hsv = np.stack([hue, np.full_like(hue, 255), np.full_like(hue, 255)], axis=-1)[None]
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0]
@@ -54,8 +52,6 @@ def _fixed(p: NDArray[np.float64]) -> tuple[int, int]:
 
 def _text(img: NDArray[np.uint8], text: str, org: tuple[int, int], scale: float,
           colour: tuple[int, int, int], thickness: int = 1) -> None:
-    import cv2
-
     # the outline is the same text shifted around (a thicker stroke would also widen the glyph advance)
     font = cv2.FONT_HERSHEY_SIMPLEX
     for dx in (-1, 0, 1):
@@ -73,8 +69,6 @@ def draw_overlay(image: NDArray, detection: Detection, spec: PatternSpec | None 
     By default 1, unless the points are closer than ~28 px: then the copy is enlarged (x2..x4)
     so that every id stays readable — pass ``scale=1`` to always keep the input size.
     """
-    import cv2
-
     img = _bgr(image)
     pts = detection.image_points
     ids = detection.point_ids
@@ -88,7 +82,7 @@ def draw_overlay(image: NDArray, detection: Detection, spec: PatternSpec | None 
         scale = 1 if n == 0 else int(np.clip(np.ceil(READABLE_SPACING / max(spacing, 1e-9)), 1, MAX_SCALE))
     scale = int(scale)
     if scale < 1:
-        raise ValueError(f"overlay scale must be a positive integer, got {scale}")
+        raise InputError(f"overlay scale must be a positive integer, got {scale}")
     if scale > 1:
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
         pts = scale * (pts + 0.5) - 0.5      # pixel centres stay pixel centres
@@ -125,8 +119,6 @@ def draw_overlay(image: NDArray, detection: Detection, spec: PatternSpec | None 
 def _axes(img: NDArray[np.uint8], ids: NDArray[np.int64], pts: NDArray[np.float64], spec: PatternSpec,
           thick: int) -> None:
     """x (red) and y (green) arrows from id 0 towards its neighbours along x and y, when seen."""
-    import cv2
-
     where = {int(i): k for k, i in enumerate(ids)}
     cols = spec.grid_shape[0]
     if 0 not in where:
@@ -142,8 +134,6 @@ def _axes(img: NDArray[np.uint8], ids: NDArray[np.int64], pts: NDArray[np.float6
 
 
 def _caption(img: NDArray[np.uint8], detection: Detection, spec: PatternSpec | None) -> None:
-    import cv2
-
     h, w = img.shape[:2]
     n = detection.n_points
     head = f"{spec}: " if spec is not None else ""

@@ -38,8 +38,11 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from rigcal.errors import InputError
 
 KINDS = ("chessboard", "circles", "acircles", "charuco")
 _SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
@@ -54,14 +57,10 @@ def _num(x: float) -> str:
 @lru_cache(maxsize=None)
 def aruco_dictionary_names() -> dict[str, str]:
     """Upper-case name -> OpenCV attribute name of every predefined ArUco dictionary in cv2.aruco."""
-    import cv2
-
     return {n.upper(): n for n in dir(cv2.aruco) if n.startswith("DICT_")}
 
 
 def _dictionary_size(name: str) -> int:
-    import cv2
-
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, aruco_dictionary_names()[name]))
     return int(d.bytesList.shape[0])
 
@@ -80,7 +79,7 @@ class PatternSpec:
     def __post_init__(self) -> None:
         problem = self._problem()
         if problem:
-            raise ValueError(f"bad pattern '{self._text()}': {problem}")
+            raise InputError(f"bad pattern '{self._text()}': {problem}")
         object.__setattr__(self, "cols", int(self.cols))
         object.__setattr__(self, "rows", int(self.rows))
         object.__setattr__(self, "pitch", float(self.pitch))
@@ -190,7 +189,7 @@ def _parse_number(text: str, what: str, spec_text: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise ValueError(f"bad pattern '{spec_text}': {what} '{text}' is not a number") from None
+        raise InputError(f"bad pattern '{spec_text}': {what} '{text}' is not a number") from None
     return v
 
 
@@ -204,16 +203,16 @@ def parse_pattern(text: str) -> PatternSpec:
     fields = [f.strip() for f in spec_text.split(":")]
     kind = fields[0].lower()
     if kind not in KINDS:
-        raise ValueError(f"bad pattern '{shown}': unknown kind '{fields[0]}' "
+        raise InputError(f"bad pattern '{shown}': unknown kind '{fields[0]}' "
                          f"(expected one of {', '.join(KINDS)})")
     n_fields = 5 if kind == "charuco" else 3
     form = ("charuco:COLSxROWS:SQUARE:MARKER:DICT" if kind == "charuco" else f"{kind}:COLSxROWS:PITCH")
     if len(fields) != n_fields:
-        raise ValueError(f"bad pattern '{shown}': expected {form} ({n_fields} fields separated by ':'), "
+        raise InputError(f"bad pattern '{shown}': expected {form} ({n_fields} fields separated by ':'), "
                          f"got {len(fields)}")
     m = _SIZE.match(fields[1])
     if not m:
-        raise ValueError(f"bad pattern '{shown}': size '{fields[1]}' is not COLSxROWS (e.g. 9x6)")
+        raise InputError(f"bad pattern '{shown}': size '{fields[1]}' is not COLSxROWS (e.g. 9x6)")
     cols, rows = int(m.group(1)), int(m.group(2))
     pitch = _parse_number(fields[2], "square size" if kind in ("chessboard", "charuco") else "spacing", shown)
     marker = dictionary = None
@@ -225,4 +224,4 @@ def parse_pattern(text: str) -> PatternSpec:
     except ValueError as e:
         # re-word with the text the user typed
         reason = str(e).split("': ", 1)[-1]
-        raise ValueError(f"bad pattern '{shown}': {reason}") from None
+        raise InputError(f"bad pattern '{shown}': {reason}") from None

@@ -17,9 +17,11 @@ OpenCV's corner order expects. Dots are centred on the object points with radius
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.detect.charuco import charuco_board
 from rigcal.detect.patterns import PatternSpec
 
 DARK, LIGHT, SURROUND = 0.12, 0.88, 0.5
@@ -88,9 +90,6 @@ def _add_dots(img: NDArray, spec: PatternSpec, H: NDArray[np.float64], ss: int, 
 
 def _charuco(spec: PatternSpec, H: NDArray[np.float64], size: tuple[int, int], ss: int,
              legacy: bool) -> NDArray:
-    import cv2
-
-    from rigcal.detect.charuco import charuco_board
 
     board = charuco_board(spec, legacy)
     px_per_square = 120
@@ -117,8 +116,6 @@ def render_target(spec: PatternSpec, H: NDArray[np.float64], size: tuple[int, in
     ``dtype``: uint8, uint16 (full 16-bit range) or float32 (0..1); ``charuco_legacy``: draw a
     ChArUco board in OpenCV's pre-4.6 layout (``CharucoBoard.setLegacyPattern``).
     """
-    import cv2
-
     w, h = int(size[0]), int(size[1])
     H = np.asarray(H, dtype=float)
     ss = int(supersample)

@@ -25,9 +25,12 @@ synthetic tests verify this to better than 0.05 px.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+
+from rigcal.errors import InputError
 
 WINDOW_FRACTION = 0.3
 MIN_WINDOW = 3
@@ -61,8 +64,6 @@ def refine_corners(gray: NDArray, points: NDArray[np.float64],
     16-bit precision); ``points``: (n, 2) pixels; ``window``: half window size (one int for all,
     or one per point), default :func:`corner_windows`. Returns (n, 2) float64.
     """
-    import cv2
-
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     out = pts.copy()
     if len(pts) == 0:
@@ -75,7 +76,7 @@ def refine_corners(gray: NDArray, points: NDArray[np.float64],
     else:
         half = np.broadcast_to(np.asarray(window, dtype=np.int64), (len(pts),)).copy()
         if np.any(half < 1):
-            raise ValueError(f"cornerSubPix half window must be >= 1, got {half.min()}")
+            raise InputError(f"cornerSubPix half window must be >= 1, got {half.min()}")
     usable = np.all(np.isfinite(pts), axis=1) & (pts[:, 0] >= 0) & (pts[:, 1] >= 0) & \
         (pts[:, 0] <= w - 1) & (pts[:, 1] <= h - 1)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, _CRITERIA_ITER, _CRITERIA_EPS)

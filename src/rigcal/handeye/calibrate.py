@@ -1,4 +1,4 @@
-"""Stage 2 from a Stage 1 calibration: choose the data, run a method, attach the result (CalLab Stage 2/3).
+"""Stage 2 from a Stage 1 calibration: choose the data, run a method, return the result (CalLab Stage 2/3).
 
 The inputs come from a :class:`rigcal.result.Calibration`: its solved station poses ``T_cam0_object``
 (and their covariance) and the robot readings ``T_world_tcp`` of the same stations — from the .pts
@@ -13,21 +13,23 @@ form (:mod:`rigcal.handeye.closed_form`):
 Methods: the closed forms (``tsai``, ``park``, ``horaud``, ``andreff``, ``daniilidis`` for AX = XB,
 ``shah``, ``li`` for AX = ZB), ``optimal`` (the adaptive SE(3) metric, :mod:`rigcal.handeye.optimal`,
 the default) and ``reprojection`` (pixel errors, :mod:`rigcal.handeye.reprojection`).  Every method
-is followed by Stage 3 (:mod:`rigcal.handeye.stage3`).
+is followed by Stage 3 (:mod:`rigcal.handeye.stage3`).  The result is a
+:class:`rigcal.result.HandEyeResult`; the calibration is not changed (the job
+:func:`rigcal.pipeline.jobs.run_handeye` attaches the result to ``Calibration.handeye``).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.errors import DegenerateDataError
-from rigcal.geometry import invert_transform
+from rigcal.geometry import dx_inverse_pose, invert_transform
 from rigcal.handeye.closed_form import (
     AX_XB_METHODS,
     AX_ZB_METHODS,
@@ -36,8 +38,9 @@ from rigcal.handeye.closed_form import (
     solve_closed_form,
 )
 from rigcal.handeye.optimal import SOLVERS, OptimalResult, error_model_jacobians, optimal_handeye
-from rigcal.handeye.se3 import dx_inverse_pose
-from rigcal.handeye.stage3 import PositioningAccuracy, positioning_accuracy
+from rigcal.handeye.reprojection import refine_reprojection
+from rigcal.handeye.stage3 import positioning_accuracy
+from rigcal.result import HandEyeResult, frame_names  # the result types live in the base layer; re-exported here
 
 Array = NDArray[np.float64]
 
@@ -68,59 +71,9 @@ class HandEyeOptions:
         if self.estimate_pattern_scale and self.method not in ("optimal", "reprojection"):
             raise HandEyeError("the pattern scale can be estimated by the optimal and reprojection methods only")
         if self.joint and self.method != "reprojection":
-            raise HandEyeError("--joint applies to the reprojection method")
+            raise HandEyeError(f"joint refinement of the intrinsics and the rig applies to the reprojection method "
+                               f"only, not to {self.method!r}", option="joint")
         return self
-
-
-def frame_names(eye_to_hand: bool) -> tuple[str, str]:
-    """Names of X and Z in the result: (``T_tcp_cam0``, ``T_world_object``) or the eye-to-hand pair."""
-    return ("T_tcp_object", "T_world_cam0") if eye_to_hand else ("T_tcp_cam0", "T_world_object")
-
-
-@dataclass
-class HandEyeResult:
-    setup: str
-    method: str
-    X: Array
-    Z: Array
-    stations: list[int]
-    station_names: list[str]
-    names: list[str] = field(default_factory=list)
-    covariance: Array | None = None
-    pattern_scale: dict[str, float] | None = None
-    sigma_t: float = float("nan")
-    sigma_r: float = float("nan")
-    solver: dict[str, Any] = field(default_factory=dict)
-    stage3: PositioningAccuracy | None = None
-    cameras: list[dict] | None = None       # joint reprojection: the re-estimated intrinsics
-    warnings: list[str] = field(default_factory=list)
-    implausible: bool = False               # the robot errors are too large for a right set-up
-    seconds: float = 0.0
-
-    @property
-    def eye_to_hand(self) -> bool:
-        return self.setup == "eye-to-hand"
-
-    def std(self) -> dict[str, float]:
-        if self.covariance is None:
-            return {}
-        return dict(zip(self.names, np.sqrt(np.clip(np.diag(self.covariance), 0, None)).tolist()))
-
-    def to_dict(self) -> dict[str, Any]:
-        xn, zn = frame_names(self.eye_to_hand)
-        d: dict[str, Any] = {
-            "setup": self.setup, "method": self.method, xn: self.X.tolist(), zn: self.Z.tolist(),
-            "X": xn, "Z": zn, "stations": self.station_names,
-            "parameters": self.names, "covariance": None if self.covariance is None else self.covariance.tolist(),
-            "std": self.std(), "sigma_t": self.sigma_t, "sigma_r_deg": math.degrees(self.sigma_r),
-            "ratio_per_rad": self.sigma_t / self.sigma_r if self.sigma_r > 0 else None,
-            "pattern_scale": self.pattern_scale, "solver": self.solver,
-            "stage3": None if self.stage3 is None else self.stage3.to_dict(), "seconds": self.seconds,
-            "warnings": list(self.warnings), "implausible": self.implausible,
-        }
-        if self.cameras is not None:
-            d["cameras"] = self.cameras
-        return d
 
 
 def handeye_inputs(cal: Any, eye_to_hand: bool = False, T_world_tcp: Sequence[Array | None] | None = None
@@ -141,7 +94,7 @@ def handeye_inputs(cal: Any, eye_to_hand: bool = False, T_world_tcp: Sequence[Ar
     A = np.stack([np.asarray(readings[s], float) for s in stations])
     if np.allclose(A, A[0], atol=1e-12):
         raise HandEyeError(f"all {len(A)} robot readings are the same pose: the stations have no robot poses "
-                           "(the .pts files' #World to TCP lines are placeholders?); give them with --poses FILE")
+                           "(the .pts files' #World to TCP lines are placeholders?)", option="poses")
     T = np.stack([cal.T_cam0_object[s] for s in stations])
     cov = cal.stations_joint_covariance(stations)
     if eye_to_hand:
@@ -200,9 +153,13 @@ def calibrate_handeye(cal: Any, options: HandEyeOptions | None = None,
                       T_world_tcp: Sequence[Array | None] | None = None) -> HandEyeResult:
     """Hand-eye calibration (Stage 2) and positioning accuracy (Stage 3) from a Stage 1 calibration.
 
-    Raises :class:`HandEyeError` for unusable data: fewer than 3 stations, degenerate motion (all
-    rotation axes parallel, too little rotation), an unknown method.  The result is also attached
-    to ``cal.handeye`` (as a dict, for the JSON and the .par writer).
+    ``cal`` is a :class:`rigcal.result.Calibration` (its station poses ``T_cam0_object`` and their
+    covariance); ``T_world_tcp`` (one (4, 4) reading or None per station) overrides its robot
+    readings.  Returns the :class:`rigcal.result.HandEyeResult` (X, Z with the frames of the set-up,
+    module docstring); ``cal`` is left unchanged (attach the result with ``cal.handeye = result``,
+    as :func:`rigcal.pipeline.jobs.run_handeye` does).  Raises :class:`HandEyeError` for unusable
+    data: fewer than 3 stations, degenerate motion (all rotation axes parallel, too little
+    rotation), an unknown method.
     """
     try:
         return _calibrate_handeye(cal, options, T_world_tcp)
@@ -218,7 +175,7 @@ def _calibrate_handeye(cal: Any, options: HandEyeOptions | None,
     check_motion(A, B)
     setup = "eye-to-hand" if opt.eye_to_hand else "eye-in-hand"
     names = [cal.station_names[s] for s in stations]
-    res = HandEyeResult(setup, opt.method, np.eye(4), np.eye(4), stations, names)
+    res = HandEyeResult(setup=setup, method=opt.method, X=np.eye(4), Z=np.eye(4), stations=names)
     object_scale = (1.0, 1.0, 1.0)
     if opt.method in AX_XB_METHODS + AX_ZB_METHODS:
         X, Z = closed_form_for_setup(A, B, opt.method, opt.eye_to_hand)
@@ -241,7 +198,6 @@ def _calibrate_handeye(cal: Any, options: HandEyeOptions | None,
             object_scale = (o.scale, o.scale, o.scale)
         robot_e = o.robot_errors
     else:
-        from rigcal.handeye.reprojection import refine_reprojection
         X0, Z0, start = _closed_form_start(A, B)
         r = refine_reprojection(cal, A, stations, X0, Z0, eye_to_hand=opt.eye_to_hand, joint=opt.joint,
                                 estimate_pattern_scale=opt.estimate_pattern_scale)
@@ -254,7 +210,7 @@ def _calibrate_handeye(cal: Any, options: HandEyeOptions | None,
             res.pattern_scale = {"sx": sx, "sy": sy, "sx_std": std.get("pattern.sx"), "sy_std": std.get("pattern.sy")}
             object_scale = (sx, sy, 1.0)
         if opt.joint:
-            res.cameras = [c.to_dict() for c in r.cameras]
+            res.cameras = list(r.cameras)
         e = error_model_jacobians(A, B, r.X, r.Z)[0]
         res.sigma_t, res.sigma_r = _sigmas_from_errors(e)
         robot_e = e
@@ -262,7 +218,6 @@ def _calibrate_handeye(cal: Any, options: HandEyeOptions | None,
                                       eye_to_hand=opt.eye_to_hand, object_scale=object_scale)
     _sanity_checks(cal, res, stations)
     res.seconds = time.perf_counter() - t0
-    cal.handeye = res.to_dict()
     return res
 
 
@@ -283,8 +238,8 @@ def _sanity_checks(cal: Any, res: HandEyeResult, stations: list[int]) -> None:
         res.implausible = True
         res.warnings.append(
             f"implausible robot errors: RMS {t_rms:.4g} (length units) and {r_rms:.3g} deg, with the target "
-            f"{dist:.4g} from the camera: check the set-up (--eye-to-hand) and the poses' units (--pose-units, "
-            "--angle-units, --length-unit)")
+            f"{dist:.4g} from the camera: check the set-up (camera on the TCP or fixed in the world) and the "
+            "units of the robot poses (lengths, angles) and of the target")
     stage1 = cal.rms
     if res.method == "reprojection" and s3.reprojection_rms_measured.size and \
             float(np.sqrt(np.nanmean(s3.reprojection_rms_measured ** 2))) > 2.0 * stage1:

@@ -43,16 +43,16 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rigcal.errors import DegenerateDataError
+from rigcal.errors import DegenerateDataError, InputError
 from rigcal.geometry import (
     Array,
     average_rotations,
     check_transform,
+    hat,
     invert_transform,
     matrix_from_quaternion,
     quaternion_from_matrix,
     rotvec_from_matrix,
-    skew,
     transform_from_Rt,
 )
 
@@ -75,7 +75,7 @@ def _check_stack(T: ArrayLike, name: str) -> Array:
     """``T`` as an ``(n, 4, 4)`` float array of finite rigid transforms (named in the errors)."""
     T = np.asarray(T, dtype=float)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
-        raise ValueError(f"{name} must be a stack of 4x4 transforms with shape (n, 4, 4), got {T.shape}")
+        raise InputError(f"{name} must be a stack of 4x4 transforms with shape (n, 4, 4), got {T.shape}")
     try:
         check_transform(T, name=name)
     except ValueError:
@@ -126,7 +126,7 @@ def check_motion(A: ArrayLike, B: ArrayLike, min_rotation_deg: float = 2.0,
     B = _check_stack(B, "B")
     n = len(A)
     if len(B) != n:
-        raise ValueError(f"A and B must have the same number of stations, got {n} and {len(B)}")
+        raise InputError(f"A and B must have the same number of stations, got {n} and {len(B)}")
     if n < 3:
         raise DegenerateMotionError(
             f"too few stations: {n} given, at least 3 are needed (two relative motions with "
@@ -246,8 +246,8 @@ def _tsai(Ma: Array, Mb: Array) -> Array:
             f"(robot and camera); {int(keep.sum())} of {len(keep)} pairs qualify and at least 2 are "
             "needed: add stations with larger rotations or use another method")
     Ma, Mb, Ra, pa, pb = Ma[keep], Mb[keep], Ra[keep], pa[keep], pb[keep]
-    # skew(P_a + P_b) P' = P_b - P_a  (eq. 12), P' = P_X / (2 cos(theta_X / 2))
-    p = _lstsq(skew(pa + pb).reshape(-1, 3), (pb - pa).reshape(-1))
+    # [P_a + P_b]x P' = P_b - P_a  (eq. 12), P' = P_X / (2 cos(theta_X / 2))
+    p = _lstsq(hat(pa + pb).reshape(-1, 3), (pb - pa).reshape(-1))
     # P_X = 2 P' / sqrt(1 + |P'|^2) (eq. 14), i.e. the unit quaternion [1, P'] / sqrt(1 + |P'|^2)
     R = matrix_from_quaternion(np.concatenate([[1.0], p]))
     return transform_from_Rt(R, _translation_from_rotation(Ra, Ma[:, :3, 3], Mb[:, :3, 3], R))
@@ -306,11 +306,11 @@ def _daniilidis(Ma: Array, Mb: Array) -> Array:
     # eq. 31: [a - b, [a + b]x, 0, 0; a' - b', [a' + b']x, a - b, [a + b]x] [q; q'] = 0
     S = np.zeros((K, 6, 8))
     S[:, :3, 0] = a - b
-    S[:, :3, 1:4] = skew(a + b)
+    S[:, :3, 1:4] = hat(a + b)
     S[:, 3:, 0] = ap - bp
-    S[:, 3:, 1:4] = skew(ap + bp)
+    S[:, 3:, 1:4] = hat(ap + bp)
     S[:, 3:, 4] = a - b
-    S[:, 3:, 5:8] = skew(a + b)
+    S[:, 3:, 5:8] = hat(a + b)
     _, _, Vt = np.linalg.svd(S.reshape(-1, 8))
     v7, v8 = Vt[6], Vt[7]  # the two smallest right singular vectors span the solutions
     u1, w1, u2, w2 = v7[:4], v7[4:], v8[:4], v8[4:]
@@ -457,7 +457,8 @@ def solve_ax_xb(A: ArrayLike, B: ArrayLike, method: str = "park") -> tuple[Array
     """
     key = method.lower() if isinstance(method, str) else method
     if key not in _AX_XB:
-        raise ValueError(f"unknown AX = XB method {method!r}; valid names: {', '.join(AX_XB_METHODS)}")
+        raise InputError(f"unknown AX = XB method {method!r}; valid names: {', '.join(AX_XB_METHODS)}",
+                         option="method")
     check_motion(A, B)
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
@@ -513,7 +514,8 @@ def solve_ax_zb(A: ArrayLike, B: ArrayLike, method: str = "shah") -> tuple[Array
     """
     key = method.lower() if isinstance(method, str) else method
     if key not in _AX_ZB:
-        raise ValueError(f"unknown AX = ZB method {method!r}; valid names: {', '.join(AX_ZB_METHODS)}")
+        raise InputError(f"unknown AX = ZB method {method!r}; valid names: {', '.join(AX_ZB_METHODS)}",
+                         option="method")
     check_motion(A, B)
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
@@ -532,5 +534,5 @@ def solve_closed_form(A: ArrayLike, B: ArrayLike, method: str) -> tuple[Array, A
         return solve_ax_xb(A, B, key)
     if key in _AX_ZB:
         return solve_ax_zb(A, B, key)
-    raise ValueError(f"unknown hand-eye method {method!r}; valid names: "
-                     f"{', '.join(AX_XB_METHODS + AX_ZB_METHODS)}")
+    raise InputError(f"unknown hand-eye method {method!r}; valid names: "
+                     f"{', '.join(AX_XB_METHODS + AX_ZB_METHODS)}", option="method")

@@ -38,7 +38,7 @@ Minimisation: Nelder–Mead (as CalLab does) on the 12 perturbation coordinates 
 the current sigmas (a final run with restarts at the self-consistent sigmas), or Levenberg–Marquardt
 on the whitened residuals (analytic Jacobian); both reach the same optimum.  The
 covariance of X, Z is ``(J^T J)^-1`` of the whitened residuals, in the perturbation convention of
-:mod:`rigcal.handeye.se3` (X.rx..X.tz, Z.rx..Z.tz).
+:mod:`rigcal.geometry` (X.rx..X.tz, Z.rx..Z.tz).
 
 With ``estimate_scale`` the pattern's scale ``s`` is a 13th parameter: a pattern whose true size is
 ``s`` times the nominal one gives Stage 1 station poses whose translations are ``1/s`` of the true
@@ -56,15 +56,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 
-from rigcal.handeye.se3 import (
+from rigcal.calib.stage1 import CalibrationError
+from rigcal.errors import DegenerateDataError, InputError
+from rigcal.geometry import (
     adjoint,
-    check_finite_poses,
+    check_transform,
     dx_error_vector,
     perturb_pose,
     pose_error_vector,
     twist_of_perturbation,
 )
-from rigcal.solve.dense import dense_levenberg_marquardt
+from rigcal.solve import covariance_after_solve, dense_levenberg_marquardt
 from rigcal.solve.lm import SolverReport
 
 Array = NDArray[np.float64]
@@ -126,7 +128,7 @@ def error_model_jacobians(A: Array, B: Array, X: Array, Z: Array, scale: float =
     """Errors and their Jacobians at (X, Z, scale).
 
     Returns ``e`` (n, 6), ``J_X`` (n, 6, 6), ``J_Z`` (n, 6, 6), ``J_B`` (n, 6, 6) and ``J_s`` (n, 6):
-    derivatives of ``e_s`` w.r.t. the perturbations (:mod:`rigcal.handeye.se3`) of X, Z, B_s and
+    derivatives of ``e_s`` w.r.t. the perturbations (:func:`rigcal.geometry.perturb_pose`) of X, Z, B_s and
     the scale.  With ``Delta = A^-1 Z B X^-1``, a left twist ``eta`` of Z moves Delta by the twist
     ``Ad(A^-1) eta``, one of B by ``Ad(A^-1 Z) eta`` and one of X by ``-Ad(Delta) eta``.
     """
@@ -225,14 +227,14 @@ def optimal_handeye(A: ArrayLike, B: ArrayLike, X0: ArrayLike, Z0: ArrayLike, *,
     """
     t_start = time.perf_counter()
     if solver not in SOLVERS:
-        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
-    A = check_finite_poses(A, "A (robot poses)")
-    B = check_finite_poses(B, "B (camera poses)")
+        raise InputError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}", option="solver")
+    A = check_transform(A, name="A (robot poses)", leading=1)
+    B = check_transform(B, name="B (camera poses)", leading=1)
     if len(A) != len(B):
-        raise ValueError(f"{len(A)} robot poses but {len(B)} camera poses")
+        raise InputError(f"{len(A)} robot poses but {len(B)} camera poses")
     n = len(A)
     if n < 3:
-        raise ValueError(f"hand-eye calibration needs at least 3 stations, got {n}")
+        raise DegenerateDataError(f"hand-eye calibration needs at least 3 stations, got {n}")
     C_cam_B = None
     if B_cov is not None:
         C_cam_B = np.asarray(B_cov, float)
@@ -242,9 +244,9 @@ def optimal_handeye(A: ArrayLike, B: ArrayLike, X0: ArrayLike, Z0: ArrayLike, *,
                 full[6 * k:6 * k + 6, 6 * k:6 * k + 6] = C_cam_B[k]
             C_cam_B = full
         elif C_cam_B.shape != (6 * n, 6 * n):
-            raise ValueError(f"B_cov must be (n, 6, 6) or (6n, 6n), got {C_cam_B.shape}")
-    X = check_finite_poses(np.asarray(X0, float)[None], "X0")[0]
-    Z = check_finite_poses(np.asarray(Z0, float)[None], "Z0")[0]
+            raise InputError(f"B_cov must be (n, 6, 6) or (6n, 6n), got {C_cam_B.shape}")
+    X = check_transform(X0, name="X0", leading=0)
+    Z = check_transform(Z0, name="Z0", leading=0)
     scale = 1.0
     names = _PARAM_NAMES + (["pattern.scale"] if estimate_scale else [])
 
@@ -299,7 +301,11 @@ def optimal_handeye(A: ArrayLike, B: ArrayLike, X0: ArrayLike, Z0: ArrayLike, *,
     C_cam = _camera_share(J_B, C_cam_B)
     C, W = _whitening(sig_r, sig_t, C_cam, n)
     J = _stack_jacobian(W, J_X, J_Z, J_s if estimate_scale else None)
-    cov = np.linalg.inv(J.T @ J)
+    try:
+        cov = covariance_after_solve(J, sigma2=1.0).global_cov        # (J^T J)^-1, scaled, checked
+    except np.linalg.LinAlgError as e:
+        raise CalibrationError("the hand-eye parameters are not all observable from these stations (singular "
+                               "normal matrix): add stations with rotations about different axes") from e
     # the robot's share of each discrepancy: E[e_robot | e] = Sigma_robot C^-1 e
     S_rob = np.diag([sig_r ** 2] * 3 + [sig_t ** 2] * 3)
     if C_cam is not None:

@@ -50,11 +50,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rigcal import geometry as geo
-from rigcal.calib.bundle import _cross_rows
 from rigcal.calib.stage1 import CalibrationError
 from rigcal.camera import CameraModel
+from rigcal.errors import DegenerateDataError, InputError
 from rigcal.result import Calibration
-from rigcal.solve.dense import covariance_from_jacobian, dense_levenberg_marquardt
+from rigcal.solve import covariance_after_solve, dense_levenberg_marquardt, scaled_inverse
 from rigcal.solve.lm import SolverReport
 
 Array = NDArray[np.float64]
@@ -225,9 +225,9 @@ class ReprojectionProblem:
             else:
                 H = np.einsum("mkj,mij->mki", G, self._RA[rows])               # d uv / d (world point)
             Jc = np.empty((len(rows), 2, 12))
-            Jc[:, :, :3] = -_cross_rows(b[rows], G)                            # G [b]x
+            Jc[:, :, :3] = -geo.chain_left_rotation(G, b[rows])                # G [b]x
             Jc[:, :, 3:6] = -G
-            Jc[:, :, 6:9] = _cross_rows(a[rows], H)                            # -H [a]x
+            Jc[:, :, 6:9] = geo.chain_left_rotation(H, a[rows])                # -H [a]x
             Jc[:, :, 9:12] = H
             J[rows, :, inv_cols] = Jc[:, :, :6]
             J[rows, :, other_cols] = Jc[:, :, 6:]
@@ -236,7 +236,7 @@ class ReprojectionProblem:
                 J[rows, :, o:o + F] = J_th @ self.free_maps[c]
                 if c > 0:
                     ro = self.rig_offsets[c - 1]
-                    J[rows, :, ro:ro + 3] = _cross_rows(p[rows] - s.t_rig[c], J_p)
+                    J[rows, :, ro:ro + 3] = geo.chain_left_rotation(J_p, p[rows] - s.t_rig[c])
                     J[rows, :, ro + 3:ro + 6] = J_p
             if self.estimate_pattern_scale:
                 x = self.object_points[rows]
@@ -313,29 +313,29 @@ def build_reprojection_problem(cal: Calibration, A: ArrayLike, stations: Sequenc
     """
     stations = [int(s) for s in np.asarray(stations, dtype=np.int64).reshape(-1)]
     if len(stations) < MIN_STATIONS:
-        raise ValueError(f"the reprojection hand-eye method needs at least {MIN_STATIONS} stations, "
-                         f"got {len(stations)}")
+        raise DegenerateDataError(f"the reprojection hand-eye method needs at least {MIN_STATIONS} stations, "
+                                  f"got {len(stations)}")
     if len(set(stations)) != len(stations):
-        raise ValueError("a station is listed more than once")
+        raise InputError("a station is listed more than once")
     n_st = len(cal.station_names)
     bad = [s for s in stations if not 0 <= s < n_st]
     if bad:
-        raise ValueError(f"station index(es) {bad} out of range: the calibration has {n_st} stations")
+        raise InputError(f"station index(es) {bad} out of range: the calibration has {n_st} stations")
     no_pose = [cal.station_names[s] for s in stations if cal.T_cam0_object[s] is None]
     if no_pose:
-        raise ValueError(f"station(s) {no_pose} have no pose in the calibration (not located in Stage 1)")
+        raise InputError(f"station(s) {no_pose} have no pose in the calibration (not located in Stage 1)")
     A = np.asarray(A, dtype=float)
     if A.ndim != 3 or A.shape[1:] != (4, 4):
-        raise ValueError(f"A must be (n, 4, 4) robot poses T_world_tcp, got shape {A.shape}")
+        raise InputError(f"A must be (n, 4, 4) robot poses T_world_tcp, got shape {A.shape}")
     if len(A) != len(stations):
-        raise ValueError(f"{len(A)} robot poses A for {len(stations)} stations")
+        raise InputError(f"{len(A)} robot poses A for {len(stations)} stations")
     geo.check_transform(A, name="A (T_world_tcp)")
     n_cam = len(cal.cameras)
     if len(cal.T_cam_cam0) != n_cam or len(cal.free_maps) != n_cam or len(cal.camera_names) != n_cam:
-        raise ValueError("the calibration's cameras, camera_names, T_cam_cam0 and free_maps differ in length")
+        raise InputError("the calibration's cameras, camera_names, T_cam_cam0 and free_maps differ in length")
     obs = cal.observations
     if len(cal.inlier) != len(obs):
-        raise ValueError(f"{len(cal.inlier)} inlier flags for {len(obs)} observations")
+        raise InputError(f"{len(cal.inlier)} inlier flags for {len(obs)} observations")
     block_of_station = -np.ones(n_st, np.int64)
     block_of_station[stations] = np.arange(len(stations))
     used = np.isin(obs.station, stations) & np.asarray(cal.inlier, bool)
@@ -348,10 +348,10 @@ def build_reprojection_problem(cal: Calibration, A: ArrayLike, stations: Sequenc
     if joint:
         empty = [cal.camera_names[c] for c, rows in enumerate(prob._rows) if rows.size == 0]
         if empty:
-            raise ValueError(f"camera(s) {empty} have no observations at these stations: their intrinsics "
-                             "cannot be refined (joint=True)")
+            raise DegenerateDataError(f"camera(s) {empty} have no observations at these stations: their "
+                                      "intrinsics cannot be refined with the hand-eye transforms", option="joint")
     if 2 * len(idx) <= prob.n_parameters:
-        raise ValueError(f"{len(idx)} observations cannot determine {prob.n_parameters} parameters")
+        raise DegenerateDataError(f"{len(idx)} observations cannot determine {prob.n_parameters} parameters")
     return prob, used
 
 
@@ -372,7 +372,7 @@ def _cluster_robust(J: Array, r: Array, block: NDArray[np.int64]) -> Array:
     G = int(st.max()) + 1
     g = np.zeros((G, J.shape[1]))
     np.add.at(g, st, J * r[:, None])
-    bread = np.linalg.inv(J.T @ J)
+    bread = scaled_inverse(J.T @ J)
     return bread @ (g.T @ g) @ bread * (G / max(G - 1, 1))
 
 
@@ -450,26 +450,23 @@ def refine_reprojection(cal: Calibration, A: ArrayLike, stations: Sequence[int],
     """
     prob, used = build_reprojection_problem(cal, A, stations, eye_to_hand=eye_to_hand, joint=joint,
                                             estimate_pattern_scale=estimate_pattern_scale)
-    X0 = geo.check_transform(X0, name="X0")
-    Z0 = geo.check_transform(Z0, name="Z0")
-    if X0.shape != (4, 4) or Z0.shape != (4, 4):
-        raise ValueError(f"X0 and Z0 must be single 4x4 transforms, got {X0.shape} and {Z0.shape}")
+    X0 = geo.check_transform(X0, name="X0", leading=0)
+    Z0 = geo.check_transform(Z0, name="Z0", leading=0)
     state = prob.state(X0, Z0, cal.T_cam_cam0)
     r0 = prob.residuals(state)
     if not np.all(np.isfinite(r0)):
-        raise ValueError("with X0, Z0 some target points lie behind a camera: the start is too far off")
+        raise InputError("with X0, Z0 some target points lie behind a camera: the start is too far off")
     state, report, r, J = dense_levenberg_marquardt(prob.linearize, prob.residuals, prob.retract, state,
                                                     max_iterations=max_iterations)
     if not report.converged:
         warnings.warn(f"reprojection hand-eye: {report.termination} after {report.iterations} iterations",
                       RuntimeWarning, stacklevel=2)
-    m, n = r.size, J.shape[1]
-    sigma2 = 2.0 * report.final_cost / max(m - n, 1)
     try:
-        cov = covariance_from_jacobian(J, sigma2)
+        after = covariance_after_solve(J, r)            # sigma2 = 2 cost / (m - n), sigma2 (J^T J)^-1
     except np.linalg.LinAlgError as e:
         raise CalibrationError("the hand-eye parameters are not all observable from these stations (singular "
                                "normal matrix): add stations with rotations about different axes") from e
+    cov, sigma2 = after.global_cov, after.sigma2
     robot_errors = np.sqrt(np.mean(r ** 2) * 2.0) > ROBOT_ERROR_RMS_RATIO * cal.rms
     if robot_errors:
         cov = _cluster_robust(J, r, prob.block)

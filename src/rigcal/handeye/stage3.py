@@ -2,7 +2,7 @@
 
 Given X, Z (:mod:`rigcal.handeye.optimal`), every station's robot reading ``A_s`` can be compared with
 the pose ``A_s^pred = Z B_s X^-1`` that the camera saw.  The discrepancy ``e_s = (w_s, t_s)`` of
-``A_s^-1 A_s^pred`` (TCP frame; see :mod:`rigcal.handeye.se3`) is the estimated world->TCP error of
+``A_s^-1 A_s^pred`` (TCP frame; see :func:`rigcal.geometry.pose_error_vector`) is the estimated world->TCP error of
 that station: ``|t_s|`` in length units, ``|w_s|`` as an angle.  When the camera poses' covariance is
 part of the error model only the robot's share ``Sigma_robot C_s^-1 e_s`` is blamed on the robot.
 
@@ -15,54 +15,17 @@ errors, with the corrected ones they fall back to the Stage 1 level when the err
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.geometry import invert_transform, matrix_from_rotvec
+from rigcal.result import PositioningAccuracy  # the result type lives in the base layer; re-exported here
 
 Array = NDArray[np.float64]
 
 __all__ = ["PositioningAccuracy", "positioning_accuracy", "station_pose_from_robot", "apply_error"]
-
-
-@dataclass
-class PositioningAccuracy:
-    """Per-station world->TCP errors, the system's estimated precision and the corrected poses."""
-
-    stations: list[str]
-    error_vectors: Array               # (n, 6) robot error (w rad, t) in the TCP frame
-    translation_error: Array           # (n,) |t| in length units
-    rotation_error_deg: Array          # (n,) |w| in degrees
-    sigma_t: float                     # estimated std per axis of the position, length units
-    sigma_r_deg: float                 # estimated std per axis of the orientation, degrees
-    T_world_tcp_measured: Array        # (n, 4, 4)
-    T_world_tcp_corrected: Array       # (n, 4, 4)
-    reprojection_rms_measured: Array   # (n,) px: points projected through X, Z and the measured pose
-    reprojection_rms_corrected: Array  # (n,) px: ... and the corrected pose
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "sigma_t": self.sigma_t, "sigma_r_deg": self.sigma_r_deg,
-            "translation_error_rms": float(np.sqrt(np.mean(self.translation_error ** 2))),
-            "rotation_error_rms_deg": float(np.sqrt(np.mean(self.rotation_error_deg ** 2))),
-            "reprojection_rms_measured": _rms(self.reprojection_rms_measured),
-            "reprojection_rms_corrected": _rms(self.reprojection_rms_corrected),
-            "stations": [{"name": name, "translation_error": float(self.translation_error[k]),
-                          "rotation_error_deg": float(self.rotation_error_deg[k]),
-                          "error_vector": self.error_vectors[k].tolist(),
-                          "T_world_tcp_corrected": self.T_world_tcp_corrected[k].tolist(),
-                          "reprojection_rms_measured": float(self.reprojection_rms_measured[k]),
-                          "reprojection_rms_corrected": float(self.reprojection_rms_corrected[k])}
-                         for k, name in enumerate(self.stations)],
-        }
-
-
-def _rms(x: Array) -> float:
-    x = x[np.isfinite(x)]
-    return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
 
 
 def apply_error(A: Array, e: Array) -> Array:

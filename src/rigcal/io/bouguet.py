@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rigcal.camera import CameraModel
+from rigcal.errors import InputError
 from rigcal.geometry import check_transform, rotvec_from_matrix
 from rigcal.io.numbers import format_floats
 from rigcal.io.textfile import write_texts_atomic
@@ -112,31 +113,47 @@ def _station_poses(T_cam_object_per_station: Sequence, n_cams: int) -> list[list
             single = False
         if single:
             if n_cams != 1:
-                raise ValueError(f"station {i}: one pose given for {n_cams} cameras")
+                raise InputError(f"station {i}: one pose given for {n_cams} cameras")
             entry = [entry]
         if len(entry) != n_cams:
-            raise ValueError(f"station {i}: {len(entry)} poses for {n_cams} cameras")
+            raise InputError(f"station {i}: {len(entry)} poses for {n_cams} cameras")
         out.append([None if T is None else check_transform(T, name=f"station {i}, camera {c}")
                     for c, T in enumerate(entry)])
     return out
 
 
+def _station_lines(names: Sequence[str] | None, n_ima: int) -> list[str]:
+    """``station_names = {'01', '02', ...};``: the stations' own names, a cell array of strings."""
+    if names is None:
+        return []
+    if len(names) != n_ima:
+        raise InputError(f"{len(names)} station names for {n_ima} stations")
+    quoted = ", ".join("'" + " ".join(str(n).split()).replace("'", "''") + "'" for n in names)
+    return ["%-- The stations' names (image #i is station_names{i}):", f"station_names = {{{quoted}}};"]
+
+
+def _image_comment(i: int, names: Sequence[str] | None) -> str:
+    return f"%-- Image #{i}:" if names is None else f"%-- Image #{i} (station {' '.join(str(names[i - 1]).split())}):"
+
+
 def format_bouguet_m(cameras: Sequence[CameraModel], T_cam_object_per_station: Sequence,
-                     T_cam1_cam0: ArrayLike | None = None) -> str:
+                     T_cam1_cam0: ArrayLike | None = None, station_names: Sequence[str] | None = None) -> str:
     """The text of a Bouguet-toolbox ``.m`` script (variables and meaning: module docstring).
 
     ``T_cam_object_per_station[i][c]`` is ``T_cam<c>_object`` at station i (maps target points into
     camera c) or None where camera c did not see the target; for a single camera an entry may be
-    the 4x4 itself.  Raises :class:`ValueError` for input the script cannot hold.
+    the 4x4 itself.  ``station_names`` (one per station) are written as the cell array
+    ``station_names`` and in each image's comment.  Raises :class:`ValueError` for input the script
+    cannot hold.
     """
     cameras = list(cameras)
     if not cameras:
-        raise ValueError("no camera to write")
+        raise InputError("no camera to write")
     for c, cam in enumerate(cameras):
         if not np.all(np.isfinite(list(cam.params) + [cam.width, cam.height])) or cam.fx == 0:
-            raise ValueError(f"camera {c} ({cam.name}) has non-finite parameters or fx = 0")
+            raise InputError(f"camera {c} ({cam.name}) has non-finite parameters or fx = 0")
     if T_cam1_cam0 is not None and len(cameras) < 2:
-        raise ValueError("T_cam1_cam0 given for a single camera")
+        raise InputError("T_cam1_cam0 given for a single camera")
     poses = _station_poses(T_cam_object_per_station, len(cameras))
     stereo = len(cameras) >= 2
     used = cameras[:2]
@@ -164,9 +181,10 @@ def format_bouguet_m(cameras: Sequence[CameraModel], T_cam_object_per_station: S
         body += ["%-- Image size:", f"nx = {int(cameras[0].width)};", f"ny = {int(cameras[0].height)};",
                  "%-- Number of images (stations):", f"n_ima = {n_ima};",
                  f"active_images = {_row([p[0] is not None for p in poses])};",
+                 *_station_lines(station_names, n_ima),
                  "%-- Extrinsic parameters (Xc = Rc_i * X + Tc_i):"]
         for i, p in enumerate(poses, start=1):
-            body += [f"%-- Image #{i}:"] + _pose_lines(p[0], f"_{i}")
+            body += [_image_comment(i, station_names)] + _pose_lines(p[0], f"_{i}")
         return "\n".join(head + body) + "\n"
 
     body += ["%-- Intrinsic parameters of the left camera:"] + _intrinsics(used[0], "_left")
@@ -188,18 +206,21 @@ def format_bouguet_m(cameras: Sequence[CameraModel], T_cam_object_per_station: S
     body += ["", "%-- Number of images (stations):", f"n_ima = {n_ima};",
              f"active_images_left = {_row(left)};", f"active_images_right = {_row(right)};",
              f"active_images = {_row([a and b for a, b in zip(left, right)])};",
+             *_station_lines(station_names, n_ima),
              "%-- Extrinsic parameters of each camera (Xc = Rc_i * X + Tc_i):"]
     for i, p in enumerate(poses, start=1):
-        body += [f"%-- Image #{i}:"] + _pose_lines(p[0], f"_left_{i}") + _pose_lines(p[1], f"_right_{i}")
+        body += [_image_comment(i, station_names)] + _pose_lines(p[0], f"_left_{i}") + \
+            _pose_lines(p[1], f"_right_{i}")
     return "\n".join(head + body) + "\n"
 
 
 def write_bouguet_m(path: PathArg, cameras: Sequence[CameraModel], T_cam_object_per_station: Sequence,
-                    T_cam1_cam0: ArrayLike | None = None, overwrite: bool = False) -> Path:
+                    T_cam1_cam0: ArrayLike | None = None, overwrite: bool = False,
+                    station_names: Sequence[str] | None = None) -> Path:
     """Write a Bouguet-toolbox ``.m`` script (see :func:`format_bouguet_m`) atomically.
 
     An existing file is replaced only with ``overwrite=True`` (else :class:`FileExistsError`);
     a failure leaves nothing behind.
     """
-    return write_texts_atomic([(path, format_bouguet_m(cameras, T_cam_object_per_station, T_cam1_cam0))],
-                              overwrite)[0]
+    text = format_bouguet_m(cameras, T_cam_object_per_station, T_cam1_cam0, station_names)
+    return write_texts_atomic([(path, text)], overwrite)[0]

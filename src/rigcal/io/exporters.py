@@ -41,10 +41,17 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal._version import __version__
 from rigcal.analysis.refit import projection_error, refit, restricted
 from rigcal.camera import DISTORTION_TERMS, CameraModel
+from rigcal.errors import InputError
 from rigcal.geometry import check_transform
+from rigcal.io.kalibr import format_camchain
+from rigcal.io.mrcal_model import format_cameramodel
+from rigcal.io.opencv_yaml import format_opencv
+from rigcal.io.ros_camera_info import format_camera_info
 from rigcal.io.textfile import write_text_atomic
+from rigcal.result import ModelSet
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -138,9 +145,9 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
     if not lost:
         return restricted(camera, own, keep_skew), None
     if not approximate:
-        raise ValueError(f"{fmt}: camera {camera.name!r} cannot be written exactly: {'; '.join(lost)} "
-                         f"(--approximate / approximate=True refits the parameters {spec.title} holds and "
-                         f"reports the error)")
+        raise InputError(f"{fmt}: camera {camera.name!r} cannot be written exactly: {'; '.join(lost)} "
+                         f"(approximate=True refits the parameters {spec.title} holds and reports the error)",
+                         option="approximate")
     distortion_lost = any(not m.startswith("skew") for m in lost)
     terms = spec.terms if distortion_lost else own
     dropped = restricted(camera, own, keep_skew)
@@ -155,7 +162,7 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
 
 def _spec(fmt: str) -> FormatSpec:
     if fmt not in FORMATS:
-        raise ValueError(f"unknown format {fmt!r}; the formats are {', '.join(FORMATS)}")
+        raise InputError(f"unknown format {fmt!r}; the formats are {', '.join(FORMATS)}", option="fmt")
     return FORMATS[fmt]
 
 
@@ -187,15 +194,10 @@ def _overlaps(models, idx: Sequence[int]) -> list[list[int]] | None:
 def render_export(models, fmt: str, camera: str | int | None = None, approximate: bool = False,
                   translation_scale: float = 1.0) -> Export:
     """The file text of ``models`` in format ``fmt`` (no file is written); see :func:`export_model`."""
-    from rigcal import __version__
-    from rigcal.io.kalibr import format_camchain
-    from rigcal.io.mrcal_model import format_cameramodel
-    from rigcal.io.opencv_yaml import format_opencv
-    from rigcal.io.ros_camera_info import format_camera_info
-
     spec = _spec(fmt)
     if not (np.isfinite(translation_scale) and translation_scale > 0):
-        raise ValueError(f"the translation scale must be a positive number, got {translation_scale}")
+        raise InputError(f"the translation scale must be a positive number, got {translation_scale}",
+                         option="translation_scale")
     n = len(models.cameras)
     notes: list[str] = []
     if camera is not None:
@@ -207,7 +209,7 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
         if n > 1:
             label = spec.title.split(" (")[0]
             notes.append(f"{label} holds one camera per file: wrote camera {models.camera_names[0]!r}, the "
-                         f"first (choose another with --camera; the others are "
+                         f"first (choose another by name or index; the others are "
                          f"{', '.join(models.camera_names[1:])})")
     cams, approx = [], []
     for i in idx:
@@ -249,7 +251,8 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
 def export_model(models, fmt: str, path: PathArg, camera: str | int | None = None, approximate: bool = False,
                  overwrite: bool = False, *, translation_scale: float = 1.0,
                  warn: Callable[[str], None] | None = None, note: Callable[[str], None] | None = None) -> Path:
-    """Write ``models`` (a :class:`~rigcal.result.ModelSet`) to ``path`` in format ``fmt``.
+    """Write ``models`` (a :class:`~rigcal.result.Calibration` or :class:`~rigcal.result.ModelSet`) to
+    ``path`` in format ``fmt``.
 
     ``fmt``: ``opencv`` (YAML), ``opencv-json``, ``mrcal``, ``kalibr`` or ``ros``.  ``camera`` (name or
     index) writes that camera alone; without it the rig formats (OpenCV, Kalibr) get every camera and
@@ -259,7 +262,7 @@ def export_model(models, fmt: str, path: PathArg, camera: str | int | None = Non
     ``translation_scale`` multiplies the written translations (e.g. 0.001: mm to the metres Kalibr
     expects).  Raises ValueError (unknown format or camera, inexpressible model), FileExistsError.
     """
-    ex = render_export(models, fmt, camera, approximate, translation_scale)
+    ex = render_export(ModelSet.of(models), fmt, camera, approximate, translation_scale)
     out = write_text_atomic(path, ex.text, overwrite)
     for a in ex.approximations:
         if warn is None:

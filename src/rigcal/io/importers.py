@@ -26,7 +26,13 @@ from os import PathLike
 from pathlib import Path
 
 from rigcal.errors import FormatError
-from rigcal.io.opencv_yaml import YamlMap, load_yaml, read_opencv, read_text
+from rigcal.io._yaml import YamlMap, load_yaml
+from rigcal.io.kalibr import read_camchain
+from rigcal.io.mrcal_model import read_cameramodel
+from rigcal.io.opencv_yaml import read_opencv
+from rigcal.io.ros_camera_info import read_camera_info
+from rigcal.io.textfile import read_text
+from rigcal.result import Calibration, ModelSet
 
 PathArg = str | PathLike[str]
 
@@ -89,8 +95,6 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     ``image_size`` (w, h) serves OpenCV files without one (the stereo_calib sample's
     ``intrinsics.yml``), ``extrinsics`` the R, T file that goes with such a file.
     """
-    from rigcal.result import ModelSet
-
     p = Path(path)
     text = read_text(p)
     fmt, obj = _sniff(p, text)
@@ -99,8 +103,6 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     if extrinsics is not None and not Path(extrinsics).is_file():
         raise FormatError(Path(extrinsics), None, "no such file")
     if fmt == "rigcal":
-        from rigcal.result import Calibration
-
         try:
             cal = Calibration.from_dict(obj)
         except (KeyError, TypeError, ValueError, IndexError) as e:
@@ -110,13 +112,18 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     if fmt == "opencv":
         return read_opencv(p, image_size, extrinsics, text=text)
     if fmt == "mrcal":
-        from rigcal.io.mrcal_model import read_cameramodel
-
         return read_cameramodel(p, text)
     if fmt == "kalibr":
-        from rigcal.io.kalibr import read_camchain
-
         return read_camchain(p, text)
-    from rigcal.io.ros_camera_info import read_camera_info
-
     return read_camera_info(p, text)
+
+
+def load(path: PathArg) -> "Calibration | ModelSet":
+    """Any calibration file rigcal reads: a rigcal JSON result as its :class:`~rigcal.result.Calibration`
+    (residuals, stations, hand-eye and all), another tool's camera models (OpenCV YAML/JSON, mrcal
+    ``.cameramodel``, Kalibr camchain, ROS camera_info) as a :class:`~rigcal.result.ModelSet`.
+
+    Raises :class:`rigcal.errors.FormatError` (file, line, reason) for a file it cannot read.
+    """
+    models = load_models(path)
+    return models.calibration if models.calibration is not None else models

@@ -33,9 +33,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.camera import CameraModel
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError
 from rigcal.geometry import check_transform, invert_transform
-from rigcal.io.opencv_yaml import YamlMap, as_floats, as_int, camera_from_coefficients, flow_list, load_yaml, read_text
+from rigcal.io._distortion import camera_from_coefficients
+from rigcal.io._yaml import YamlMap, as_floats, as_int, flow_list, load_yaml
+from rigcal.io.textfile import read_text
+from rigcal.result import ModelSet
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -49,7 +52,7 @@ def kalibr_coefficients(camera: CameraModel) -> list[float]:
     d = camera.distortion
     bad = [p for p in d if p not in KALIBR_COEFFS and d[p] != 0.0] + (["skew"] if camera.skew else [])
     if bad:
-        raise ValueError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to Kalibr")
+        raise InputError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to Kalibr")
     return [float(d.get(p, 0.0)) for p in KALIBR_COEFFS]
 
 
@@ -57,7 +60,7 @@ def format_camchain(cameras: Sequence[CameraModel], names: Sequence[str], T_cam_
                     overlaps: Sequence[Sequence[int]] | None = None, comments: Sequence[str] = ()) -> str:
     """The text of a Kalibr camchain file for ``cameras`` (rig frame ``cam0``; module docstring)."""
     if len(cameras) != len(T_cam_cam0):
-        raise ValueError("one T_cam_cam0 per camera is needed")
+        raise InputError("one T_cam_cam0 per camera is needed")
     out = [f"# {c}\n" for c in comments]
     for n, cam in enumerate(cameras):
         coeffs = kalibr_coefficients(cam)
@@ -84,8 +87,6 @@ _CAM_KEY = re.compile(r"cam(\d+)")
 
 def read_camchain(path: PathArg, text: str | None = None):
     """A :class:`~rigcal.result.ModelSet` from a Kalibr camchain file (cameras named ``cam0``...)."""
-    from rigcal.result import ModelSet
-
     p = Path(path)
     if text is None:
         text = read_text(p)

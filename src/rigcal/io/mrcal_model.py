@@ -39,9 +39,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.camera import CameraModel
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError
 from rigcal.geometry import invert_transform, rt_from_transform, transform_from_rt
-from rigcal.io.opencv_yaml import OPENCV_COEFFS, as_floats, as_int, camera_from_opencv, read_text
+from rigcal.io._distortion import OPENCV_COEFFS, camera_from_opencv
+from rigcal.io._yaml import as_floats, as_int
+from rigcal.io.textfile import read_text
+from rigcal.result import ModelSet
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -70,7 +73,7 @@ def mrcal_intrinsics(camera: CameraModel) -> tuple[str, list[float]]:
     bad = [p for p in d if p not in MRCAL_COEFFS and d[p] != 0.0]
     if bad or camera.skew != 0.0:
         what = ", ".join(bad + (["skew"] if camera.skew else []))
-        raise ValueError(f"camera {camera.name!r}: {what} cannot be written to mrcal")
+        raise InputError(f"camera {camera.name!r}: {what} cannot be written to mrcal")
     model = lensmodel_for(camera)
     g = lambda k: float(d.get(k, 0.0))  # noqa: E731
     full = [g("k1"), g("k2"), g("p1"), g("p2"), g("k3"), 0.0, 0.0, 0.0, g("s1"), g("s2"), g("s3"), g("s4")]
@@ -80,7 +83,7 @@ def mrcal_intrinsics(camera: CameraModel) -> tuple[str, list[float]]:
 def _lit(x: float) -> str:
     x = float(x)
     if not np.isfinite(x):
-        raise ValueError(f"cannot write the non-finite value {x!r}")
+        raise InputError(f"cannot write the non-finite value {x!r}")
     return repr(x)
 
 
@@ -179,8 +182,6 @@ def read_cameramodel_file(path: PathArg, text: str | None = None) -> tuple[Camer
 
 def read_cameramodel(path: PathArg, text: str | None = None):
     """A one-camera :class:`~rigcal.result.ModelSet` (named after the file) from a ``.cameramodel``."""
-    from rigcal.result import ModelSet
-
     cam, _ = read_cameramodel_file(path, text)
     return ModelSet(cameras=[cam], camera_names=[cam.name], T_cam_cam0=[np.eye(4)], source=str(path),
                     format="mrcal")
@@ -189,10 +190,8 @@ def read_cameramodel(path: PathArg, text: str | None = None):
 def read_cameramodels(paths: Sequence[PathArg]):
     """A rig from several ``.cameramodel`` files with a common reference: camera 0 is the first file,
     ``T_cam_cam0[i] = T_cami_ref @ inv(T_cam0_ref)``."""
-    from rigcal.result import ModelSet
-
     if not paths:
-        raise ValueError("no camera model files given")
+        raise InputError("no camera model files given")
     read = [read_cameramodel_file(p) for p in paths]
     T0_inv = invert_transform(read[0][1])
     cams = [c for c, _ in read]

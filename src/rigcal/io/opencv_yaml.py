@@ -9,7 +9,7 @@ by ``cv2.FileStorage`` (tested).
 
 Layouts written
 ---------------
-One camera (a single-camera model, or ``--camera``), the keys of OpenCV's ``calibration`` sample
+One camera (a single-camera model, or one camera chosen from a rig), the keys of OpenCV's ``calibration`` sample
 (``out_camera_data.yml``)::
 
     camera_name: "left"                 (rigcal's name; ignored by OpenCV's samples)
@@ -19,7 +19,7 @@ One camera (a single-camera model, or ``--camera``), the keys of OpenCV's ``cali
                                         1x12 (k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4) with
                                         k4 = k5 = k6 = 0 when a thin prism term is used
 
-A rig (several cameras, no ``--camera``): ``camera_count: N`` and, for every camera i = 0 .. N-1
+A rig (several cameras, none chosen): ``camera_count: N`` and, for every camera i = 0 .. N-1
 (rig order, i = 0 is rigcal's rig frame ``cam0``), the same keys suffixed with ``_<i>``:
 ``camera_name_<i>``, ``image_width_<i>``, ``image_height_<i>``, ``camera_matrix_<i>``,
 ``distortion_coefficients_<i>``, and for i >= 1 ``R_<i>`` (3x3) and ``T_<i>`` (3x1): OpenCV's stereo
@@ -47,14 +47,14 @@ switched on when one of its coefficients is nonzero.  A nonzero ``K[0,1]`` is re
 (what the matrix means, although OpenCV's own functions ignore it).  Anything malformed raises
 :class:`~rigcal.errors.FormatError` with the file and, where known, the line.
 
-This module also holds the YAML reader shared by the Kalibr and ROS readers (:func:`load_yaml`):
-PyYAML's safe composer (PyYAML comes with dask, a rigcal dependency) with the line of every key kept.
+The YAML reader and the number formatting are shared with the Kalibr and ROS formats and live in the
+private :mod:`rigcal.io._yaml`; the distortion vector (shared with mrcal, ROS and Kalibr) in
+:mod:`rigcal.io._distortion`.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import re
 from os import PathLike
 from pathlib import Path
@@ -64,198 +64,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.camera import CameraModel
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError
 from rigcal.geometry import check_rotation_matrix
-from rigcal.io.numbers import NumberError, parse_floats
-from rigcal.io.textfile import read_text as _textfile_read_text
+from rigcal.io._distortion import OPENCV_COEFFS, camera_from_opencv
+from rigcal.io._yaml import as_floats, as_int, flow_list, load_yaml, quoted, where
+from rigcal.io.textfile import read_text
+from rigcal.result import ModelSet
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
-
-#: rigcal coefficients OpenCV's distortion vector holds
-OPENCV_COEFFS: tuple[str, ...] = ("k1", "k2", "k3", "p1", "p2", "s1", "s2", "s3", "s4")
-#: OpenCV's 14 coefficients in its order; None marks the ones rigcal has no counterpart for
-OPENCV_ORDER: tuple[str, ...] = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4",
-                                 "tauX", "tauY")
-_RIGCAL_OF_OPENCV = {"k1": "k1", "k2": "k2", "p1": "p1", "p2": "p2", "k3": "k3",
-                     "s1": "s1", "s2": "s2", "s3": "s3", "s4": "s4"}
-
-
-# ============================================================================================
-# number and string formatting shared by the YAML writers
-# ============================================================================================
-
-def yaml_float(x: float) -> str:
-    """Shortest round-trip text of ``x`` that every YAML reader takes as a float.
-
-    ``repr`` but with a decimal point in the mantissa (``1.0e-05``, not ``1e-05``: YAML 1.1 readers
-    such as PyYAML read the latter as a string).  Non-finite values are refused.
-    """
-    x = float(x)
-    if not math.isfinite(x):
-        raise ValueError(f"cannot write the non-finite value {x!r}")
-    r = repr(x)
-    if "e" in r:
-        mant, exp = r.split("e")
-        if "." not in mant:
-            mant += ".0"
-        r = f"{mant}e{exp}"
-    return r
-
-
-def quoted(s: str) -> str:
-    """``s`` as a double-quoted string that YAML, JSON and OpenCV's YAML reader all take."""
-    return json.dumps(str(s), ensure_ascii=False)
-
-
-def flow_list(values: Sequence[float], indent: int = 7, width: int = 78) -> str:
-    """``[ a, b, ... ]`` of floats, wrapped like ``cv2.FileStorage`` does (continuation ``indent``);
-    ``width=0``: one line."""
-    items = [yaml_float(v) for v in values]
-    if width <= 0:
-        return "[ " + ", ".join(items) + " ]"
-    lines: list[str] = []
-    cur = "["
-    for i, it in enumerate(items):
-        piece = f" {it}" + ("," if i < len(items) - 1 else "")
-        if len(cur) + len(piece) > width - indent and cur != "[":
-            lines.append(cur)
-            cur = " " * (indent - 1)
-        cur += piece
-    lines.append(cur + " ]")
-    return "\n".join(lines)
-
-
-# ============================================================================================
-# YAML with line numbers (shared with kalibr.py and ros_camera_info.py)
-# ============================================================================================
-
-class YamlMap(dict):
-    """A YAML mapping: a dict plus ``line`` (1-based, of the mapping), ``lines`` (of each key), ``tag``."""
-
-    line: int | None = None
-    tag: str = ""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.lines: dict[Any, int] = {}
-
-    def line_of(self, key: Any) -> int | None:
-        return self.lines.get(key, self.line)
-
-
-def load_yaml(path: PathArg, text: str, opencv_directive: bool = False) -> Any:
-    """Parse one YAML document into dicts (:class:`YamlMap`), lists and scalars, keeping key lines.
-
-    ``opencv_directive``: blank out a first-line ``%YAML:1.0`` / ``%YAML 1.x`` (OpenCV's header, which
-    is not valid YAML 1.1) before parsing; line numbers are unchanged.  Tags other than the standard
-    ones are kept on mappings (``YamlMap.tag``) and ignored on scalars.  Duplicate keys, recursive
-    aliases and syntax errors raise :class:`FormatError` with the line.
-    """
-    import yaml
-
-    if text.startswith("\ufeff"):
-        text = text[1:]
-    if opencv_directive:
-        lines = text.split("\n")
-        for i, ln in enumerate(lines):
-            if ln.strip() == "" or ln.lstrip().startswith("#"):
-                continue
-            if ln.startswith("%YAML"):
-                lines[i] = ""
-            break
-        text = "\n".join(lines)
-    loader = yaml.SafeLoader(text)
-    try:
-        try:
-            node = loader.get_single_node()
-        except yaml.MarkedYAMLError as e:
-            mark = e.problem_mark or e.context_mark
-            msg = " ".join(str(x) for x in (e.context, e.problem) if x)
-            raise FormatError(path, None if mark is None else mark.line + 1, f"not valid YAML: {msg}") from None
-        except yaml.YAMLError as e:
-            raise FormatError(path, None, f"not valid YAML: {e}") from None
-        if node is None:
-            raise FormatError(path, None, "the file is empty")
-        return _convert(node, loader, path, set())
-    finally:
-        loader.dispose()
-
-
-def _convert(node: Any, loader: Any, path: PathArg, active: set[int]) -> Any:
-    import yaml
-
-    if id(node) in active:
-        raise FormatError(path, node.start_mark.line + 1, "recursive YAML alias")
-    if isinstance(node, yaml.MappingNode):
-        active.add(id(node))
-        out = YamlMap()
-        out.line = node.start_mark.line + 1
-        out.tag = node.tag or ""
-        for knode, vnode in node.value:
-            key = _convert(knode, loader, path, active)
-            if isinstance(key, (dict, list)):
-                raise FormatError(path, knode.start_mark.line + 1, "a mapping key must be a plain value")
-            if key in out:
-                raise FormatError(path, knode.start_mark.line + 1,
-                                  f"key {key!r} appears twice (first on line {out.lines[key]})")
-            out[key] = _convert(vnode, loader, path, active)
-            out.lines[key] = knode.start_mark.line + 1
-        active.discard(id(node))
-        return out
-    if isinstance(node, yaml.SequenceNode):
-        active.add(id(node))
-        seq = [_convert(v, loader, path, active) for v in node.value]
-        active.discard(id(node))
-        return seq
-    try:
-        return loader.construct_object(node, deep=True)
-    except yaml.YAMLError:
-        return str(node.value)
-
-
-def key_line(text: str, key: str) -> int | None:
-    """1-based line where ``key`` first appears as a key (YAML ``key:`` or JSON ``"key":``), else None."""
-    pat = re.compile(r'^\s*(?:-\s*)?(?:"' + re.escape(key) + r'"|\'' + re.escape(key) + r'\'|'
-                     + re.escape(key) + r')\s*:', re.M)
-    m = pat.search(text)
-    return None if m is None else text.count("\n", 0, m.start()) + 1
-
-
-def where(tree: Any, key: Any, text: str) -> int | None:
-    """Line of ``key`` in a loaded mapping (kept lines for YAML, a text search for JSON)."""
-    if isinstance(tree, YamlMap):
-        return tree.line_of(key)
-    return key_line(text, str(key))
-
-
-def as_floats(value: Any, path: PathArg, line: int | None, what: str) -> Array:
-    """A flat list of finite numbers (numbers, or number strings such as YAML 1.1's ``1e-05``)."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value]
-    if not isinstance(value, list):
-        raise FormatError(path, line, f"{what}: expected a list of numbers, found {type(value).__name__}")
-    tokens = []
-    for v in value:
-        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-            raise FormatError(path, line, f"{what}: {v!r} is not a number")
-        if isinstance(v, float) and not math.isfinite(v):
-            raise FormatError(path, line, f"{what}: non-finite value {v!r}")
-        tokens.append(repr(float(v)) if isinstance(v, (int, float)) else v.strip())
-    try:
-        return parse_floats(tokens)
-    except NumberError as e:
-        raise FormatError(path, line, f"{what}: {e.reason}") from None
-
-
-def as_int(value: Any, path: PathArg, line: int | None, what: str, minimum: int = 1) -> int:
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise FormatError(path, line, f"{what}: expected an integer, found {value!r}")
-    if value < minimum:
-        raise FormatError(path, line, f"{what}: must be at least {minimum}, found {value}")
-    return value
 
 
 # ============================================================================================
@@ -270,9 +87,9 @@ def opencv_distortion(camera: CameraModel) -> list[float]:
     d = camera.distortion
     bad = [p for p in d if p not in OPENCV_COEFFS and d[p] != 0.0]
     if bad:
-        raise ValueError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to OpenCV")
+        raise InputError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to OpenCV")
     if camera.skew != 0.0:
-        raise ValueError(f"camera {camera.name!r}: skew {camera.skew} cannot be written to OpenCV")
+        raise InputError(f"camera {camera.name!r}: skew {camera.skew} cannot be written to OpenCV")
     g = lambda k: float(d.get(k, 0.0))  # noqa: E731
     five = [g("k1"), g("k2"), g("p1"), g("p2"), g("k3")]
     if any(t in camera.terms for t in ("thinprism2", "thinprism4")):
@@ -298,7 +115,7 @@ def _entries(cameras: Sequence[CameraModel], names: Sequence[str],
     out: list[tuple[str, Any]] = []
     rig = T_cam_cam0 is not None
     if not rig and len(cameras) != 1:
-        raise ValueError("the single-camera layout holds one camera")
+        raise InputError("the single-camera layout holds one camera")
     if rig:
         out.append(("camera_count", len(cameras)))
     for i, cam in enumerate(cameras):
@@ -323,7 +140,7 @@ def format_opencv(cameras: Sequence[CameraModel], names: Sequence[str],
     entries = _entries(cameras, names, T_cam_cam0)
     for k, v in entries:
         if isinstance(v, np.ndarray) and not np.all(np.isfinite(v)):
-            raise ValueError(f"{k} has non-finite values")
+            raise InputError(f"{k} has non-finite values")
     if style == "yaml":
         parts = ["%YAML:1.0\n---\n"]
         for k, v in entries:
@@ -348,7 +165,7 @@ def format_opencv(cameras: Sequence[CameraModel], names: Sequence[str],
             else:
                 body.append(f"    {quoted(k)}: {int(v)}")
         return "{\n" + ",\n".join(body) + "\n}\n"
-    raise ValueError(f"unknown OpenCV style {style!r} (yaml or json)")
+    raise InputError(f"unknown OpenCV style {style!r} (yaml or json)")
 
 
 # ============================================================================================
@@ -415,44 +232,6 @@ def read_matrix(tree: Any, key: str, path: PathArg, text: str, shape: tuple[int,
     return M
 
 
-def camera_from_opencv(K: Array, D: Array | None, width: int, height: int, name: str, path: PathArg,
-                       line_K: int | None = None, line_D: int | None = None,
-                       what: str = "distortion coefficients") -> CameraModel:
-    """rigcal's model of an OpenCV ``(K, D)``; FormatError for what rigcal cannot represent."""
-    K = np.asarray(K, dtype=float).reshape(3, 3)
-    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or abs(K[2, 2] - 1.0) > 1e-12:
-        raise FormatError(path, line_K, f"camera matrix {K.tolist()} is not [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
-    if not (K[0, 0] > 0 and K[1, 1] > 0):
-        raise FormatError(path, line_K, f"focal lengths must be positive, found fx {K[0, 0]}, fy {K[1, 1]}")
-    coeffs = np.zeros(14)
-    if D is not None:
-        D = np.asarray(D, dtype=float).ravel()
-        if D.size not in (0, 4, 5, 8, 12, 14):
-            raise FormatError(path, line_D, f"{what}: OpenCV has 4, 5, 8, 12 or 14 coefficients, found {D.size}")
-        coeffs[:D.size] = D
-    c = dict(zip(OPENCV_ORDER, coeffs.tolist()))
-    if c["k4"] or c["k5"] or c["k6"]:
-        raise FormatError(path, line_D, f"{what}: the rational model (k4 {c['k4']}, k5 {c['k5']}, k6 {c['k6']}) "
-                                        f"has no rigcal equivalent")
-    if c["tauX"] or c["tauY"]:
-        raise FormatError(path, line_D, f"{what}: the tilted-sensor model (tauX {c['tauX']}, tauY {c['tauY']}) "
-                                        f"has no rigcal equivalent")
-    dist = {_RIGCAL_OF_OPENCV[k]: v for k, v in c.items() if k in _RIGCAL_OF_OPENCV}
-    return camera_from_coefficients(width, height, K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1], dist, name)
-
-
-def camera_from_coefficients(width: int, height: int, fx: float, fy: float, cx: float, cy: float, skew: float,
-                             dist: dict[str, float], name: str) -> CameraModel:
-    """A CameraModel whose terms are those with a nonzero coefficient in ``dist`` (rigcal names)."""
-    from rigcal.camera import DISTORTION_TERMS
-
-    terms = tuple(t for t, ps in DISTORTION_TERMS.items() if any(dist.get(p, 0.0) != 0.0 for p in ps))
-    return CameraModel(width=int(width), height=int(height), fx=float(fx), fy=float(fy), cx=float(cx),
-                       cy=float(cy), skew=float(skew), terms=terms,
-                       distortion={p: float(dist.get(p, 0.0)) for t in terms for p in DISTORTION_TERMS[t]},
-                       name=str(name))
-
-
 def _size(tree: Any, sfx: str, path: PathArg, text: str, image_size: tuple[int, int] | None,
           ) -> tuple[int, int]:
     for wk, hk in ((f"image_width{sfx}", f"image_height{sfx}"), (f"width{sfx}", f"height{sfx}")):
@@ -473,9 +252,9 @@ def _size(tree: Any, sfx: str, path: PathArg, text: str, image_size: tuple[int, 
             return int(vals[0]), int(vals[1])
     if image_size is not None:
         return int(image_size[0]), int(image_size[1])
-    raise FormatError(path, None, "the file has no image size (image_width / image_height); OpenCV's "
-                                  "stereo_calib sample writes none: give the size (image_size=(w, h), "
-                                  "--image-size WxH)")
+    raise FormatError(path, None, "the file has no image size (image_width / image_height): OpenCV's "
+                                  "stereo_calib sample writes none, and no image_size was given",
+                      option="image_size")
 
 
 def _string(tree: Any, key: str, default: str) -> str:
@@ -490,11 +269,9 @@ def read_opencv(path: PathArg, image_size: tuple[int, int] | None = None,
     ``image_size`` (w, h) is used when the file has none; ``extrinsics`` names a second file with
     ``R`` and ``T`` (the stereo_calib sample's ``extrinsics.yml``) for a two-camera file.
     """
-    from rigcal.result import ModelSet
-
     p = Path(path)
     if text is None:
-        text = _read_text(p)
+        text = read_text(p)
     tree = parse_opencv_text(p, text)
     if not isinstance(tree, dict):
         raise FormatError(p, None, "an OpenCV file is a mapping of named nodes")
@@ -536,7 +313,7 @@ def read_opencv(path: PathArg, image_size: tuple[int, int] | None = None,
         if len(cams) == 2:
             if extrinsics is not None:
                 ep = Path(extrinsics)
-                etext = _read_text(ep)
+                etext = read_text(ep)
                 etree = parse_opencv_text(ep, etext)
                 if not isinstance(etree, dict):
                     raise FormatError(ep, None, "an OpenCV file is a mapping of named nodes")
@@ -545,7 +322,7 @@ def read_opencv(path: PathArg, image_size: tuple[int, int] | None = None,
                 Ts.append(_rt(tree, "R", "T", p, text))
             else:
                 raise FormatError(p, None, "M1, D1, M2, D2 without R and T: pass the stereo_calib sample's "
-                                           "extrinsics.yml too (extrinsics=..., --extrinsics FILE)")
+                                           "extrinsics.yml too", option="extrinsics")
     else:
         for kk, dk in _CAMERA_KEYS:
             if kk in tree:
@@ -573,7 +350,3 @@ def _rt(tree: Any, rk: str, tk: str, path: Path, text: str) -> Array:
     T[:3, :3] = R
     T[:3, 3] = t
     return T
-
-
-_read_text = _textfile_read_text
-read_text = _read_text

@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rigcal.camera import DISTORTION_TERMS, CameraModel
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError
 from rigcal.geometry import check_transform
 from rigcal.io.numbers import NumberError, format_float, format_floats, parse_floats
 from rigcal.io.textfile import read_lines, write_texts_atomic
@@ -117,9 +117,9 @@ def _camera_lines(prefix: str, cam: CameraModel) -> list[str]:
 def _check_finite(cam: CameraModel, index: int) -> None:
     values = list(cam.params) + [cam.width, cam.height]
     if not np.all(np.isfinite(values)):
-        raise ValueError(f"camera {index} ({cam.name}) has non-finite parameters")
+        raise InputError(f"camera {index} ({cam.name}) has non-finite parameters")
     if cam.width <= 0 or cam.height <= 0:
-        raise ValueError(f"camera {index} ({cam.name}) has image size {cam.width}x{cam.height}")
+        raise InputError(f"camera {index} ({cam.name}) has image size {cam.width}x{cam.height}")
 
 
 def format_par(cameras: Sequence[CameraModel], T_cam1_cam0: ArrayLike | None = None,
@@ -132,11 +132,11 @@ def format_par(cameras: Sequence[CameraModel], T_cam1_cam0: ArrayLike | None = N
     """
     cameras = list(cameras)
     if not cameras:
-        raise ValueError("no camera to write")
+        raise InputError("no camera to write")
     for i, cam in enumerate(cameras[:2]):
         _check_finite(cam, i)
     if T_cam1_cam0 is not None and len(cameras) < 2:
-        raise ValueError("T_cam1_cam0 given for a single camera")
+        raise InputError("T_cam1_cam0 given for a single camera")
     stereo = len(cameras) >= 2
     head = [f"# {'Stereo camera' if stereo else 'Camera'} calibration parameters -- rigcal",
             f"# Created: {_created()}."]

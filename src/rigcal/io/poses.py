@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError
 from rigcal.geometry import (
     check_transform,
     matrix_from_euler_zyx,
@@ -112,7 +112,7 @@ class RobotPoses:
 
 def _check_unit(value: str | None, name: str, allowed: tuple[str, ...]) -> None:
     if value is not None and value not in allowed:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+        raise InputError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
 
 
 def _convert_lengths(t: Array, file_unit: str, length_unit: str) -> Array:
@@ -363,17 +363,17 @@ def format_poses_csv(poses: RobotPoses) -> str:
     """
     _check_unit(poses.length_unit, "length_unit", tuple(_MM_PER_UNIT))
     if len(poses.stations) != len(poses.T_world_tcp):
-        raise ValueError(f"{len(poses.stations)} station names for {len(poses.T_world_tcp)} poses")
+        raise InputError(f"{len(poses.stations)} station names for {len(poses.T_world_tcp)} poses")
     seen: set[str] = set()
     out = ["# rigcal robot poses: T_world_tcp (maps TCP points into the world), translation in mm, "
            "unit quaternion w-first\n", ", ".join(QUATERNION_COLUMNS) + "\n"]
     for name, T in zip(poses.stations, poses.T_world_tcp):
         name = str(name)
         if not name or name != name.strip() or "," in name or "\n" in name or "\r" in name or name.startswith("#"):
-            raise ValueError(f"station name {name!r} cannot be written to a CSV pose file (it must be non-empty, "
+            raise InputError(f"station name {name!r} cannot be written to a CSV pose file (it must be non-empty, "
                              "without commas, line breaks, a leading '#' or surrounding spaces)")
         if name in seen:
-            raise ValueError(f"station {name!r} appears twice")
+            raise InputError(f"station {name!r} appears twice")
         seen.add(name)
         T = check_transform(T, name=f"station {name!r}: T_world_tcp")
         t = _convert_lengths(T[:3, 3], poses.length_unit, "mm")

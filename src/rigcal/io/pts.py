@@ -50,7 +50,14 @@ negative or repeated) is refused with a :class:`FormatError` naming the line.  O
 on point lines are ignored as before.
 
 Header comments (a rigcal extension too): free one-line comments written right after the magic word,
-e.g. ``# station 7: left07.jpg right07.jpg``; :func:`read_pts_file` returns them.
+e.g. ``# rigcal images: left07.jpg right07.jpg``; :func:`read_pts_file` returns them.  Two of them
+carry meaning when present, so that what rigcal writes reads back as it was:
+
+* ``# rigcal station: KEY`` — the station's key (its name): the user's own name for it, e.g. ``07``
+  for the images ``left07.jpg``/``right07.jpg``.  Without it the station is named by the file stem.
+* ``# rigcal: no world->TCP reading`` — the station has no robot reading and the world->TCP line
+  (which the format requires) is a placeholder: the station is read back with ``T_world_tcp = None``
+  instead of the placeholder's identity.
 """
 
 from __future__ import annotations
@@ -65,12 +72,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.dataset import Dataset, Station, View
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError
 from rigcal.geometry import check_transform, euler_zyx_from_matrix, matrix_from_euler_zyx
 from rigcal.io.numbers import NumberError, format_floats, parse_floats, parse_int
 from rigcal.io.textfile import read_lines, write_texts_atomic
 
 PathArg = str | PathLike[str]
+
+#: the header comment that names the station (its key), and the one that marks a placeholder pose
+STATION_COMMENT = "rigcal station:"
+NO_TCP_COMMENT = "rigcal: no world->TCP reading"
 
 #: a trailing point-line comment that is meant as a point id: "id" and one more token
 _ID_COMMENT = re.compile(r"\s*id\b(.*)", re.IGNORECASE)
@@ -317,7 +328,11 @@ def _parse(path: Path) -> PtsFile:
         block = values[offset:offset + len(pts)]
         offset += len(pts)
         views.append(View(object_points=block[:, :3], image_points=block[:, 3:], image_size=size, point_ids=ids))
-    station = Station(views=views, T_world_tcp=T_world_tcp, name=path.stem)
+    keys = [c[len(STATION_COMMENT):].strip() for c in header if c.startswith(STATION_COMMENT)]
+    name = keys[0] if keys and keys[0] else path.stem
+    if any(c.strip() == NO_TCP_COMMENT for c in header):
+        T_world_tcp = None
+    station = Station(views=views, T_world_tcp=T_world_tcp, name=name)
     return PtsFile(station, labels, magic.tokens[0], header)
 
 
@@ -333,8 +348,9 @@ def read_pts_with_labels(path: PathArg) -> tuple[Station, list[str]]:
     """Read a CalLab ``.pts`` file: the :class:`Station` and the camera labels of its comments.
 
     ``labels[i]`` is the label of camera block i as written (e.g. ``"LEFT CAMERA"``), or ``""``
-    when the block has none.  ``Station.name`` is the file stem, ``Station.T_world_tcp`` the pose of
-    the world->TCP line (see the module docstring), point ids are those of the ``# id N`` comments
+    when the block has none.  ``Station.name`` is the key of a ``# rigcal station:`` header comment,
+    else the file stem; ``Station.T_world_tcp`` the pose of the world->TCP line (see the module
+    docstring), None when a ``# rigcal: no world->TCP reading`` comment marks it a placeholder; point ids are those of the ``# id N`` comments
     when a block has them, else 0..N-1.
     Raises :class:`FormatError` (file, line, reason) for anything malformed.
     """
@@ -436,9 +452,9 @@ def _id_suffixes(view: View, station: Station, c: int) -> list[str] | None:
     if np.array_equal(ids, np.arange(len(ids))):
         return None
     if ids.size and ids.min() < 0:
-        raise ValueError(f"station {station.name!r}: camera {c} has a negative point id")
+        raise InputError(f"station {station.name!r}: camera {c} has a negative point id")
     if len(np.unique(ids)) != len(ids):
-        raise ValueError(f"station {station.name!r}: camera {c} has repeated point ids")
+        raise InputError(f"station {station.name!r}: camera {c} has repeated point ids")
     return [f"  # id {i}" for i in ids.tolist()]
 
 
@@ -447,7 +463,8 @@ def format_pts(station: Station, labels: Sequence[str] | None = None, magic: str
     """The text of a ``.pts`` file for ``station`` in the manual's layout (see module docstring).
 
     Numbers are written with the shortest representation that re-reads exactly.  A station without
-    ``T_world_tcp`` gets the identity.  ``comments`` are written as ``# text`` lines right after the
+    ``T_world_tcp`` gets the identity as the placeholder the format needs, marked by the header comment
+    ``# rigcal: no world->TCP reading`` (read back as None).  ``comments`` are written as ``# text`` lines right after the
     magic word (one line each; newlines are folded).  A view whose point ids are not 0..N-1 gets a
     trailing ``# id N`` on every point line.  Raises :class:`ValueError` for data the format cannot
     hold (non-finite values, a non-rigid pose, a wrong number of labels, a magic that is not one
@@ -456,26 +473,28 @@ def format_pts(station: Station, labels: Sequence[str] | None = None, magic: str
     n_cams = len(station.views)
     labels = default_labels(n_cams) if labels is None else [" ".join(str(s).split()) for s in labels]
     if len(labels) != n_cams:
-        raise ValueError(f"{len(labels)} labels for {n_cams} cameras")
+        raise InputError(f"{len(labels)} labels for {n_cams} cameras")
     if not re.fullmatch(r"[A-Za-z_][^\s#]*", magic):
-        raise ValueError(f"the magic word must be one word starting with a letter, got {magic!r}")
+        raise InputError(f"the magic word must be one word starting with a letter, got {magic!r}")
     T = np.eye(4) if station.T_world_tcp is None else np.asarray(station.T_world_tcp, dtype=float)
     if not np.all(np.isfinite(T)):
-        raise ValueError(f"station {station.name!r}: T_world_tcp has non-finite values")
+        raise InputError(f"station {station.name!r}: T_world_tcp has non-finite values")
     try:
         check_transform(T)
     except ValueError as e:
-        raise ValueError(f"station {station.name!r}: T_world_tcp: {e}") from None
+        raise InputError(f"station {station.name!r}: T_world_tcp: {e}") from None
     angles = np.rad2deg(euler_zyx_from_matrix(T[:3, :3])) + 0.0   # + 0.0 turns -0.0 into 0.0
+    if station.T_world_tcp is None and NO_TCP_COMMENT not in comments:
+        comments = [*comments, NO_TCP_COMMENT]
     out = [f"{magic}\n", *(f"# {' '.join(str(c).split())}\n" for c in comments), "#World to TCP\n",
            _row(format_floats(np.concatenate([angles, T[:3, 3]])), 13)]
     for c, (view, label) in enumerate(zip(station.views, labels)):
         data = np.hstack([view.object_points, view.image_points])
         if not np.all(np.isfinite(data)):
-            raise ValueError(f"station {station.name!r}: camera {c} has non-finite point coordinates")
+            raise InputError(f"station {station.name!r}: camera {c} has non-finite point coordinates")
         w, h = view.image_size
         if w < 0 or h < 0:
-            raise ValueError(f"station {station.name!r}: camera {c} has a negative image size {view.image_size}")
+            raise InputError(f"station {station.name!r}: camera {c} has a negative image size {view.image_size}")
         out += ["#\n", f"# {label}\n" if label else "#\n", "#\n", "# WIDTH  HEIGHT\n",
                 f" {w:>11d} {h:>11d}\n", "# \n", "# Number of Points\n", f" {len(data):>11d}\n",
                 "# GRID Coordinates            PIXEL Coordinates\n",
@@ -500,12 +519,22 @@ def write_pts(path: PathArg, station: Station, labels: Sequence[str] | None = No
     return write_texts_atomic([(path, format_pts(station, labels, magic, comments))], overwrite)[0]
 
 
+def _with_key(station: Station, stem: str, comments: Sequence[str]) -> list[str]:
+    """The header comments of a station, with its key recorded when the file name would not give it."""
+    comments = list(comments)
+    if station.name and station.name != stem and not any(str(c).startswith(STATION_COMMENT) for c in comments):
+        comments.insert(0, f"{STATION_COMMENT} {station.name}")
+    return comments
+
+
 def write_pts_folder(dataset: Dataset, folder: PathArg, project: str = "shot",
                      labels: Sequence[str] | None = None, magic: str = "CIP",
                      overwrite: bool = False, comments: Sequence[Sequence[str]] | None = None) -> list[Path]:
     """Write every station of ``dataset`` as ``<folder>/<project><i>.pts`` (i = 0, 1, ...).
 
-    ``comments[i]``, when given, are the header comments of station i (see :func:`format_pts`).
+    ``comments[i]``, when given, are the header comments of station i (see :func:`format_pts`).  A
+    station whose name is not the file's stem gets its name recorded (``# rigcal station: NAME``), so
+    that :func:`read_pts_folder` gives the same names back.
 
     Labels default to ``"<NAME> CAMERA"`` from the dataset's camera names, so that
     :func:`read_pts_folder` gives the names back.  All files are written or none: existing files
@@ -513,13 +542,13 @@ def write_pts_folder(dataset: Dataset, folder: PathArg, project: str = "shot",
     this call wrote.  The folder is created when missing.
     """
     if not re.fullmatch(r"[A-Za-z0-9_\-.]*[A-Za-z_\-.]", project):
-        raise ValueError(f"project {project!r}: use letters, digits, '_', '-', '.', not ending in a "
+        raise InputError(f"project {project!r}: use letters, digits, '_', '-', '.', not ending in a "
                          "digit (the station number follows it)")
     if labels is None:
         labels = [f"{name.upper()} CAMERA" for name in dataset.camera_names]
     if comments is not None and len(comments) != dataset.n_stations:
-        raise ValueError(f"{len(comments)} comment lists for {dataset.n_stations} stations")
-    texts = [format_pts(s, labels, magic, () if comments is None else comments[i])
+        raise InputError(f"{len(comments)} comment lists for {dataset.n_stations} stations")
+    texts = [format_pts(s, labels, magic, _with_key(s, f"{project}{i}", () if comments is None else comments[i]))
              for i, s in enumerate(dataset.stations)]
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -36,17 +36,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.camera import CameraModel
-from rigcal.errors import FormatError
-from rigcal.io.opencv_yaml import (
-    YamlMap,
-    as_floats,
-    as_int,
-    camera_from_opencv,
-    flow_list,
-    load_yaml,
-    quoted,
-    read_text,
-)
+from rigcal.errors import FormatError, InputError
+from rigcal.io._distortion import camera_from_opencv
+from rigcal.io._yaml import YamlMap, as_floats, as_int, flow_list, load_yaml, quoted
+from rigcal.io.textfile import read_text
+from rigcal.result import ModelSet
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -61,7 +55,7 @@ def ros_coefficients(camera: CameraModel) -> list[float]:
     d = camera.distortion
     bad = [p for p in d if p not in ROS_COEFFS and d[p] != 0.0] + (["skew"] if camera.skew else [])
     if bad:
-        raise ValueError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to ROS camera_info")
+        raise InputError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to ROS camera_info")
     g = lambda k: float(d.get(k, 0.0))  # noqa: E731
     return [g("k1"), g("k2"), g("p1"), g("p2"), g("k3")]
 
@@ -105,8 +99,6 @@ def _matrix(tree: YamlMap, key: str, path: Path, n: int | None) -> tuple[Array, 
 
 def read_camera_info(path: PathArg, text: str | None = None):
     """A one-camera :class:`~rigcal.result.ModelSet` from a camera_info YAML file."""
-    from rigcal.result import ModelSet
-
     p = Path(path)
     if text is None:
         text = read_text(p)

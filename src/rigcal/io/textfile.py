@@ -16,7 +16,7 @@ from os import PathLike
 from pathlib import Path
 from typing import Sequence
 
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError, OutputExistsError
 
 PathArg = str | PathLike[str]
 
@@ -69,10 +69,10 @@ def _place(tmp: Path, target: Path, overwrite: bool) -> None:
     try:
         os.link(tmp, target)            # atomic and fails if target appeared meanwhile
     except FileExistsError:
-        raise FileExistsError(f"{target} exists; pass overwrite=True to replace it") from None
+        raise OutputExistsError(target) from None
     except OSError:                     # file system without hard links: check, then rename
         if target.exists():
-            raise FileExistsError(f"{target} exists; pass overwrite=True to replace it") from None
+            raise OutputExistsError(target) from None
         os.replace(tmp, target)
         return
     os.unlink(tmp)
@@ -81,21 +81,24 @@ def _place(tmp: Path, target: Path, overwrite: bool) -> None:
 def write_texts_atomic(files: Sequence[tuple[PathArg, str]], overwrite: bool = False) -> list[Path]:
     """Write ``(path, text)`` pairs all-or-nothing; return the paths written.
 
-    Raises :class:`FileExistsError` (naming the file) before writing anything when a target exists
-    and ``overwrite`` is False.  On any failure the temporary files are removed; targets that were
-    already moved into place by this call are removed again when they did not exist before.
+    Raises :class:`~rigcal.errors.OutputExistsError` (a FileExistsError naming the file) before writing
+    anything when a target exists and ``overwrite`` is False.  On any failure the temporary files are
+    removed; targets that were already moved into place by this call are removed again when they did
+    not exist before.
     """
     targets = [Path(p) for p, _ in files]
-    if len({t.resolve() for t in targets}) != len(targets):
-        raise ValueError("the same file is named twice")
+    resolved = [t.resolve() for t in targets]
+    if len(set(resolved)) != len(resolved):
+        twice = next(t for k, t in enumerate(targets) if resolved[k] in resolved[:k])
+        raise InputError(f"{twice}: the same file is named twice")
     existed = [t.exists() for t in targets]
     if not overwrite:
         for t, e in zip(targets, existed):
             if e:
-                raise FileExistsError(f"{t} exists; pass overwrite=True to replace it")
+                raise OutputExistsError(t)
     for t in targets:
         if t.is_dir():
-            raise IsADirectoryError(f"{t} is a folder")
+            raise InputError(f"{t} is a folder")
     temps: list[Path] = []
     placed: list[Path] = []
     try:

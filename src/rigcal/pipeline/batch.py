@@ -35,7 +35,7 @@ from typing import Any, Callable, Iterator, Sequence
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from rigcal.errors import RigcalError
+from rigcal.errors import InputError, RigcalError
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ def _limit_threads() -> None:
     global _THREADS_LIMITED
     if not _THREADS_LIMITED:
         try:
-            import cv2
+            import cv2  # OpenCV only in the processes that run image tasks
             cv2.setNumThreads(1)
         except ImportError:  # pragma: no cover - cv2 is a dependency
             pass
@@ -182,7 +182,7 @@ def chunk_bounds(n_items: int, n_workers: int, per_worker: int = CHUNKS_PER_WORK
 def _gather(client: Any, func: Callable[[Any], Any], items: Sequence[Any], n_workers: int, progress: bool,
             description: str) -> list[Any]:
     """Submit the items in chunks, collect the results as they complete, return them in input order."""
-    from distributed import as_completed
+    from distributed import as_completed  # Dask only when a batch runs on a cluster
 
     bounds = chunk_bounds(len(items), max(1, n_workers))
     futures = client.map(functools.partial(_run_chunk, func), [items[a:b] for a, b in bounds], pure=False)
@@ -208,14 +208,15 @@ def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str |
     """:func:`map_images` that also says how the batch ran (:class:`BatchInfo`: mode, workers, times)."""
     items = list(items)
     if workers is not None and workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
+        raise InputError(f"the number of workers must be at least 1, got {workers}", option="workers")
     if not items:
         return BatchResult([], BatchInfo("in-process", 0, 0))
     if scheduler is None and (workers == 1 or len(items) == 1):
         return _run_in_process(func, items, progress, description)
 
+    # Dask only when a batch runs on a cluster: a .pts calibration never loads it
     import dask
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # (as dask above)
 
     with _quiet_distributed():
         t0 = time.perf_counter()

@@ -1,16 +1,22 @@
-"""The detection job: a set of images -> one CalLab ``.pts`` file per station.
+"""The detection job: a set of images -> a :class:`~rigcal.dataset.Dataset` (in memory) and a report.
 
-:func:`detect_images` groups the images into stations and cameras (:mod:`rigcal.pipeline.images`), runs the
-detector on every image in parallel (:mod:`rigcal.pipeline.batch`, :mod:`rigcal.pipeline.tasks`) and writes
-``<out_dir>/<project><i>.pts`` for i = 0, 1, ... over the *usable* stations in station order, i.e.
-the stations where at least one camera found points (a station where no camera found anything is
-skipped and reported).  Each file holds every camera's block: the image size (from the image even
-when nothing was found there; from the camera's other images when the image could not be read),
-the target points and only the points actually found (0 points for a camera that found nothing),
-and the ids of a partial view as ``# id N`` comments.  Header comments record the station's key
-(the number in the image names), the image names and the pattern::
+:func:`detect_images` groups the images into stations and cameras (:mod:`rigcal.pipeline.images`),
+runs the detector on every image in parallel (:mod:`rigcal.pipeline.batch`,
+:mod:`rigcal.pipeline.tasks`) and returns a :class:`DetectReport` whose ``dataset`` holds the
+*usable* stations in station order, i.e. the stations where at least one camera found points (a
+station where no camera found anything is skipped and reported).  Each station is named by its key,
+the user's own name for it (the image stem for one camera, ``07`` for ``left07.jpg``/``right07.jpg``,
+``shot3`` for ``shot3.left.png``; :mod:`rigcal.pipeline.images`); each view keeps its image path,
+the image size (from the image even when nothing was found there; from the camera's other images
+when the image could not be read), the target points and only the points actually found (0 points
+for a camera that found nothing).  No robot reading is known from images: ``T_world_tcp`` is None.
 
-    # rigcal station: 7
+Writing CalLab ``.pts`` files is an output option (``out_dir``, or :func:`write_detections` later):
+``<out_dir>/<project><i>.pts`` for i = 0, 1, ... over the usable stations, with the ids of a partial
+view as ``# id N`` comments and header comments that record the station's key, the image names and
+the pattern, so that reading the files back gives the same station names::
+
+    # rigcal station: 07
     # rigcal images: left07.jpg right07.jpg
     # rigcal pattern: chessboard:9x6:30
 
@@ -34,7 +40,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from rigcal.dataset import Dataset, Station, View
-from rigcal.io.pts import write_pts_folder
+from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
+from rigcal.io.pts import STATION_COMMENT, write_pts_folder
 from rigcal.pipeline import tasks as detect_tasks
 from rigcal.pipeline.batch import BatchInfo, TaskFailure, run_batch
 from rigcal.pipeline.images import ImageSet, group_images, natural_key
@@ -42,7 +49,6 @@ from rigcal.pipeline.tasks import DetectTask, ImageDetection, detect_task
 
 PathArg = str | PathLike[str]
 
-STATION_COMMENT = "rigcal station:"
 IMAGES_COMMENT = "rigcal images:"
 PATTERN_COMMENT = "rigcal pattern:"
 
@@ -78,20 +84,20 @@ class DetectReport:
 
     camera_names: list[str]
     images: list[ImageReport]
-    pts_files: list[Path] = field(default_factory=list)
-    station_keys: list[str] = field(default_factory=list)       # the key of each written file
+    pts_files: list[Path] = field(default_factory=list)         # the .pts files written (none unless asked)
+    station_keys: list[str] = field(default_factory=list)       # the key of each usable station
     skipped_stations: list[str] = field(default_factory=list)   # keys of stations where nothing was found
     overlays: list[Path] = field(default_factory=list)
     removed: list[Path] = field(default_factory=list)           # stale .pts files removed (overwrite)
     ignored: list[Path] = field(default_factory=list)           # images that matched no camera glob
     pattern: str = ""
-    temporary: bool = False                                     # the .pts files are in a temporary folder
     batch: BatchInfo | None = None
-    dataset: Dataset | None = None                              # what was written
+    dataset: Dataset | None = None                              # the usable stations (None: there are none)
+    comments: list[list[str]] = field(default_factory=list)     # per usable station, its .pts header comments
 
     @property
     def n_usable_stations(self) -> int:
-        return len(self.pts_files)
+        return 0 if self.dataset is None else self.dataset.n_stations
 
     def problems(self) -> list[str]:
         """One line per image that gave no points (or had another problem)."""
@@ -113,7 +119,7 @@ class DetectReport:
 def check_project(project: str) -> None:
     """The rule of :func:`rigcal.io.pts.write_pts_folder` for the file-name prefix."""
     if not re.fullmatch(r"[A-Za-z0-9_\-.]*[A-Za-z_\-.]", project):
-        raise ValueError(f"project {project!r}: use letters, digits, '_', '-', '.', not ending in a "
+        raise InputError(f"project {project!r}: use letters, digits, '_', '-', '.', not ending in a "
                          "digit (the station number follows it)")
 
 
@@ -142,19 +148,20 @@ def overlay_paths(images: ImageSet, overlays_dir: Path) -> dict[Path, Path]:
     return out
 
 
-def _check_targets(out_dir: Path, project: str, overlays: dict[Path, Path], overwrite: bool) -> None:
+def _check_targets(out_dir: Path | None, project: str, overlays: dict[Path, Path], overwrite: bool) -> None:
     """Refuse existing targets (unless ``overwrite``) and an overlay folder that holds input images."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise NotADirectoryError(f"{out_dir} is not a folder")
+    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"{out_dir} is not a folder")
     if not overwrite:
-        clash = existing_station_files(out_dir, project)
+        clash = [] if out_dir is None else existing_station_files(out_dir, project)
         clash += [o for o in overlays.values() if o.exists()]
         if clash:
-            raise FileExistsError(f"{clash[0]} exists (use --overwrite to replace it)")
+            raise OutputExistsError(clash[0])
     if overlays:
         folder = next(iter(overlays.values())).parent.resolve()
         if any(p.resolve().parent == folder for p in overlays):
-            raise ValueError(f"--overlays {folder}: choose a folder other than the images' own folder")
+            raise InputError(f"overlay folder {folder} holds input images: choose a folder other than the "
+                             "images' own folder", option="overlays")
 
 
 # --------------------------------------------------------------------------------------------
@@ -195,9 +202,10 @@ def _as_detection(item: Any, path: Path) -> ImageDetection:
     return ImageDetection.failed(path, f"unexpected result {type(item).__name__}")  # pragma: no cover
 
 
-def assemble(images: ImageSet, results: dict[Path, ImageDetection], pattern: str,
-             project: str) -> tuple[list[Station], list[list[str]], list[str], list[str], list[ImageReport]]:
-    """Stations (usable only), their header comments and keys, the skipped keys, the image reports."""
+def assemble(images: ImageSet, results: dict[Path, ImageDetection], pattern: str
+             ) -> tuple[list[Station], list[list[str]], list[str], list[str], list[ImageReport]]:
+    """Stations (usable only, named by their keys), their header comments and keys, the skipped keys,
+    the image reports."""
     sizes = _camera_sizes(images, results)
     _drop_odd_sizes(images, results, sizes)
     stations, comments, keys, skipped, reports = [], [], [], [], []
@@ -205,17 +213,18 @@ def assemble(images: ImageSet, results: dict[Path, ImageDetection], pattern: str
         views = []
         for c, p in enumerate(paths):
             r = results.get(p) if p is not None else None
-            if r is None or r.n_points == 0:
-                views.append(View(np.zeros((0, 3)), np.zeros((0, 2)), sizes[c]))   # the camera's image size
+            if r is None or r.n_points == 0:                                           # the camera's image size
+                views.append(View(np.zeros((0, 3)), np.zeros((0, 2)), sizes[c], image_path=p))
             else:
-                views.append(View(r.object_points, r.image_points, r.image_size, point_ids=r.point_ids))
+                views.append(View(r.object_points, r.image_points, r.image_size, point_ids=r.point_ids,
+                                  image_path=p))
             if r is not None:
                 reports.append(ImageReport(p, images.camera_names[c], key, r.n_points,
                                            r.problem if r.problem is not None else r.message, r.problem is None))
         if all(v.n_points == 0 for v in views):
             skipped.append(key)
             continue
-        stations.append(Station(views=views, name=f"{project}{len(stations)}"))
+        stations.append(Station(views=views, T_world_tcp=None, name=key))
         comments.append(_station_comments(key, paths, pattern))
         keys.append(key)
     return stations, comments, keys, skipped, reports
@@ -230,42 +239,61 @@ def resolve_pattern(spec: Any) -> Any:
     return detect_tasks.detector().parse_pattern(spec) if isinstance(spec, str) else spec
 
 
-def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg,
+def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg | None = None,
                   camera_globs: Mapping[str, str] | None = None, scheduler: str | None = None,
                   workers: int | None = None, overlays_dir: PathArg | None = None, refine: bool = True,
                   project: str = "shot", overwrite: bool = False, progress: bool = True) -> DetectReport:
-    """Detect ``spec`` in every image of ``paths`` and write one ``.pts`` file per usable station.
+    """Detect ``spec`` in every image of ``paths``: the usable stations as ``report.dataset``.
 
-    See the module docstring.  Raises ValueError for bad input (no images, ambiguous grouping, a bad
-    pattern), FileExistsError when a target exists and ``overwrite`` is False,
-    :class:`rigcal.pipeline.batch.BatchError` when the cluster cannot run.  When no station is usable,
-    nothing is written and ``report.n_usable_stations == 0``.
+    ``spec`` is a :class:`rigcal.detect.PatternSpec` or its text (``"chessboard:9x6:30"``).  With
+    ``out_dir`` the stations are also written as ``.pts`` files (:func:`write_detections`), with
+    ``overlays_dir`` one overlay PNG per image.  See the module docstring.  Raises ValueError for bad
+    input (no images, ambiguous grouping, a bad pattern), :class:`rigcal.errors.OutputExistsError`
+    when a target exists and ``overwrite`` is False, :class:`rigcal.pipeline.batch.BatchError` when
+    the cluster cannot run.  When no station is usable, ``report.dataset`` is None and nothing is
+    written.
     """
     spec = resolve_pattern(spec)
     check_project(project)
     images = group_images(list(paths), camera_globs)
-    out_dir = Path(out_dir)
     overlays = overlay_paths(images, Path(overlays_dir)) if overlays_dir is not None else {}
-    _check_targets(out_dir, project, overlays, overwrite)
+    _check_targets(None if out_dir is None else Path(out_dir), project, overlays, overwrite)
 
     tasks = [DetectTask(p, spec, refine, overlays.get(p)) for _, _, p in images.images()]
     batch = run_batch(detect_task, tasks, scheduler, workers, progress, description="detecting")
     results = {t.path: _as_detection(r, t.path) for t, r in zip(tasks, batch.results)}
 
     pattern = str(spec)
-    stations, comments, keys, skipped, reports = assemble(images, results, pattern, project)
+    stations, comments, keys, skipped, reports = assemble(images, results, pattern)
     report = DetectReport(images.camera_names, reports, station_keys=keys, skipped_stations=skipped,
                           overlays=[r.overlay for r in results.values() if r.overlay is not None],
-                          ignored=list(images.ignored), pattern=pattern, batch=batch.info)
-    if not stations:
-        return report
-    dataset = Dataset(stations=stations, camera_names=list(images.camera_names))
+                          ignored=list(images.ignored), pattern=pattern, batch=batch.info, comments=comments)
+    if stations:
+        report.dataset = Dataset(stations=stations, camera_names=list(images.camera_names))
+        if out_dir is not None:
+            write_detections(report, out_dir, project, overwrite)
+    return report
+
+
+def write_detections(report: DetectReport, out_dir: PathArg, project: str = "shot",
+                     overwrite: bool = False) -> list[Path]:
+    """Write a detection's stations as ``<out_dir>/<project><i>.pts`` (module docstring).
+
+    Records the files in ``report.pts_files`` and, with ``overwrite``, removes older
+    ``<project><i>.pts`` files beyond the new last station (``report.removed``).  Raises
+    :class:`rigcal.errors.OutputExistsError` when a file exists and ``overwrite`` is False.
+    """
+    if report.dataset is None:
+        raise DegenerateDataError(f"no image gave usable points of the pattern {report.pattern}: nothing to write")
+    check_project(project)
+    out_dir = Path(out_dir)
+    _check_targets(out_dir, project, {}, overwrite)
     stale = existing_station_files(out_dir, project)
-    report.pts_files = write_pts_folder(dataset, out_dir, project, comments=comments, overwrite=overwrite)
+    report.pts_files = write_pts_folder(report.dataset, out_dir, project, comments=report.comments,
+                                        overwrite=overwrite)
     written = {p.resolve() for p in report.pts_files}
     for p in stale:
         if p.resolve() not in written:
             p.unlink(missing_ok=True)
             report.removed.append(p)
-    report.dataset = dataset
-    return report
+    return report.pts_files

@@ -12,15 +12,17 @@ rig order and, per station, one image path (or None) per camera.  Three rules, t
 2. **CalLab names** ``<project><i>.<camera>[.<free>].<ext>`` (the CalLab manual's
    ``<alphanumeric#i>.(left|right|upper|lower|0|1|2|...).*png``; png, jpg, jpeg and the other
    common image extensions are accepted), e.g. ``shot0.left.free.png``, ``shot12.1.raw.jpg``.
-   Station i is the number at the end of the project part, stations ordered by i.  Camera order:
+   Station i is the number at the end of the project part, stations ordered by i; the station key
+   is the project part with its number as written (``shot3``).  Camera order:
    ``left``/``upper`` first, then ``right``/``lower`` (with all four: left, upper, right, lower),
    then numeric labels in numeric order; numeric label N is named ``camN``.  The rule applies as
    soon as one image follows it, and then every image must.
 3. **One camera**: no globs and no CalLab names: every image is a station of the single camera
    ``cam0``, in natural order of the file names (``img2`` before ``img10``); the station key is the
-   file stem.  When the names plainly belong to several cameras (``left01.jpg``, ``right01.jpg``)
+   file stem (with its folder, ``a/img1``, when two folders hold the same stem).  When the names plainly belong to several cameras (``left01.jpg``, ``right01.jpg``)
    this is refused with a hint to pass the globs.
 
+The keys are the user's own names, never a renumbering: they name the stations in every output.
 A station where a camera has no image keeps that slot as None.  Ambiguous input raises
 :class:`ValueError` with a one-line message: two images for one camera and station, an image that
 matches two globs, a glob that matches nothing, an image without a number to pair it by, names that
@@ -33,10 +35,13 @@ files named explicitly are taken whatever their extension; the same file named t
 from __future__ import annotations
 
 import re
+from collections import Counter
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path, PurePosixPath
 from typing import Iterator, Mapping, Sequence
+
+from rigcal.errors import InputError
 
 PathArg = str | PathLike[str]
 
@@ -79,11 +84,21 @@ class ImageSet:
         return sum(1 for _ in self.images())
 
     def station_index(self, key: str) -> int | None:
-        """Index of the station with ``key`` (None when there is none)."""
+        """Index of the station with ``key`` (None when there is none).
+
+        An exact match first; else keys compare case-insensitively with numbers by value, so that
+        ``7`` (a key written by an older rigcal) finds the station ``07``.
+        """
         for s, (k, _) in enumerate(self.stations):
             if k == key:
                 return s
-        return None
+        loose = [s for s, (k, _) in enumerate(self.stations) if _loose_key(k) == _loose_key(key)]
+        return loose[0] if len(loose) == 1 else None
+
+
+def _loose_key(key: str) -> tuple:
+    """A station key for tolerant comparison: lower case, digit runs by their value."""
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"([0-9]+)", str(key).strip().lower()) if p)
 
 
 # --------------------------------------------------------------------------------------------
@@ -104,7 +119,7 @@ def collect_images(paths: Sequence[PathArg]) -> list[Path]:
     if isinstance(paths, (str, PathLike)):
         paths = [paths]
     if not paths:
-        raise ValueError("no image file or folder given")
+        raise InputError("no image file or folder given")
     found: dict[Path, Path] = {}
     for p in map(Path, paths):
         if p.is_dir():
@@ -113,11 +128,11 @@ def collect_images(paths: Sequence[PathArg]) -> list[Path]:
         elif p.is_file():
             candidates = [p]
         else:
-            raise ValueError(f"{p}: no such file or folder")
+            raise InputError(f"{p}: no such file or folder")
         for q in candidates:
             found.setdefault(q.resolve(), q)
     if not found:
-        raise ValueError(f"{', '.join(map(str, paths))}: no images found (folders contribute *.png, *.jpg, *.jpeg)")
+        raise InputError(f"{', '.join(map(str, paths))}: no images found (folders contribute *.png, *.jpg, *.jpeg)")
     return list(found.values())
 
 
@@ -125,23 +140,35 @@ def collect_images(paths: Sequence[PathArg]) -> list[Path]:
 # the rules
 # --------------------------------------------------------------------------------------------
 
-def _last_number(path: Path) -> int | None:
+def _last_number(path: Path) -> str | None:
+    """The last number in the file stem as written (``left07`` -> ``"07"``), None when there is none."""
     numbers = _NUMBER.findall(path.stem)
-    return int(numbers[-1]) if numbers else None
+    return numbers[-1] if numbers else None
 
 
-def _assemble(camera_names: list[str], entries: list[tuple[int, int, Path]], rule: str) -> ImageSet:
-    """Stations from ``(station number, camera index, path)`` entries, ordered by number; a repeated
-    (number, camera) is an error."""
+def _before_last_number(path: Path) -> str:
+    """The file stem up to its last number (``img001`` -> ``img``, ``left07`` -> ``left``)."""
+    m = re.search(r"[0-9]+(?=[^0-9]*$)", path.stem)
+    return path.stem[:m.start()] if m else path.stem
+
+
+def _assemble(camera_names: list[str], entries: list[tuple[int, str, int, Path]], rule: str) -> ImageSet:
+    """Stations from ``(station number, station key, camera index, path)`` entries, ordered by number.
+
+    A station's key is the key of its image of the first camera in rig order that has one (the
+    user's own text: ``07`` stays ``07``); a repeated (number, camera) is an error.
+    """
     table: dict[int, list[Path | None]] = {}
-    for key, c, path in entries:
-        slots = table.setdefault(key, [None] * len(camera_names))
+    keys: dict[int, dict[int, str]] = {}
+    for number, key, c, path in entries:
+        slots = table.setdefault(number, [None] * len(camera_names))
         if slots[c] is not None:
-            raise ValueError(f"two images for camera {camera_names[c]!r} at station {key}: "
+            raise InputError(f"two images for camera {camera_names[c]!r} at station {key}: "
                              f"{slots[c]} and {path}")
         slots[c] = path
+        keys.setdefault(number, {})[c] = key
     ordered = sorted(table)
-    return ImageSet(camera_names, [(str(k), table[k]) for k in ordered], rule)
+    return ImageSet(camera_names, [(keys[k][min(keys[k])], table[k]) for k in ordered], rule)
 
 
 def _glob_matches(path: Path, glob: str) -> bool:
@@ -156,9 +183,10 @@ def _group_by_globs(files: list[Path], camera_globs: Mapping[str, str]) -> Image
     names = list(camera_globs)
     for n in names:
         if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]*", n):
-            raise ValueError(f"camera name {n!r}: use letters, digits, '_' and '-', starting with a letter")
+            raise InputError(f"camera name {n!r}: use letters, digits, '_' and '-', starting with a letter",
+                             option="camera_globs")
     if len({n.lower() for n in names}) != len(names):
-        raise ValueError(f"camera names repeat: {', '.join(names)}")
+        raise InputError(f"camera names repeat: {', '.join(names)}", option="camera_globs")
     entries: list[tuple[int, int, Path]] = []
     ignored: list[Path] = []
     used = [False] * len(names)
@@ -168,15 +196,23 @@ def _group_by_globs(files: list[Path], camera_globs: Mapping[str, str]) -> Image
             ignored.append(f)
             continue
         if len(hits) > 1:
-            raise ValueError(f"{f} matches the globs of cameras {' and '.join(names[c] for c in hits)}")
+            raise InputError(f"{f} matches the globs of cameras {' and '.join(names[c] for c in hits)}",
+                             option="camera_globs")
         used[hits[0]] = True
         number = _last_number(f)
         if number is None:
-            raise ValueError(f"{f}: no number in the file name to pair it with the other cameras' images")
-        entries.append((number, hits[0], f))
+            raise InputError(f"{f}: no number in the file name to pair it with the other cameras' images")
+        entries.append((int(number), number, hits[0], f))
     for c, n in enumerate(names):
         if not used[c]:
-            raise ValueError(f"--camera {n}={camera_globs[n]}: the glob matches none of the images")
+            raise InputError(f"camera {n!r}: the glob {camera_globs[n]!r} matches none of the images",
+                             option="camera_globs")
+    # the key is the part the cameras' names share: the number (left07, right07 -> 07), with the
+    # text before it when every image has the same (a/img001, b/img001 -> img001)
+    prefixes = {_before_last_number(f) for _, _, _, f in entries}
+    if len(prefixes) == 1:
+        prefix = prefixes.pop()
+        entries = [(number, prefix + key, c, f) for number, key, c, f in entries]
     out = _assemble(names, entries, "globs")
     out.ignored = ignored
     return out
@@ -186,7 +222,7 @@ def _callab_camera_order(labels: set[str]) -> list[str]:
     words = sorted((lab for lab in labels if not lab.isdigit()), key=lambda w: _WORD_RANK[w])
     numbers = sorted((lab for lab in labels if lab.isdigit()), key=int)
     if len({int(n) for n in numbers}) != len(numbers):
-        raise ValueError(f"camera labels {', '.join(sorted(numbers))} name the same camera number twice")
+        raise InputError(f"camera labels {', '.join(sorted(numbers))} name the same camera number twice")
     return words + numbers
 
 
@@ -194,12 +230,13 @@ def _group_callab(files: list[Path], matches: list[re.Match | None]) -> ImageSet
     for f, m in zip(files, matches):
         if m is None:
             good = next(g for g, mm in zip(files, matches) if mm is not None)
-            raise ValueError(f"{f}: does not follow the CalLab naming <project><i>.<camera>.<free>.png "
+            raise InputError(f"{f}: does not follow the CalLab naming <project><i>.<camera>.<free>.png "
                              f"that {good.name} follows (camera = left|right|upper|lower|0|1|...)")
     labels = [m.group("camera").lower() for m in matches]
     order = _callab_camera_order(set(labels))
     names = [f"cam{int(lab)}" if lab.isdigit() else lab for lab in order]
-    entries = [(int(m.group("i")), order.index(lab), f) for f, m, lab in zip(files, matches, labels)]
+    entries = [(int(m.group("i")), m.group("project") + m.group("i"), order.index(lab), f)
+               for f, m, lab in zip(files, matches, labels)]
     return _assemble(names, entries, "callab")
 
 
@@ -211,12 +248,15 @@ def _name_prefix(path: Path) -> str:
 def _group_single(files: list[Path]) -> ImageSet:
     prefixes = {_name_prefix(f) for f in files}
     if len(prefixes) > 1 and all(_CAMERA_WORD.fullmatch(p) for p in prefixes):
-        hint = " ".join(f"--camera {p}='{p}*'" for p in sorted(prefixes))
-        raise ValueError(f"the image names look like {len(prefixes)} cameras ({', '.join(sorted(prefixes))}); "
-                         f"say which images belong to which camera, e.g. {hint}")
+        raise InputError(f"the image names look like {len(prefixes)} cameras ({', '.join(sorted(prefixes))}); "
+                         "say which images belong to which camera", option="camera_globs",
+                         suggestion={p: f"{p}*" for p in sorted(prefixes)})
     ordered = sorted(files, key=lambda f: natural_key(f.name))
-    stems = [f.stem for f in ordered]
-    keys = stems if len(set(stems)) == len(stems) else [str(k) for k in range(len(ordered))]
+    stems = Counter(f.stem for f in ordered)
+    # a stem that two folders share is told apart by its folder: ``a/img1`` and ``b/img1``
+    keys = [f.stem if stems[f.stem] == 1 else f"{f.parent.name}/{f.stem}" for f in ordered]
+    if len(set(keys)) != len(keys):
+        keys = [f.as_posix().rsplit(".", 1)[0] for f in ordered]
     return ImageSet(["cam0"], [(k, [f]) for k, f in zip(keys, ordered)], "single")
 
 
@@ -241,8 +281,8 @@ def parse_camera_option(values: Sequence[str]) -> dict[str, str]:
         name, eq, glob = v.partition("=")
         name, glob = name.strip(), glob.strip()
         if not eq or not name or not glob:
-            raise ValueError(f"--camera {v!r}: expected NAME=GLOB, e.g. --camera left='left*.jpg'")
+            raise InputError(f"camera glob {v!r}: expected NAME=GLOB, e.g. left='left*.jpg'", option="camera_globs")
         if name in out:
-            raise ValueError(f"--camera {name} is given twice")
+            raise InputError(f"camera {name} is given twice", option="camera_globs")
         out[name] = glob
     return out

@@ -1,18 +1,20 @@
-"""Whole jobs as library calls: read input files, calibrate, write the outputs.
+"""Whole jobs as library calls: read input files, calibrate, run the hand-eye stage, write the outputs.
 
 These are the functions the ``rigcal`` command calls (one each); they are equally usable from Python.
-This module sits above ``io``, ``detect`` and ``calib`` and joins them; no algorithm imports it.
-The image jobs (:func:`detect_images`, :func:`refine_pts`, :func:`calibrate_images`) live in
-:mod:`rigcal.pipeline.detection` and :mod:`rigcal.pipeline.refinement`; they are imported on first use, so that a
-calibration from ``.pts`` files does not load OpenCV or Dask.
+This module sits above ``io``, ``detect``, ``calib`` and ``handeye`` and joins them; no algorithm
+imports it.  The image jobs are :func:`detect_images` (:mod:`rigcal.pipeline.detection`),
+:func:`refine_pts` (:mod:`rigcal.pipeline.refinement`) and :func:`calibrate_images`, which hands the
+detected :class:`~rigcal.dataset.Dataset` to Stage 1 in memory.  OpenCV and Dask are loaded only by
+the tasks that need them, so a calibration from ``.pts`` files loads neither.
 """
 
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,14 +22,21 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.camera import check_terms
+from rigcal.dataset import Dataset
+from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
+from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye
 from rigcal.io.bouguet import write_bouguet_m
 from rigcal.io.par import write_par
+from rigcal.io.poses import read_poses
 from rigcal.io.pts import find_pts_files, read_pts_folder
-from rigcal.result import Calibration
+from rigcal.pipeline.detection import DetectReport, detect_images, write_detections
+from rigcal.pipeline.refinement import RefineReport, refine_pts
+from rigcal.result import Calibration, HandEyeResult
 
-if TYPE_CHECKING:  # pragma: no cover
-    from rigcal.pipeline.detection import DetectReport
-    from rigcal.pipeline.refinement import RefineReport
+__all__ = ["read_dataset", "calibrate_pts", "calibrate_images", "detect_images", "write_detections", "refine_pts",
+           "run_handeye", "robot_poses_for", "OutputPaths", "write_outputs", "stage1_options", "parse_terms",
+           "compare_with_truth", "DetectReport", "RefineReport"]
 
 Array = NDArray[np.float64]
 PathArg = str | os.PathLike
@@ -35,10 +44,19 @@ PathArg = str | os.PathLike
 
 def parse_terms(text: str) -> tuple[str, ...]:
     """``"radial3,radial5"`` -> ``("radial3", "radial5")`` (validated; ``""``/``none``/``pinhole``: none)."""
-    from rigcal.camera import check_terms
     if text.strip().lower() in ("none", "pinhole"):
         return ()
     return check_terms([t for t in text.replace(" ", "").split(",") if t])
+
+
+def read_dataset(paths: PathArg | Sequence[PathArg]) -> Dataset:
+    """The stations of CalLab ``.pts`` files and/or folders of them, in natural order of the names.
+
+    Each station is named by its key (a ``# rigcal station:`` header comment, else the file's own
+    name) and keeps ``T_world_tcp = None`` where the file marks its pose a placeholder.  Raises
+    :class:`rigcal.errors.FormatError` (file, line, reason) for anything malformed.
+    """
+    return read_pts_folder(find_pts_files([paths] if isinstance(paths, (str, os.PathLike)) else list(paths)))
 
 
 def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None) -> Calibration:
@@ -67,13 +85,9 @@ def T_cam_object_per_station(cal: Calibration) -> list[list[Array | None]]:
 
 
 def T_cam0_tcp_of(cal: Calibration) -> Array | None:
-    """The hand-eye result ``T_cam0_tcp`` (maps TCP points into cam0) when there is one."""
-    he = cal.handeye or {}
-    if he.get("T_tcp_cam0") is not None:
-        return geo.invert_transform(np.asarray(he["T_tcp_cam0"], float))
-    if he.get("T_cam0_tcp") is not None:
-        return np.asarray(he["T_cam0_tcp"], float)
-    return None
+    """The hand-eye result ``T_cam0_tcp`` (4, 4; maps TCP points into cam0) when there is one: an
+    eye-in-hand result (an eye-to-hand rig does not move with the TCP)."""
+    return None if cal.handeye is None else cal.handeye.T_cam0_tcp
 
 
 def _station_key(text: str) -> str:
@@ -83,8 +97,6 @@ def _station_key(text: str) -> str:
 
 
 def _trailing_number(text: str) -> str | None:
-    import re
-
     m = re.search(r"(\d+)$", str(text).strip())
     return str(int(m.group(1))) if m else None
 
@@ -92,9 +104,9 @@ def _trailing_number(text: str) -> str | None:
 def robot_poses_for(cal: Calibration, poses: Any) -> list[Array | None]:
     """The poses file's readings (``rigcal.io.poses.RobotPoses``) in the calibration's station order.
 
-    Stations are matched by name: the image station keys when the calibration came from images
-    (``provenance["station_keys"]``), else the station names; names compare case-insensitively and
-    numbers by value.  When no name matches but both sides end in numbers (``shot3`` and ``3.yaml``)
+    Stations are matched by name (their keys: the user's own names, e.g. the image stems; a result
+    written before station names were keys gives them in ``provenance["station_keys"]``); names
+    compare case-insensitively and numbers by value.  When no name matches but both sides end in numbers (``shot3`` and ``3.yaml``)
     they are matched by that number.  What matched is recorded in ``provenance["poses_matched"]``.
     Raises ValueError when no station matches (listing both sides).
     """
@@ -108,7 +120,7 @@ def robot_poses_for(cal: Calibration, poses: Any) -> list[Array | None]:
             out = [nums.get(_trailing_number(k)) for k in keys]
             by = "number"
     if not any(T is not None for T in out):
-        raise ValueError(f"{poses.source}: none of the calibration's stations ({', '.join(keys[:6])}"
+        raise InputError(f"{poses.source}: none of the calibration's stations ({', '.join(keys[:6])}"
                          f"{', ...' if len(keys) > 6 else ''}) is in the poses file "
                          f"({', '.join(poses.stations[:6])}{', ...' if len(poses.stations) > 6 else ''})")
     used = {_station_key(k) if by == "name" else _trailing_number(k) for k, T in zip(keys, out) if T is not None}
@@ -121,26 +133,26 @@ def robot_poses_for(cal: Calibration, poses: Any) -> list[Array | None]:
 
 
 def check_handeye_units(pose_units: str | None, length_unit: str, angle_units: str) -> None:
-    """ValueError naming the command-line flag for a unit rigcal does not know."""
+    """InputError naming the unit rigcal does not know (``option``: the parameter that gave it)."""
     if pose_units is not None and pose_units not in ("m", "mm"):
-        raise ValueError(f"--pose-units must be m or mm, got {pose_units!r}")
+        raise InputError(f"the poses' length unit must be m or mm, got {pose_units!r}", option="pose_units")
     if length_unit not in ("m", "mm"):
-        raise ValueError(f"--length-unit must be mm or m, got {length_unit!r}")
+        raise InputError(f"the target's length unit must be mm or m, got {length_unit!r}", option="length_unit")
     if angle_units not in ("deg", "rad"):
-        raise ValueError(f"--angle-units must be deg or rad, got {angle_units!r}")
+        raise InputError(f"the poses' angle unit must be deg or rad, got {angle_units!r}", option="angle_units")
 
 
-def run_handeye(cal: Calibration, options: Any = None, poses_path: PathArg | None = None,
-                pose_units: str | None = None, length_unit: str = "mm", angle_units: str = "deg") -> Any:
+def run_handeye(cal: Calibration, options: HandEyeOptions | None = None, poses_path: PathArg | None = None,
+                pose_units: str | None = None, length_unit: str = "mm", angle_units: str = "deg"
+                ) -> HandEyeResult:
     """Stage 2 and 3 on a calibration: robot readings from its .pts files or from ``poses_path``.
 
     ``pose_units`` is the length unit of the poses file (default: m for a folder of YAML files,
     mm for CSV), ``length_unit`` that of the target's object points.  Returns the
-    :class:`rigcal.handeye.calibrate.HandEyeResult` and attaches it to ``cal.handeye``.
+    :class:`rigcal.result.HandEyeResult` and attaches it to ``cal.handeye`` (this job is the one place
+    that does: :func:`rigcal.handeye.calibrate.calibrate_handeye` leaves the calibration alone); the
+    readings of a poses file replace ``cal.T_world_tcp``.
     """
-    from rigcal.handeye.calibrate import HandEyeError, calibrate_handeye
-    from rigcal.io.poses import read_poses
-
     check_handeye_units(pose_units, length_unit, angle_units)
     readings = None
     if poses_path is not None:
@@ -148,11 +160,12 @@ def run_handeye(cal: Calibration, options: Any = None, poses_path: PathArg | Non
         readings = robot_poses_for(cal, poses)
         cal.provenance["poses"] = str(poses_path)
     elif not any(T is not None for T in cal.T_world_tcp):
-        raise HandEyeError("the stations have no robot poses: give them in the .pts files (#World to TCP) "
-                           "or with --poses FILE")
+        raise HandEyeError("the stations have no robot poses (no #World to TCP readings in the .pts files and "
+                           "no poses file)", option="poses")
     result = calibrate_handeye(cal, options, readings)
     if readings is not None:
         cal.T_world_tcp = list(readings)
+    cal.handeye = result
     return result
 
 
@@ -179,27 +192,27 @@ def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = Fals
     if not overwrite:
         clash = outputs.existing()
         if clash:
-            raise FileExistsError(f"{clash[0]} exists (use --overwrite to replace it)")
+            raise OutputExistsError(clash[0])
     missing = outputs.missing_folders()
     if missing:
-        raise FileNotFoundError(f"{missing[0]}: no such folder")
+        raise InputError(f"{missing[0]}: no such folder")
     written = []
     if outputs.json is not None:
         written.append(cal.save_json(outputs.json, overwrite=overwrite))
     if outputs.par is not None:
         T10 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
         comment = f"rms {cal.rms:.4f} px, {len(cal.station_names)} stations"
-        he = cal.handeye or {}
-        if he.get("setup") == "eye-to-hand":
+        he = cal.handeye
+        if he is not None and he.eye_to_hand:
             # CalLab's Rc, Tc are camleft->TCP, which a fixed camera does not have: say what was found
-            comment += (f"; eye-to-hand: T_world_cam0 = {np.asarray(he['T_world_cam0']).round(9).tolist()}, "
-                        f"T_tcp_object = {np.asarray(he['T_tcp_object']).round(9).tolist()}")
+            comment += (f"; eye-to-hand: T_world_cam0 = {he.Z.round(9).tolist()}, "
+                        f"T_tcp_object = {he.X.round(9).tolist()}")
         written.append(write_par(outputs.par, cal.cameras, T10, T_cam0_tcp_of(cal), comment=comment,
                                  overwrite=overwrite))
     if outputs.matlab is not None:
         T10 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
         written.append(write_bouguet_m(outputs.matlab, cal.cameras, T_cam_object_per_station(cal), T10,
-                                       overwrite=overwrite))
+                                       overwrite=overwrite, station_names=cal.station_names))
     return written
 
 
@@ -241,63 +254,27 @@ def compare_with_truth(cal: Calibration, truth) -> dict:
 # from images
 # --------------------------------------------------------------------------------------------
 
-def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg,
-                  camera_globs: Mapping[str, str] | None = None, scheduler: str | None = None,
-                  workers: int | None = None, overlays_dir: PathArg | None = None, refine: bool = True,
-                  project: str = "shot", overwrite: bool = False, progress: bool = True) -> "DetectReport":
-    """Detect the pattern ``spec`` (a :class:`rigcal.detect.PatternSpec` or its text, e.g.
-    ``"chessboard:9x6:30"``) in images and write one CalLab ``.pts`` file per usable station.
-
-    ``paths`` are image files and folders, grouped by :func:`rigcal.pipeline.images.group_images` (CalLab
-    names, or ``camera_globs`` ``{name: glob}``); the images are processed in parallel
-    (:func:`rigcal.pipeline.batch.run_batch`: a local Dask cluster of ``workers`` processes, the cluster at
-    ``scheduler``, or in-process for ``workers=1``).  Writes ``<out_dir>/<project><i>.pts`` and, with
-    ``overlays_dir``, one overlay PNG per image.  Details: :mod:`rigcal.pipeline.detection`.
-    """
-    from rigcal.pipeline.detection import detect_images as run
-
-    return run(paths, spec, out_dir, camera_globs, scheduler, workers, overlays_dir, refine, project,
-               overwrite, progress)
-
-
-def refine_pts(pts_paths: Sequence[PathArg], image_paths: Sequence[PathArg], out_dir: PathArg,
-               spec: Any = None, kind: str | None = None, camera_globs: Mapping[str, str] | None = None,
-               window: int | None = None, scheduler: str | None = None, workers: int | None = None,
-               overwrite: bool = False, progress: bool = True) -> "RefineReport":
-    """Refine the points of ``.pts`` files against their images and write them into ``out_dir``;
-    the report gives the mean and max shift per camera.  Details: :mod:`rigcal.pipeline.refinement`."""
-    from rigcal.pipeline.refinement import refine_pts as run
-
-    return run(pts_paths, image_paths, out_dir, spec, kind, camera_globs, window, scheduler, workers,
-               overwrite, progress)
-
-
 def calibrate_images(paths: Sequence[PathArg], spec: Any, options: Stage1Options | None = None,
                      camera_globs: Mapping[str, str] | None = None, detections_dir: PathArg | None = None,
                      scheduler: str | None = None, workers: int | None = None, refine: bool = True,
                      overwrite: bool = False, progress: bool = True,
-                     on_detection: Callable[["DetectReport"], None] | None = None
-                     ) -> tuple[Calibration, "DetectReport"]:
-    """Stage 1 calibration straight from images: :func:`detect_images`, then :func:`calibrate_pts`.
+                     on_detection: Callable[[DetectReport], None] | None = None
+                     ) -> tuple[Calibration, DetectReport]:
+    """Stage 1 calibration straight from images: :func:`detect_images`, then Stage 1 on its Dataset.
 
-    The ``.pts`` files go to ``detections_dir`` (kept) or to a temporary folder (removed).
-    ``on_detection(report)`` is called between the two steps (e.g. to print the detection summary
-    even when the calibration then fails).  Raises ValueError when no station is usable, and what
-    :func:`detect_images` and :func:`calibrate_pts` raise.
+    The detections are handed over in memory; with ``detections_dir`` they are also written as
+    ``.pts`` files there.  ``on_detection(report)`` is called between the two steps (e.g. to print the
+    detection summary even when the calibration then fails).  The stations keep the images' keys as
+    their names.  Raises :class:`rigcal.errors.DegenerateDataError` when no station is usable, and
+    what :func:`detect_images` and :func:`rigcal.calib.stage1.calibrate_stage1` raise.
     """
-    import tempfile
-
-    with tempfile.TemporaryDirectory(prefix="rigcal-detect-") as tmp:
-        out_dir = Path(detections_dir) if detections_dir is not None else Path(tmp)
-        report = detect_images(paths, spec, out_dir, camera_globs, scheduler, workers, refine=refine,
-                               overwrite=overwrite, progress=progress)
-        report.temporary = detections_dir is None
-        if on_detection is not None:
-            on_detection(report)
-        if report.n_usable_stations == 0:
-            raise ValueError(f"no image gave usable points of the pattern {report.pattern}")
-        cal = calibrate_pts(report.pts_files, options)
-    cal.provenance["station_keys"] = list(report.station_keys)
+    report = detect_images(paths, spec, detections_dir, camera_globs, scheduler, workers, refine=refine,
+                           overwrite=overwrite, progress=progress)
+    if on_detection is not None:
+        on_detection(report)
+    if report.dataset is None:
+        raise DegenerateDataError(f"no image gave usable points of the pattern {report.pattern}")
+    cal = calibrate_stage1(report.dataset, options)
     cal.provenance.update(inputs=[str(r.path) for r in report.images], pattern=report.pattern,
                           detections=None if detections_dir is None else [str(p) for p in report.pts_files])
     return cal, report

@@ -25,6 +25,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from rigcal.dataset import Station, View
+from rigcal.errors import InputError, OutputExistsError
 from rigcal.io.pts import PtsFile, camera_names_from_labels, find_pts_files, format_pts, read_pts_file
 from rigcal.io.textfile import write_texts_atomic
 from rigcal.pipeline import tasks as detect_tasks
@@ -35,7 +36,7 @@ from rigcal.pipeline.tasks import RefinedView, RefineTask, refine_task
 
 PathArg = str | PathLike[str]
 
-#: what ``--kind`` may say, and the pattern kind it stands for
+#: what ``kind`` may say (the point kind to refine), and the pattern kind it stands for
 KINDS = {"corners": "chessboard", "circles": "circles"}
 
 
@@ -101,13 +102,13 @@ def _match_stations(files: list[Path], pts: list[PtsFile], images: ImageSet) -> 
     out = []
     for k, (f, p) in enumerate(zip(files, pts)):
         if len(p.station.views) != images.n_cameras:
-            raise ValueError(f"{f}: {len(p.station.views)} cameras, but the images give {images.n_cameras} "
+            raise InputError(f"{f}: {len(p.station.views)} cameras, but the images give {images.n_cameras} "
                              f"({', '.join(images.camera_names)})")
         key = _header_value(p.comments, STATION_COMMENT)
         s = images.station_index(key) if key is not None else (k if k < images.n_stations else None)
         if s is None:
             what = f"station {key}" if key is not None else f"file {k + 1} of {len(files)}"
-            raise ValueError(f"{f}: no images for {what} (the images give stations "
+            raise InputError(f"{f}: no images for {what} (the images give stations "
                              f"{', '.join(k for k, _ in images.stations[:8])}{', ...' if images.n_stations > 8 else ''})")
         out.append(s)
     return out
@@ -117,7 +118,7 @@ def spec_for_kind(kind: str) -> Any:
     """A pattern of the kind ``"corners"`` (chessboard / ChArUco corners) or ``"circles"``
     (circle centres); refinement uses only the kind, so the grid and pitch are placeholders."""
     if kind not in KINDS:
-        raise ValueError(f"--kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        raise InputError(f"unknown point kind {kind!r}; the kinds are {', '.join(KINDS)}", option="kind")
     spec_class = detect_tasks.detector().PatternSpec
     return spec_class(KINDS[kind], 3, 3, 1.0)
 
@@ -132,9 +133,10 @@ def spec_for_refinement(spec: Any, kind: str | None, pts: Sequence[PtsFile]) -> 
     if len(recorded) == 1:
         return resolve_pattern(recorded.pop())
     if len(recorded) > 1:
-        raise ValueError(f"the .pts files record different patterns ({', '.join(sorted(recorded))}); "
-                         "give --pattern or --kind")
-    raise ValueError("give --pattern SPEC or --kind corners|circles (the .pts files do not record their pattern)")
+        raise InputError(f"the .pts files record different patterns ({', '.join(sorted(recorded))}): the pattern "
+                         "to refine for must be given", option="pattern")
+    raise InputError("the .pts files do not record their pattern: the pattern (or the point kind) to refine for "
+                     "must be given", option="pattern")
 
 
 def refine_pts(pts_paths: Sequence[PathArg], image_paths: Sequence[PathArg], out_dir: PathArg,
@@ -155,11 +157,11 @@ def refine_pts(pts_paths: Sequence[PathArg], image_paths: Sequence[PathArg], out
     out_dir = Path(out_dir)
     targets = [out_dir / f.name for f in files]
     if out_dir.exists() and not out_dir.is_dir():
-        raise NotADirectoryError(f"{out_dir} is not a folder")
+        raise InputError(f"{out_dir} is not a folder")
     if not overwrite:
         clash = [t for t in targets if t.exists()]
         if clash:
-            raise FileExistsError(f"{clash[0]} exists (use --overwrite to replace it)")
+            raise OutputExistsError(clash[0])
 
     names = camera_names_from_labels(pts[0].labels)
     views: dict[tuple[int, int], ViewShift] = {}

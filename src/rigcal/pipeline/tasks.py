@@ -23,7 +23,7 @@ Array = NDArray[np.float64]
 
 def detector() -> Any:
     """The :mod:`rigcal.detect` module, imported on first use (tests may substitute a fake)."""
-    from rigcal import detect
+    from rigcal import detect  # OpenCV: loaded by the image tasks only, not by a .pts calibration
 
     return detect
 
@@ -78,7 +78,7 @@ def write_image_file(path: Path, image: np.ndarray) -> None:
 
     The caller checked beforehand that replacing is allowed; the write itself is atomic.
     """
-    import cv2
+    import cv2  # OpenCV: loaded by the image tasks only
 
     ok, data = cv2.imencode(path.suffix or ".png", image)
     if not ok:

@@ -37,12 +37,12 @@ def batch_line(info: "BatchInfo | None", what: str = "images") -> str:
 def detection_lines(report: "DetectReport") -> list[str]:
     """What was written, skipped and ignored, and how the batch ran (one line each)."""
     out = []
-    if report.pts_files and report.temporary:
-        out.append(f"{len(report.pts_files)} usable stations")
-    elif report.pts_files:
+    if report.pts_files:
         first, last = report.pts_files[0], report.pts_files[-1]
         out.append(f"wrote {len(report.pts_files)} .pts files to {first.parent} "
                    f"({first.name}{' .. ' + last.name if len(report.pts_files) > 1 else ''})")
+    elif report.n_usable_stations:
+        out.append(f"{report.n_usable_stations} usable stations")
     for key in report.skipped_stations:
         out.append(f"skipped station {key}: no camera found the pattern")
     if report.removed:

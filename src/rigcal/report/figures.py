@@ -25,7 +25,7 @@ from numpy.typing import NDArray  # noqa: E402
 
 from rigcal.camera import CameraModel  # noqa: E402
 from rigcal.report import maps  # noqa: E402
-from rigcal.result import Calibration  # noqa: E402
+from rigcal.result import Calibration, HandEyeResult  # noqa: E402
 
 if TYPE_CHECKING:  # pragma: no cover
     from rigcal.analysis.diff import DiffResult
@@ -309,15 +309,20 @@ def rig_view(cameras: Sequence[CameraModel], names: Sequence[str], T_cam_cam0: S
 # hand-eye Stage 3
 # --------------------------------------------------------------------------------------------
 
-def handeye_histograms(he: dict[str, Any]) -> bytes:
+def handeye_histograms(he: HandEyeResult) -> bytes:
     """Stage 3: histograms of the per-station world->TCP translation and rotation errors, with the
-    Maxwell densities (|e| of a 3-D Gaussian) of the estimated per-axis sigmas for reference."""
-    s3 = he["stage3"]
-    t = np.array([s["translation_error"] for s in s3["stations"]], float)
-    r = np.array([s["rotation_error_deg"] for s in s3["stations"]], float)
+    Maxwell densities (|e| of a 3-D Gaussian) of the estimated per-axis sigmas for reference (PNG bytes).
+
+    ``he.stage3`` must be there (ValueError otherwise).
+    """
+    s3 = he.stage3
+    if s3 is None:
+        raise ValueError("the hand-eye result has no Stage 3 part to plot")
+    t = np.array(s3.translation_error, float)
+    r = np.array(s3.rotation_error_deg, float)
     fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.6), layout="constrained")
-    for ax, x, sigma, unit, what, col in ((axes[0], t, s3.get("sigma_t"), "length units", "translation", "#8fb3d9"),
-                                          (axes[1], r, s3.get("sigma_r_deg"), "deg", "rotation", "#f5b971")):
+    for ax, x, sigma, unit, what, col in ((axes[0], t, s3.sigma_t, "length units", "translation", "#8fb3d9"),
+                                          (axes[1], r, s3.sigma_r_deg, "deg", "rotation", "#f5b971")):
         x = x[np.isfinite(x)]
         top = max(float(x.max()) if x.size else 0.0, 3.5 * sigma if sigma and sigma > 0 else 0.0) or 1.0
         nb = int(np.clip(np.sqrt(max(x.size, 1)) * 2, 6, 30))

@@ -39,8 +39,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from rigcal import __version__
 from rigcal import geometry as geo
+from rigcal._version import __version__
+from rigcal.analysis.uncertainty import projection_std_map
 from rigcal.io.textfile import write_text_atomic
 from rigcal.report import figures, maps
 from rigcal.report.summary import _fmt
@@ -180,14 +181,14 @@ def section_summary(rep: Report) -> str:
         if rs.converged:
             parts.append(f'<p class="ok">{msg}</p>')
         else:
-            parts.append(warning(msg + " The iteration limit was reached: the result may not be the optimum."))
+            why = ("The iteration limit was reached" if rs.termination == "max iterations"
+                   else "The solver did not converge")
+            parts.append(warning(msg + f" {why}: the result may not be the optimum."))
         if cal.handeye is not None:
             he = cal.handeye
-            solver = he.get("solver") or {}
-            ok = solver.get("converged", True) and solver.get("ratio_converged", True)
-            line = (f"Hand-eye ({esc(he.get('setup'))}, method {esc(he.get('method'))}): "
-                    f"{esc(solver.get('termination', '?'))} &mdash; see <a href=\"#handeye\">below</a>.")
-            parts.append(f'<p class="ok">{line}</p>' if ok else warning(line + " It did not converge."))
+            line = (f"Hand-eye ({esc(he.setup)}, method {esc(he.method)}): "
+                    f"{esc(he.solver.get('termination', '?'))} &mdash; see <a href=\"#handeye\">below</a>.")
+            parts.append(f'<p class="ok">{line}</p>' if he.solver_converged else warning(line + " It did not converge."))
     else:
         parts.append(f"<p>{len(m.cameras)} camera(s) ({esc(', '.join(m.camera_names))}) from {esc(rep.origin)}. "
                      "Only the sections that need nothing but the camera models (and their covariance) are "
@@ -348,10 +349,6 @@ def _uncertainty_distance(rep: Report, c: int) -> tuple[float, str]:
 
 
 def section_uncertainty(rep: Report) -> str:
-    try:
-        from rigcal.analysis.uncertainty import projection_std_map
-    except ImportError as e:             # pragma: no cover - the module ships with rigcal
-        raise _Omit(f"rigcal.analysis.uncertainty is not available ({e}).") from None
     m = rep.models
     items, notes = [], []
     for c, (cam, name) in enumerate(zip(m.cameras, m.camera_names)):
@@ -409,9 +406,9 @@ def section_handeye(rep: Report) -> str:
     if he is None:
         raise _Omit("the calibration has no hand-eye result (run `rigcal handeye` or `calibrate --handeye`).")
     parts = []
-    solver = he.get("solver") or {}
-    ok = solver.get("converged", True) and solver.get("ratio_converged", True)
-    msg = (f"Set-up <strong>{esc(he.get('setup'))}</strong>, method <strong>{esc(he.get('method'))}</strong>; "
+    solver = he.solver
+    ok = he.solver_converged
+    msg = (f"Set-up <strong>{esc(he.setup)}</strong>, method <strong>{esc(he.method)}</strong>; "
            f"termination: <strong>{esc(solver.get('termination', '?'))}</strong>")
     if "iterations" in solver:
         msg += f" after {solver['iterations']} iterations"
@@ -421,13 +418,9 @@ def section_handeye(rep: Report) -> str:
                 f"; precision ratio NOT self-consistent after {solver['ratio_iterations']} re-estimation(s)")
     parts.append(f'<p class="ok">{msg}.</p>' if ok else warning(msg + ". The minimisation or the ratio "
                                                                "re-estimation did not converge."))
-    std = he.get("std") or {}
+    std = he.std()
     rows = []
-    for key in ("X", "Z"):
-        name = he.get(key)
-        if not name or name not in he:
-            continue
-        T = np.asarray(he[name], float)
+    for key, name, T in (("X", he.frame_names[0], he.X), ("Z", he.frame_names[1], he.Z)):
         r = np.rad2deg(geo.rotvec_from_matrix(T[:3, :3]))
         for k, axis in enumerate("xyz"):
             sr, st = std.get(f"{key}.r{axis}"), std.get(f"{key}.t{axis}")
@@ -436,37 +429,33 @@ def section_handeye(rep: Report) -> str:
                          "—" if st is None else f"{st:.2g}"])
         rows.append(["", "norm", f"{np.linalg.norm(r):.4f}", "", f"{np.linalg.norm(T[:3, 3]):.4f}", ""])
     parts.append(table(["transform", "axis", "rotation vector [deg]", "±", "translation", "±"], rows, "num"))
-    sig = []
-    if he.get("sigma_t") is not None:
-        sig.append(f"positioning precision per axis: sigma_t = <strong>{_num(he['sigma_t'])}</strong> length units, "
-                   f"sigma_r = <strong>{_num(he.get('sigma_r_deg'))}</strong> deg"
-                   + (f" (ratio {_num(he['ratio_per_rad'])} per rad)" if he.get("ratio_per_rad") else ""))
-    ps = he.get("pattern_scale")
+    sig = [f"positioning precision per axis: sigma_t = <strong>{_num(he.sigma_t)}</strong> length units, "
+           f"sigma_r = <strong>{_num(he.sigma_r_deg)}</strong> deg"
+           + (f" (ratio {_num(he.ratio_per_rad)} per rad)" if he.ratio_per_rad else "")]
+    ps = he.pattern_scale
     if ps:
         sig.append("pattern scale: " + ", ".join(f"{esc(k)} {_num(v, '.6g')}" for k, v in ps.items()
                                                  if isinstance(v, (int, float))))
-    if sig:
-        parts.append("<p>" + "; ".join(sig) + ".</p>")
-    s3 = he.get("stage3")
-    if not s3 or not s3.get("stations"):
+    parts.append("<p>" + "; ".join(sig) + ".</p>")
+    s3 = he.stage3
+    if s3 is None or not s3.stations:
         parts.append('<p class="omitted" id="omitted-stage3">Stage 3 histograms: left out &mdash; the hand-eye '
                      "result has no Stage 3 part.</p>")
         return "".join(parts)
     parts.append("<h3>Stage 3: the positioning system's accuracy</h3>")
     parts.append(f"<p>World->TCP error per station as X and Z imply it (the robot's share): RMS "
-                 f"{_num(s3.get('translation_error_rms'))} length units and {_num(s3.get('rotation_error_rms_deg'))} "
-                 f"deg; estimated per-axis sigmas {_num(s3.get('sigma_t'))} and {_num(s3.get('sigma_r_deg'))} deg. "
+                 f"{_num(s3.translation_error_rms)} length units and {_num(s3.rotation_error_rms_deg)} "
+                 f"deg; estimated per-axis sigmas {_num(s3.sigma_t)} and {_num(s3.sigma_r_deg)} deg. "
                  f"Reprojection RMS through X, Z with the measured robot poses "
-                 f"{_num(s3.get('reprojection_rms_measured'))} px, with the corrected poses "
-                 f"{_num(s3.get('reprojection_rms_corrected'))} px (close to the Stage 1 RMS when the error model "
+                 f"{_num(s3.reprojection_rms())} px, with the corrected poses "
+                 f"{_num(s3.reprojection_rms(corrected=True))} px (close to the Stage 1 RMS when the error model "
                  "fits).</p>")
     parts.append(img(figures.handeye_histograms(he), "Stage 3 error histograms",
                      "Histograms of the per-station errors; the curves are the densities of |e| for a 3-D Gaussian "
                      "with the estimated per-axis sigma (Maxwell), for reference."))
-    st = sorted(s3["stations"], key=lambda s: -s["translation_error"])
-    rows = [[esc(s["name"]), _num(s["translation_error"]), _num(s["rotation_error_deg"]),
-             _num(s.get("reprojection_rms_measured", float("nan"))),
-             _num(s.get("reprojection_rms_corrected", float("nan")))] for s in st]
+    order = sorted(range(len(s3.stations)), key=lambda k: -float(s3.translation_error[k]))
+    rows = [[esc(s3.stations[k]), _num(s3.translation_error[k]), _num(s3.rotation_error_deg[k]),
+             _num(s3.reprojection_rms_measured[k]), _num(s3.reprojection_rms_corrected[k])] for k in order]
     parts.append("<details open><summary>Per station, worst translation first</summary>"
                  + table(["station", "translation error", "rotation error [deg]", "reprojection measured [px]",
                           "reprojection corrected [px]"], rows, "num") + "</details>")
@@ -476,7 +465,7 @@ def section_handeye(rep: Report) -> str:
 def _versions() -> dict[str, str]:
     v = {"rigcal (this report)": __version__, "python": platform.python_version(), "numpy": np.__version__}
     try:
-        import cv2
+        import cv2  # OpenCV's version for the provenance; a .pts-only report need not load it
         v["opencv"] = cv2.__version__
     except Exception:  # noqa: BLE001 - a missing module is a fact to report, not an error
         v["opencv"] = "not installed"
@@ -510,8 +499,8 @@ def section_settings(rep: Report) -> str:
         parts.append("<h3>Timing</h3>" + (kv_table({k: f"{v:.3f} s" if isinstance(v, (int, float)) else v
                                                     for k, v in cal.timing.items()})
                                           if cal.timing else "<p>none recorded</p>"))
-        if cal.handeye is not None and "seconds" in cal.handeye:
-            parts.append(f"<p>Hand-eye: {cal.handeye['seconds']:.3f} s.</p>")
+        if cal.handeye is not None:
+            parts.append(f"<p>Hand-eye: {cal.handeye.seconds:.3f} s.</p>")
     return "".join(parts)
 
 

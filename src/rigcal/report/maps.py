@@ -13,7 +13,7 @@ from typing import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.camera import CameraModel, dx_distort, undistort
+from rigcal.camera import CameraModel, dx_distort, pixel_grid, undistort
 from rigcal.geometry import invert_transform
 from rigcal.result import Calibration
 
@@ -21,13 +21,6 @@ Array = NDArray[np.float64]
 
 #: distance (target length units) of the uncertainty map when no station pose says better
 DEFAULT_IMPORTED_DISTANCE = 1000.0
-
-
-def pixel_grid(cam: CameraModel, nu: int, nv: int) -> tuple[Array, Array]:
-    """``nu`` x ``nv`` sample positions spanning the whole image, pixel edges included."""
-    u = np.linspace(-0.5, cam.width - 0.5, nu)
-    v = np.linspace(-0.5, cam.height - 0.5, nv)
-    return u, v
 
 
 def distortion_displacement(cam: CameraModel, nu: int = 81, nv: int | None = None
@@ -42,8 +35,7 @@ def distortion_displacement(cam: CameraModel, nu: int = 81, nv: int | None = Non
     solution that no real lens point has).
     """
     nv = nv or max(2, int(round(nu * cam.height / cam.width)))
-    u, v = pixel_grid(cam, nu, nv)
-    uv = np.stack(np.meshgrid(u, v), axis=-1)                     # (nv, nu, 2)
+    u, v, uv = pixel_grid(cam.image_size, (nu, nv), extent="edges")   # uv (nv, nu, 2)
     if not cam.distortion or not any(cam.distortion.values()):
         return u, v, np.zeros((nv, nu))
     xy, bad = undistorted_normalised(cam, uv)
@@ -93,8 +85,7 @@ def coverage_histogram(cal: Calibration, c: int, cell: float | None = None) -> t
     cell = cell or cam.width / 24.0
     nu = max(1, int(np.ceil(cam.width / cell)))
     nv = max(1, int(np.ceil(cam.height / cell)))
-    ue = np.linspace(-0.5, cam.width - 0.5, nu + 1)
-    ve = np.linspace(-0.5, cam.height - 0.5, nv + 1)
+    ue, ve, _ = pixel_grid(cam.image_size, (nu + 1, nv + 1), extent="edges")     # the cells' edges
     uv = cal.observations.image_points[cal.observations.camera == c]
     counts, _, _ = np.histogram2d(uv[:, 1], uv[:, 0], bins=(ve, ue))
     return ue, ve, counts

@@ -1,6 +1,6 @@
 """The terminal summary of a calibration, as rich renderables.
 
-Per camera: fx, fy, cx, cy, skew and every distortion coefficient with its standard deviation; RMS
+The stations by name; per camera: fx, fy, cx, cy, skew and every distortion coefficient with its standard deviation; RMS
 and max residual; the rig extrinsics (``T_cam_cam0``: rotation in degrees, translation in target
 units) with standard deviations; the dropped points; the solver's termination.
 """
@@ -91,11 +91,20 @@ def termination_text(cal: Calibration) -> Text:
            f"(0.5 sum r^2), pixel sigma {np.sqrt(cal.covariance.sigma2):.4f} px; "
            f"{len(cal.dropped)} point(s) dropped in {cal.settings.get('reject_rounds', 0)} round(s)")
     if not rep.converged:
-        msg += "\nWARNING: the iteration limit was reached: the result may not be the optimum."
+        why = "the iteration limit was reached" if rep.termination == "max iterations" else "the solver stalled"
+        msg += f"\nWARNING: {why}: the result may not be the optimum."
     return Text(msg, style=style)
+
+
+def stations_text(cal: Calibration, limit: int = 24) -> Text:
+    """One line naming the stations by their keys (the user's own names), the unsolved ones marked."""
+    names = [n if T is not None else f"{n} (not solved)" for n, T in zip(cal.station_names, cal.T_cam0_object)]
+    shown = ", ".join(names[:limit]) + (f", ... ({len(names) - limit} more)" if len(names) > limit else "")
+    return Text(f"Stations ({len(names)}): {shown}")
 
 
 def calibration_summary(cal: Calibration) -> RenderableType:
     """Everything above as one group, ready for ``rich.console.Console.print``."""
-    parts: Iterable = [camera_table(cal), rig_table(cal), dropped_table(cal), termination_text(cal)]
+    parts: Iterable = [stations_text(cal), camera_table(cal), rig_table(cal), dropped_table(cal),
+                       termination_text(cal)]
     return Group(*[p for p in parts if p is not None])

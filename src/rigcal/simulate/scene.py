@@ -39,12 +39,14 @@ from numpy.typing import NDArray
 
 from rigcal.camera import CameraModel, dx_distort
 from rigcal.dataset import Dataset, Station, View
+from rigcal.errors import FormatError, InputError, OutputExistsError
 from rigcal.geometry import (
     invert_transform,
     matrix_from_rotvec,
     transform_from_Rt,
     transform_points,
 )
+from rigcal.io.pts import write_pts_folder
 
 Array = NDArray[np.float64]
 
@@ -175,10 +177,10 @@ class SceneTruth:
         """Inverse of :meth:`to_dict`."""
         fmt = d.get("format", TRUTH_FORMAT)
         if fmt != TRUTH_FORMAT:
-            raise ValueError(f"not a rigcal scene truth (format {fmt!r})")
+            raise InputError(f"not a rigcal scene truth (format {fmt!r})")
         version = int(d.get("version", TRUTH_VERSION))
         if version > TRUTH_VERSION:
-            raise ValueError(f"scene truth version {version} is newer than this rigcal ({TRUTH_VERSION})")
+            raise InputError(f"scene truth version {version} is newer than this rigcal ({TRUTH_VERSION})")
         return cls(
             cameras=[CameraModel.from_dict(c) for c in d["cameras"]],
             T_cam_cam0=_mats_or_none(d["T_cam_cam0"]) or [],
@@ -206,11 +208,11 @@ class SceneTruth:
         try:
             d = json.loads(path.read_text(encoding="utf-8"))
         except json.JSONDecodeError as e:
-            raise ValueError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+            raise FormatError(path, e.lineno, f"invalid JSON ({e.msg})") from None
         try:
             return cls.from_dict(d)
         except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{path}: not a valid scene truth: {e}") from None
+            raise FormatError(path, None, f"not a valid scene truth: {e}") from None
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SceneTruth):
@@ -227,7 +229,7 @@ class SceneTruth:
 def camera_names_for(n_cameras: int) -> list[str]:
     """CalLab camera labels: ``["left"]``, ``["left", "right"]``, else ``["0", "1", ...]``."""
     if n_cameras < 1:
-        raise ValueError("at least one camera is needed")
+        raise InputError("at least one camera is needed")
     if n_cameras == 1:
         return ["left"]
     if n_cameras == 2:
@@ -284,14 +286,14 @@ def target_points(grid: tuple[int, int] = (10, 7), pitch: float = 20.0, planar: 
     """
     cols, rows = int(grid[0]), int(grid[1])
     if cols < 2 or rows < 2:
-        raise ValueError(f"the grid needs at least 2 x 2 points, got {grid}")
+        raise InputError(f"the grid needs at least 2 x 2 points, got {grid}")
     if not pitch > 0:
-        raise ValueError(f"the pitch must be positive, got {pitch}")
+        raise InputError(f"the pitch must be positive, got {pitch}")
     r, c = np.divmod(np.arange(cols * rows), cols)
     X = np.stack([c * pitch, r * pitch, np.zeros(cols * rows)], axis=1).astype(float)
     if not planar:
         if rng is None:
-            raise ValueError("a 3-D target needs a random generator for its depths")
+            raise InputError("a 3-D target needs a random generator for its depths")
         size = pitch * max(cols - 1, rows - 1)
         X[:, 2] = rng.uniform(0.0, 0.3 * size, len(X))
     return X, np.arange(cols * rows, dtype=np.int64)
@@ -358,9 +360,9 @@ def _noise_sigma(value: Any, name: str) -> float | Array:
     """A noise std given as a scalar (returned as ``float``) or a 3-vector (per axis, ``(3,)`` array)."""
     a = np.asarray(value, dtype=float)
     if a.shape not in ((), (3,)):
-        raise ValueError(f"{name} must be a number or 3 numbers (one per TCP axis), got shape {a.shape}")
+        raise InputError(f"{name} must be a number or 3 numbers (one per TCP axis), got shape {a.shape}")
     if not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise ValueError(f"{name} must be finite and non-negative, got {value!r}")
+        raise InputError(f"{name} must be finite and non-negative, got {value!r}")
     return float(a) if a.ndim == 0 else a.copy()
 
 
@@ -521,23 +523,23 @@ def simulate_scene(
     about each axis), so the flange points up at it.
     """
     if n_stations < 1:
-        raise ValueError("at least one station is needed")
+        raise InputError("at least one station is needed")
     if not 0.0 <= outlier_fraction <= 1.0:
-        raise ValueError(f"outlier_fraction must be in [0, 1], got {outlier_fraction}")
+        raise InputError(f"outlier_fraction must be in [0, 1], got {outlier_fraction}")
     lo, hi = float(outlier_range[0]), float(outlier_range[1])
     if not 0.0 <= lo <= hi:
-        raise ValueError(f"outlier_range must be 0 <= low <= high, got {outlier_range}")
+        raise InputError(f"outlier_range must be 0 <= low <= high, got {outlier_range}")
     if pixel_sigma < 0:
-        raise ValueError("noise levels must be non-negative")
+        raise InputError("noise levels must be non-negative")
     sig_t = _noise_sigma(tcp_sigma_mm, "tcp_sigma_mm")
     sig_deg = _noise_sigma(tcp_sigma_deg, "tcp_sigma_deg")
     if eye_to_hand and not robot:
-        raise ValueError("eye_to_hand=True needs robot=True (the robot carries the target)")
+        raise InputError("an eye-to-hand scene needs a robot (the robot carries the target)", option="robot")
     if cameras is not None:
         if not cameras:
-            raise ValueError("cameras must hold at least one camera model")
+            raise InputError("cameras must hold at least one camera model")
         if n_cameras not in (1, len(cameras)):
-            raise ValueError(f"n_cameras={n_cameras} but {len(cameras)} camera models given")
+            raise InputError(f"n_cameras={n_cameras} but {len(cameras)} camera models given")
         n_cameras = len(cameras)
     names = camera_names_for(n_cameras)
     rng = np.random.default_rng(seed)
@@ -675,13 +677,14 @@ def write_scene(folder: str | Path, dataset: Dataset, truth: SceneTruth, project
     :meth:`SceneTruth.save_json`.  An existing ``truth.json`` is refused (FileExistsError, nothing
     written) unless ``overwrite``.  Returns the written paths: the .pts files, then ``truth.json``.
     """
-    from rigcal.io.pts import write_pts_folder  # io is a higher floor: import only when used
-
     folder = Path(folder)
     truth_path = folder / "truth.json"
     if truth_path.exists() and not overwrite:
-        raise FileExistsError(f"{truth_path} exists (pass overwrite=True to replace it)")
+        raise OutputExistsError(truth_path)
     folder.mkdir(parents=True, exist_ok=True)
-    paths = [Path(p) for p in write_pts_folder(dataset, folder, project=project, overwrite=overwrite)]
+    # a simulated station's name is its number: in the files it is the file's own name, <project><i>
+    named = Dataset([dataclasses.replace(s, name=f"{project}{i}") for i, s in enumerate(dataset.stations)],
+                    list(dataset.camera_names))
+    paths = [Path(p) for p in write_pts_folder(named, folder, project=project, overwrite=overwrite)]
     truth.save_json(truth_path)
     return paths + [truth_path]

@@ -18,24 +18,43 @@ so one iteration costs O(M) and memory is O(M), never a dense (Pg + nB)^2 matrix
 
 Damping is Marquardt's scaled form ``diag(J^T J)`` (Jacobi column scaling, so one damping value suits
 parameters of every magnitude), updated by Nielsen's rule (Nielsen, "Damping parameter in Marquardt's
-method", IMM-REP-1999-05).  Termination: relative cost decrease, relative step, or the scaled gradient
-falls below its tolerance; otherwise the iteration limit, which is reported as a warning.
+method", IMM-REP-1999-05).  Termination (relative cost decrease, relative step, scaled gradient, a
+stalled damping, the iteration limit) follows the rules of :mod:`rigcal.solve.termination`, shared
+with the dense solver :mod:`rigcal.solve.dense`.
 
-The covariance ``sigma^2 (J^T J)^-1`` is returned for the global block and for every station block
-(its 6x6 diagonal block), both computed from the same Schur factorisation in O(n_blocks).
+The covariance ``sigma^2 (J^T J)^-1`` of the global block and of every station block (its 6x6
+diagonal block) comes from the same Schur factorisation in O(n_blocks):
+:func:`rigcal.solve.covariance.covariance_after_solve` on the normal equations this solver returns.
 
 This module imports nothing of rigcal beyond :mod:`rigcal.solve`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.solve.covariance import Covariance, covariance_from_normal_equations
+from rigcal.solve.termination import (
+    MAX_LAMBDA,
+    LMControl,
+    SolverReport,
+    nielsen_accept,
+    nielsen_reject,
+    predicted_decrease,
+    scaled_step_norm,
+)
+
 Array = NDArray[np.float64]
+
+__all__ = ["BlockProblem", "NormalEquations", "BlockLayout", "build_normal_equations", "solve_damped",
+           "levenberg_marquardt", "WeightFn",
+           # defined in rigcal.solve.covariance / rigcal.solve.termination, importable from here too
+           "Covariance", "covariance_from_normal_equations", "SolverReport", "MAX_LAMBDA", "nielsen_accept",
+           "nielsen_reject"]
 
 
 class BlockProblem(Protocol):
@@ -70,6 +89,7 @@ class NormalEquations:
     e_g: Array      # (Pg,)  gradient J_g^T r
     e_b: Array      # (nb, B)
     cost: float     # 0.5 * sum r^2 (weighted)
+    n_residuals: int = 0   # m, the number of residual components
 
 
 @dataclass
@@ -126,7 +146,7 @@ def build_normal_equations(r: Array, Jg: Array, Jb: Array, layout: BlockLayout,
     V = JbT @ Jb_p
     W = np.swapaxes(Jg_p, 1, 2) @ Jb_p
     e_b = (JbT @ r_p[..., None])[..., 0]
-    return NormalEquations(U, V, W, e_g, e_b, 0.5 * float(np.sum(r * r)))
+    return NormalEquations(U, V, W, e_g, e_b, 0.5 * float(np.sum(r * r)), int(r.size))
 
 
 def solve_damped(ne: NormalEquations, lam: float) -> tuple[Array, Array]:
@@ -150,73 +170,7 @@ def solve_damped(ne: NormalEquations, lam: float) -> tuple[Array, Array]:
     return dg, db
 
 
-@dataclass
-class Covariance:
-    """Parameter covariance ``sigma^2 (J^T J)^-1``: the global block and each station's diagonal block."""
-
-    sigma2: float                 # residual variance per component used for the scaling
-    global_cov: Array             # (Pg, Pg)
-    block_cov: Array              # (nb, B, B)
-    global_block_cov: Array       # (nb, Pg, B)  cross-covariance of the global block with each station
-
-    @property
-    def global_std(self) -> Array:
-        return np.sqrt(np.clip(np.diag(self.global_cov), 0.0, None))
-
-    @property
-    def block_std(self) -> Array:
-        return np.sqrt(np.clip(np.einsum("bii->bi", self.block_cov), 0.0, None))
-
-
-def covariance_from_normal_equations(ne: NormalEquations, sigma2: float) -> Covariance:
-    """Blocks of ``sigma2 * (J^T J)^-1`` from the undamped arrow matrix, in O(n_blocks).
-
-    With S = U - W V^-1 W^T the inverse has blocks ``S^-1`` (global), ``-S^-1 W_b V_b^-1`` (cross) and
-    ``V_b^-1 + V_b^-1 W_b^T S^-1 W_b V_b^-1`` (station b).  A singular S (an unobservable global
-    parameter) raises ``np.linalg.LinAlgError``.
-    """
-    Vinv = np.linalg.inv(ne.V)
-    WVinv = ne.W @ Vinv
-    S = ne.U - np.einsum("bij,bkj->ik", WVinv, ne.W)
-    Sinv = np.linalg.inv(S) if S.size else np.zeros((0, 0))
-    cross = -np.einsum("ij,bjk->bik", Sinv, WVinv)                      # (nb, Pg, B)
-    blocks = Vinv - np.einsum("bji,bjk->bik", WVinv, cross)             # V^-1 + V^-1 W^T S^-1 W V^-1
-    return Covariance(sigma2, sigma2 * Sinv, sigma2 * blocks, sigma2 * cross)
-
-
-@dataclass
-class SolverReport:
-    """How a solve ended: the termination reason is always reported, never hidden."""
-
-    termination: str              # "converged: cost" | "converged: step" | "converged: gradient" | "max iterations"
-    converged: bool
-    iterations: int
-    initial_cost: float
-    final_cost: float
-    n_residuals: int
-    n_parameters: int
-    history: list[float] = field(default_factory=list)
-
-    def to_dict(self) -> dict:
-        return {"termination": self.termination, "converged": self.converged, "iterations": self.iterations,
-                "initial_cost": self.initial_cost, "final_cost": self.final_cost,
-                "n_residuals": self.n_residuals, "n_parameters": self.n_parameters}
-
-
 WeightFn = Callable[[Array], Array]
-
-#: damping beyond this: no step decreases the cost any more (treated as converged on the step)
-MAX_LAMBDA = 1e16
-
-
-def nielsen_accept(lam: float, rho: float) -> float:
-    """Damping after an accepted step with gain ratio ``rho`` (Nielsen 1999): shrink by at most 3."""
-    return lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-
-
-def nielsen_reject(lam: float, nu: float) -> tuple[float, float]:
-    """Damping and growth factor after a rejected step: ``lam * nu``, ``nu`` doubled."""
-    return lam * nu, 2.0 * nu
 
 
 def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: int = 100,
@@ -239,56 +193,33 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
     r, Jg, Jb = problem.linearize(state)
     w = None if weight_fn is None else weight_fn(r)
     ne = build_normal_equations(r, Jg, Jb, layout, w)
-    initial_cost = ne.cost
-    history = [ne.cost]
-    lam, nu = initial_lambda, 2.0
-    termination, converged, it = "max iterations", False, 0
+    ctl = LMControl(ne.cost, max_iterations=max_iterations, cost_tol=cost_tol, step_tol=step_tol,
+                    gradient_tol=gradient_tol, initial_lambda=initial_lambda)
     n_params = problem.n_global + problem.n_blocks * problem.block_size
-    while it < max_iterations:
-        it += 1
-        # scaled gradient test: cosine between the residual and each Jacobian column
+    while ctl.next_iteration():
         diag = np.concatenate([np.diag(ne.U), np.einsum("bii->bi", ne.V).ravel()])
         grad = np.concatenate([ne.e_g, ne.e_b.ravel()])
-        gscale = np.sqrt(np.maximum(diag, 1e-300) * max(2.0 * ne.cost, 1e-300))
-        if np.max(np.abs(grad) / gscale, initial=0.0) < gradient_tol:
-            termination, converged = "converged: gradient", True
-            it -= 1
+        if ctl.gradient_converged(grad, diag, ne.cost):
             break
-        dg, db = solve_damped(ne, lam)
+        dg, db = solve_damped(ne, ctl.lam)
         new_state = problem.retract(state, dg, db)
-        r_new = problem.residuals(new_state)
-        new_cost = weighted_cost(r_new, w)
-        # predicted decrease of the damped quadratic model
+        new_cost = weighted_cost(problem.residuals(new_state), w)
         step = np.concatenate([dg, db.ravel()])
-        pred = -float(step @ grad) - 0.5 * float(step @ _apply_JTJ(ne, dg, db))
-        rho = (ne.cost - new_cost) / pred if pred > 0 else -1.0
-        if np.isfinite(new_cost) and rho > 0:
+        if ctl.judge(ne.cost, new_cost, predicted_decrease(step, grad, _apply_JTJ(ne, dg, db))):
             old_cost = ne.cost
             state = new_state
             r, Jg, Jb = problem.linearize(state)
             if weight_fn is not None:
                 w = weight_fn(r)
             ne = build_normal_equations(r, Jg, Jb, layout, w)
-            history.append(ne.cost)
-            lam = nielsen_accept(lam, rho)
-            nu = 2.0
-            scaled_step = np.linalg.norm(step * np.sqrt(np.maximum(diag, 0)))
-            if abs(old_cost - ne.cost) <= cost_tol * max(old_cost, 1e-300):
-                termination, converged = "converged: cost", True
+            if ctl.accepted(old_cost, ne.cost, scaled_step_norm(step, diag)):
                 break
-            if scaled_step <= step_tol * (np.sqrt(2 * old_cost) + step_tol):
-                termination, converged = "converged: step", True
-                break
-        else:
-            lam, nu = nielsen_reject(lam, nu)
-            if lam > MAX_LAMBDA:
-                termination, converged = "converged: step", True  # no further decrease is possible
-                break
+        elif ctl.done:
+            break
     # undamped normal equations at the final state, unweighted, for the covariance
     if weight_fn is not None:
         ne = build_normal_equations(r, Jg, Jb, layout)
-    report = SolverReport(termination, converged, it, initial_cost, ne.cost, int(r.size), n_params, history)
-    return state, report, ne
+    return state, ctl.report(ne.cost, r.size, n_params), ne
 
 
 def _apply_JTJ(ne: NormalEquations, dg: Array, db: Array) -> Array:
