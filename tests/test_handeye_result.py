@@ -75,7 +75,7 @@ def test_json_round_trip_is_exact(eye_in_hand):
     assert through_json(back.to_dict()) == d
     assert_same_result(res, back)
     assert set(d) == {"setup", "method", "T_tcp_cam0", "T_world_object", "X", "Z", "stations", "parameters",
-                      "covariance", "std", "sigma_t", "sigma_r_deg", "ratio_per_rad", "pattern_scale", "solver",
+                      "covariance", "std", "sigma_t", "sigma_r_deg", "sigma_r", "ratio_per_rad", "pattern_scale", "solver",
                       "stage3", "seconds", "warnings", "implausible"}           # the documented form, no more
     assert d["X"] == "T_tcp_cam0" and d["T_tcp_cam0"] == res.X.tolist()
     assert d["stage3"]["translation_error_rms"] == res.stage3.translation_error_rms
@@ -116,8 +116,8 @@ def test_json_round_trip_with_cameras_and_pattern_scale():
         assert (b.terms, b.width, b.height, b.name) == (a.terms, a.width, a.height, a.name)
 
 
-def test_sigma_r_comes_back_bit_for_bit_from_its_degrees():
-    """The JSON stores sigma_r in degrees; radians(degrees(x)) != x for about one x in seven."""
+def test_sigma_r_comes_back_bit_for_bit_and_older_files_read_it_from_degrees():
+    """sigma_r is stored in radians as well as degrees: radians(degrees(x)) != x for about one x in seven."""
     rng = np.random.default_rng(3)
     base = HandEyeResult(setup="eye-in-hand", method="park", X=np.eye(4), Z=np.eye(4), stations=["a", "b", "c"])
     off = 0
@@ -127,7 +127,9 @@ def test_sigma_r_comes_back_bit_for_bit_from_its_degrees():
         off += math.radians(d["sigma_r_deg"]) != base.sigma_r
         back = HandEyeResult.from_dict(d)
         assert back.sigma_r == base.sigma_r and through_json(back.to_dict()) == d
-    assert off > 100                     # the naive conversion would have failed these
+    assert off > 100                     # the conversion from degrees alone would have failed these
+    old = {k: v for k, v in through_json(base.to_dict()).items() if k != "sigma_r"}     # a file of before
+    assert HandEyeResult.from_dict(old).sigma_r == math.radians(old["sigma_r_deg"])
 
 
 def test_accessors(eye_in_hand):

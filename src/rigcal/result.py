@@ -267,7 +267,7 @@ class HandEyeResult:
             "setup": self.setup, "method": self.method, xn: self.X.tolist(), zn: self.Z.tolist(),
             "X": xn, "Z": zn, "stations": self.stations,
             "parameters": self.names, "covariance": None if self.covariance is None else self.covariance.tolist(),
-            "std": self.std(), "sigma_t": self.sigma_t, "sigma_r_deg": self.sigma_r_deg,
+            "std": self.std(), "sigma_t": self.sigma_t, "sigma_r_deg": self.sigma_r_deg, "sigma_r": self.sigma_r,
             "ratio_per_rad": self.ratio_per_rad,
             "pattern_scale": self.pattern_scale, "solver": self.solver,
             "stage3": None if self.stage3 is None else self.stage3.to_dict(), "seconds": self.seconds,
@@ -281,10 +281,10 @@ class HandEyeResult:
     def from_dict(cls, d: Any) -> HandEyeResult:
         """The JSON form of :meth:`to_dict` back, arrays as numpy, every stored number exactly.
 
-        ``std`` and ``ratio_per_rad`` are derived (from the covariance, the sigmas) and not read;
-        ``sigma_r`` is recovered from ``sigma_r_deg`` bit for bit (the radians whose degrees and
-        ratio are the stored ones).  Keys added in later versions (``warnings``, ``implausible``,
-        ``cameras``) may be absent.  The Stage 3 measured poses: :meth:`PositioningAccuracy.from_dict`.
+        ``std``, ``ratio_per_rad`` and ``sigma_r_deg`` are derived (from the covariance, the sigmas)
+        and not read, except ``sigma_r_deg`` in files written before ``sigma_r`` (rad) was stored.
+        Keys added in later versions (``sigma_r``, ``warnings``, ``implausible``, ``cameras``) may be
+        absent.  The Stage 3 measured poses: :meth:`PositioningAccuracy.from_dict`.
         Raises :class:`rigcal.errors.InputError` (a ``ValueError``) naming the entry for anything
         malformed.
         """
@@ -303,9 +303,8 @@ class HandEyeResult:
         stations = [_he_str(x, f"{where}.stations") for x in _he_list(_he_need(d, "stations", where),
                                                                       f"{where}.stations")]
         sigma_t = _he_float(_he_need(d, "sigma_t", where), f"{where}.sigma_t")
-        ratio = d.get("ratio_per_rad")
-        sigma_r = _sigma_r_from_json(_he_float(_he_need(d, "sigma_r_deg", where), f"{where}.sigma_r_deg"),
-                                     sigma_t, None if ratio is None else _he_float(ratio, f"{where}.ratio_per_rad"))
+        sigma_r = (_he_float(d["sigma_r"], f"{where}.sigma_r") if d.get("sigma_r") is not None else
+                   math.radians(_he_float(_he_need(d, "sigma_r_deg", where), f"{where}.sigma_r_deg")))
         stage3 = None if d.get("stage3") is None else PositioningAccuracy.from_dict(d["stage3"], f"{where}: stage3")
         if stage3 is not None and stage3.stations != stations:
             raise InputError(f"{where}: the Stage 3 stations ({', '.join(stage3.stations[:5])}) are not the "
@@ -613,26 +612,6 @@ def _finite_rms(x: Array) -> float:
     """RMS of the finite entries of ``x`` (NaN when there are none)."""
     x = x[np.isfinite(x)]
     return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
-
-
-def _sigma_r_from_json(deg: float, sigma_t: float, ratio: float | None) -> float:
-    """The rotation precision (rad) whose ``math.degrees`` is the stored ``deg`` exactly and, when the
-    ratio was stored, with ``sigma_t / sigma_r == ratio``: ``math.radians(deg)`` alone is off by an
-    ulp for about one value in seven, which would change the JSON written again."""
-    first = math.radians(deg)
-    if not math.isfinite(first):
-        return first
-    candidates = [first]
-    lo = hi = first
-    for _ in range(4):
-        lo, hi = math.nextafter(lo, -math.inf), math.nextafter(hi, math.inf)
-        candidates += [lo, hi]
-    same = [c for c in candidates if math.degrees(c) == deg]
-    if ratio is not None:
-        both = [c for c in same if c > 0 and sigma_t / c == ratio]
-        if both:
-            return both[0]
-    return same[0] if same else first
 
 
 def _he_need(d: Any, key: str, where: str) -> Any:
