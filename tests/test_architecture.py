@@ -17,7 +17,8 @@ ROOT = SRC.parent.parent
 ARCHITECTURE = ROOT / "docs" / "architecture.md"
 
 #: the algorithms and formats: none of them may import the outer layers
-INNER = ("geometry", "camera", "dataset", "errors", "solve", "calib", "handeye", "detect", "analysis", "io")
+INNER = ("geometry", "camera", "dataset", "errors", "result", "solve", "calib", "handeye", "detect", "analysis", "io",
+         "simulate", "data")
 OUTER = ("cli", "report", "pipeline")
 #: what the lowest floors may import of rigcal (DESIGN section 1)
 FLOORS = {
@@ -37,7 +38,7 @@ def _module_name(path: Path) -> str:
 
 
 def _modules() -> dict[str, Path]:
-    return {_module_name(p): p for p in sorted(SRC.rglob("*.py")) if "data" not in p.relative_to(SRC).parts[:1]}
+    return {_module_name(p): p for p in sorted(SRC.rglob("*.py"))}
 
 
 MODULES = _modules()

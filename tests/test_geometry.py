@@ -353,3 +353,14 @@ def test_chain_left_rotation_is_J_times_minus_hat_and_the_derivative_of_a_turned
         fp = np.einsum("nij,nj->ni", J, q @ geo.matrix_from_rotvec(w).T)
         fm = np.einsum("nij,nj->ni", J, q @ geo.matrix_from_rotvec(-w).T)
         np.testing.assert_allclose((fp - fm) / (2 * h), out[:, :, k], rtol=0, atol=1e-7)
+
+
+def test_homography_needs_four_points_per_set():
+    src = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    with pytest.raises(ValueError, match="a homography needs at least 4 points, got 2"):
+        geo.homography_dlt(src[:2], src[:2])
+    batch = np.stack([src, src])
+    mask = np.array([[True] * 4, [True, True, True, False]])
+    with pytest.raises(ValueError, match=r"at least 4 points, got 3 \(set \(1,\)\)"):
+        geo.homography_dlt(batch, batch, mask)
+

@@ -199,3 +199,14 @@ def test_parse_camera_option():
         parse_camera_option(["a=x*", "a=y*"])
     with pytest.raises(ValueError, match="camera name"):
         group_images([opencv_left_right_path()], {"left cam": "left*"})
+
+
+def test_station_index_finds_keys_an_older_rigcal_recorded(tmp_path):
+    # older .pts files record the station number alone ("1"); the keys are now the user's names
+    touch(tmp_path, "shot1.left.png", "shot1.right.png", "shot12.left.png")
+    s = group_images([tmp_path])
+    assert s.station_index("shot1") == 0 and s.station_index("SHOT01") == 0
+    assert s.station_index("1") == 0 and s.station_index("12") == 1 and s.station_index("3") is None
+    g = group_images([tmp_path / "shot1.left.png", tmp_path / "shot12.left.png"], {"left": "*.left.png"})
+    assert [k for k, _ in g.stations] == ["shot1", "shot12"] and g.station_index("01") == 0
+

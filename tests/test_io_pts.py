@@ -184,6 +184,11 @@ def test_station_without_tcp_is_written_as_a_marked_identity_and_read_back_as_no
     assert "# rigcal: no world->TCP reading" in lines
     assert [float(x) for x in lines[lines.index("#World to TCP") + 1].split()] == [0.0] * 6
     assert read_pts(path).T_world_tcp is None
+    # a user who writes the robot's reading into the placeholder line gets that reading back
+    text = path.read_text().replace(lines[lines.index("#World to TCP") + 1], "  10 20 30 100 200 300", 1)
+    path.write_text(text)
+    T = read_pts(path).T_world_tcp
+    assert T is not None and np.allclose(T[:3, 3], [100, 200, 300])
     # a real identity reading (no marker) stays a reading
     station.T_world_tcp = np.eye(4)
     np.testing.assert_array_equal(read_pts(write_pts(tmp_path / "b.pts", station)).T_world_tcp, np.eye(4))
@@ -533,3 +538,29 @@ def test_header_comments_round_trip(tmp_path):
     assert read_pts_file(tmp_path / "f" / "shot1.pts").station.name == "p"
     with pytest.raises(ValueError, match="comment lists"):
         write_pts_folder(ds, tmp_path / "g", comments=[["a"]])
+
+
+def test_views_and_stations_check_their_shapes():
+    # a planar target given without z is z = 0; anything else that does not fit is refused, not reshaped
+    v = View(np.array([[0.0, 0.0], [20.0, 0.0]]), np.array([[1.0, 2.0], [3.0, 4.0]]), (64, 48))
+    np.testing.assert_array_equal(v.object_points, [[0, 0, 0], [20, 0, 0]])
+    with pytest.raises(ValueError, match=r"View: object_points must have shape \(n, 3\), got \(4, 4\)"):
+        View(np.zeros((4, 4)), np.zeros((4, 2)), (64, 48))
+    with pytest.raises(ValueError, match=r"View: image_points must have shape \(n, 2\), got \(2, 3\)"):
+        View(np.zeros((3, 3)), np.zeros((2, 3)), (64, 48))
+    with pytest.raises(ValueError, match="6 object points but 4 image points"):
+        View(np.zeros((6, 3)), np.zeros((4, 2)), (64, 48))
+    assert View(np.zeros((0,)), np.zeros((0,)), (64, 48)).n_points == 0
+    with pytest.raises(ValueError, match=r"Station: T_world_tcp must be a 4x4 transform: shape \(4, 4\), got \(3, 3\)"):
+        Station([v], np.eye(3))
+
+
+def test_stations_of_two_folders_with_the_same_file_names_get_distinct_names(tmp_path):
+    rng = np.random.default_rng(5)
+    for folder in ("day1", "day2"):
+        (tmp_path / folder).mkdir()
+        write_pts(tmp_path / folder / "shot0.pts", _random_station(rng, counts=(3,)))
+    ds = read_pts_folder([tmp_path / "day1", tmp_path / "day2"])
+    assert ds.station_names == ["day1/shot0", "day2/shot0"]
+    assert read_pts_folder(tmp_path / "day1").station_names == ["shot0"]      # alone: its own name
+

@@ -216,6 +216,14 @@ class RoundOffFloor:
         return s[0] + dg, s[1] + db
 
 
+class Unresponsive(RoundOffFloor):
+    """The same Jacobian, but residuals far above the floor that do not respond to the parameters
+    (a quantised or frozen residual): the cost cannot change although the model promises it all."""
+
+    def residuals(self, s):
+        return np.stack([np.full(2, 5.0), np.full(2, -3.0)], axis=1)
+
+
 def pack(prob, s):
     return np.r_[s[0], np.asarray(s[1]).ravel()]
 
@@ -364,6 +372,15 @@ def test_a_fit_at_the_round_off_floor_converges_on_the_step(kind):
     assert rep.termination == "converged: step" and rep.converged
     assert rep.rejected == rep.iterations == 1 and np.array_equal(x, pack(prob, start))
     assert rep.final_cost == 0.5 * 2.0 ** -104
+
+
+@pytest.mark.parametrize("kind", ["block", "dense"])
+def test_an_unchanged_cost_above_the_round_off_floor_is_a_stall_not_convergence(kind):
+    prob = Unresponsive()
+    start = (np.array([1.0]), prob.v[:, None].copy())
+    x, rep = solve(kind, prob, start)
+    assert rep.termination == "stalled: damping at its limit, no step decreases the cost" and not rep.converged
+    assert rep.rejected == rep.iterations > 1 and rep.final_cost == rep.initial_cost == 0.5 * 68.0
 
 
 def test_dense_and_block_sparse_solvers_take_the_same_steps():

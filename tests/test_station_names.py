@@ -22,9 +22,8 @@ NUMBERS = ["01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13
 
 
 def run(*args):
-    r = CliRunner().invoke(app, [str(a) for a in args])
-    assert "Traceback" not in (r.stdout + r.stderr), r.stderr
-    return r
+    # exceptions propagate (a traceback fails the test instead of becoming an exit code)
+    return CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
 
 
 def m_station_names(path: Path) -> list[str]:

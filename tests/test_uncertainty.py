@@ -14,6 +14,7 @@ from rigcal.analysis.uncertainty import (
     camera_frame_points,
     camera_projection_std,
     nine_points,
+    point_projection_covariance,
     projection_covariance,
     projection_covariance_boards,
     projection_std_map,
@@ -285,3 +286,14 @@ def test_cli_errors(cli, result_json, small_cal, monkeypatch, tmp_path):
     r = cli("uncertainty", result_json, "--distance", "500", "--frame", "boards")
     assert r.exit_code == 2 and "rigcal calibration" in r.output
     assert cli("uncertainty", result_json, "--distance", "500").exit_code == 0
+
+
+def test_projection_std_refuses_pixels_of_the_wrong_shape(tmp_path):
+    import rigcal
+
+    cal = rigcal.calibrate(rigcal.simulate_scene(n_stations=6, seed=4)[0])
+    assert rigcal.projection_std(cal, uv=np.array([[600.0, 400.0], [10.0, 20.0]]), distance=800.0).shape == (2,)
+    with pytest.raises(rigcal.RigcalError, match=r"projection_std: uv must have shape \(n, 2\), got \(4, 3\)"):
+        rigcal.projection_std(cal, uv=np.ones((4, 3)))
+    with pytest.raises(ValueError, match=r"point_projection_covariance: p_cam must have shape \(n, 3\), got \(4, 2\)"):
+        point_projection_covariance(cal.cameras[0], cal.camera_covariance(0), np.ones((4, 2)))

@@ -80,10 +80,10 @@ def check_terms(terms: Iterable[str]) -> tuple[str, ...]:
     terms = [t.strip() for t in terms if t.strip()]
     unknown = [t for t in terms if t not in DISTORTION_TERMS]
     if unknown:
-        raise ValueError(f"unknown distortion term(s) {', '.join(unknown)}; "
+        raise InputError(f"unknown distortion term(s) {', '.join(unknown)}; "
                          f"known: {', '.join(DISTORTION_TERMS)}")
     if "decentering4" in terms and "decentering2" not in terms:
-        raise ValueError("decentering4 multiplies the decentering2 term: enable decentering2 too")
+        raise InputError("decentering4 multiplies the decentering2 term: enable decentering2 too")
     return tuple(t for t in DISTORTION_TERMS if t in terms)
 
 
@@ -246,7 +246,7 @@ def _distortion_components(x: Array, y: Array, c: Mapping[str, float], params: t
     Jc = []
     for name in params:
         if name not in DISTORTION_PARAMS:
-            raise ValueError(f"unknown distortion coefficient {name!r}")
+            raise InputError(f"unknown distortion coefficient {name!r}")
         Jc.append(cols.get(name, (zero, zero)))
     return xd, yd, j00, j01, j10, j11, Jc
 
@@ -354,7 +354,7 @@ class CameraModel:
         extra = set(self.distortion) - set(params_of_terms(self.terms))
         nonzero = [p for p in extra if self.distortion[p] != 0.0]
         if nonzero:
-            raise ValueError(f"distortion coefficient(s) {nonzero} given but their term is not enabled")
+            raise InputError(f"distortion coefficient(s) {nonzero} given but their term is not enabled")
         self.distortion = {p: float(self.distortion.get(p, 0.0)) for p in params_of_terms(self.terms)}
 
     # ----- parameter vector -----
@@ -374,7 +374,7 @@ class CameraModel:
         params = np.asarray(params, dtype=float)
         names = self.param_names
         if params.shape != (len(names),):
-            raise ValueError(f"expected {len(names)} parameters, got shape {params.shape}")
+            raise InputError(f"with_params: expected {len(names)} parameters, got shape {params.shape}")
         d = dict(zip(names, params.tolist()))
         return dataclasses.replace(self, fx=d["fx"], fy=d["fy"], cx=d["cx"], cy=d["cy"], skew=d["skew"],
                                    distortion={p: d[p] for p in params_of_terms(self.terms)})

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.errors import InputError
+from rigcal.geometry import check_shape
 
 Array = NDArray[np.float64]
 
@@ -36,15 +37,22 @@ class View:
     (2, [0, 1], True)
     """
 
-    object_points: Array            # (N, 3) in the target frame
+    object_points: Array            # (N, 3) in the target frame; (N, 2) is taken as a planar target, z = 0
     image_points: Array             # (N, 2) pixels
     image_size: tuple[int, int]     # (width, height)
     point_ids: NDArray[np.int64] | None = None  # (N,) stable ids (index in the target); default 0..N-1
     image_path: Path | None = None  # the image the points were detected in, when they came from one
 
     def __post_init__(self) -> None:
-        self.object_points = np.asarray(self.object_points, dtype=float).reshape(-1, 3)
-        self.image_points = np.asarray(self.image_points, dtype=float).reshape(-1, 2)
+        X = np.asarray(self.object_points, dtype=float)
+        if X.size == 0:
+            X = X.reshape(0, 3)
+        elif X.ndim == 2 and X.shape[1] == 2:       # a planar target given without z: z = 0
+            X = np.hstack([X, np.zeros((len(X), 1))])
+        self.object_points = check_shape(X, (3,), "object_points", "View", leading=1)
+        uv = np.asarray(self.image_points, dtype=float)
+        self.image_points = check_shape(uv.reshape(0, 2) if uv.size == 0 else uv, (2,), "image_points", "View",
+                                        leading=1)
         if len(self.object_points) != len(self.image_points):
             raise InputError(f"{len(self.object_points)} object points but {len(self.image_points)} image points")
         if self.point_ids is None:
@@ -75,7 +83,8 @@ class Station:
 
     def __post_init__(self) -> None:
         if self.T_world_tcp is not None:
-            self.T_world_tcp = np.asarray(self.T_world_tcp, dtype=float).reshape(4, 4)
+            self.T_world_tcp = check_shape(self.T_world_tcp, (4, 4), "T_world_tcp", "Station", leading=0,
+                                           kind="a 4x4 transform")
 
 
 @dataclass

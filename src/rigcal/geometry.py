@@ -505,7 +505,8 @@ def perturb_pose(T: ArrayLike, xi: ArrayLike) -> Array:
     """
     T = check_shape(T, (4, 4), "T", "perturb_pose")
     xi = check_shape(xi, (6,), "xi", "perturb_pose")
-    out = np.array(np.broadcast_to(T, np.broadcast_shapes(T.shape, xi.shape[:-1] + (4, 4))), dtype=float)
+    shape = np.broadcast_shapes(T.shape, xi.shape[:-1] + (4, 4))
+    out = T.copy() if shape == T.shape else np.array(np.broadcast_to(T, shape))   # the copy is the result
     out[..., :3, :3] = matrix_from_rotvec(xi[..., :3]) @ out[..., :3, :3]
     out[..., :3, 3] = out[..., :3, 3] + xi[..., 3:]
     return out
@@ -736,6 +737,11 @@ def homography_dlt(src: ArrayLike, dst: ArrayLike, mask: ArrayLike | None = None
     if mask.shape != src.shape[:-1]:
         raise InputError(f"homography_dlt: mask must have shape {src.shape[:-1]} (one flag per point), "
                          f"got {mask.shape}")
+    counts = mask.sum(axis=-1)
+    if np.any(counts < 4):
+        where = "" if counts.ndim == 0 else \
+            f" (set {tuple(int(i) for i in np.unravel_index(int(np.argmin(counts)), counts.shape))})"
+        raise InputError(f"homography_dlt: a homography needs at least 4 points, got {int(np.min(counts))}{where}")
     Ns, Nd = _normalising_similarity(src, mask), _normalising_similarity(dst, mask)
     xs = src @ np.swapaxes(Ns[..., :2, :2], -1, -2) + Ns[..., None, :2, 2]
     xd = dst @ np.swapaxes(Nd[..., :2, :2], -1, -2) + Nd[..., None, :2, 2]

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from rigcal._version import __version__
 from rigcal.camera import CameraModel
 from rigcal.dataset import Observations
-from rigcal.errors import InputError
+from rigcal.errors import InputError, OutputExistsError
 from rigcal.geometry import invert_transform, matrix_from_rotvec
 from rigcal.solve.lm import SolverReport
 
@@ -468,11 +468,11 @@ class Calibration:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Calibration":
         if not isinstance(d, dict):
-            raise ValueError(f"not a rigcal calibration (a JSON {type(d).__name__}, not an object)")
+            raise InputError(f"not a rigcal calibration (a JSON {type(d).__name__}, not an object)")
         if d.get("format") != FORMAT_NAME:
-            raise ValueError(f"not a rigcal calibration (format {d.get('format')!r})")
+            raise InputError(f"not a rigcal calibration (format {d.get('format')!r})")
         if int(d.get("version", 0)) > FORMAT_VERSION:
-            raise ValueError(f"calibration format version {d['version']} is newer than this rigcal "
+            raise InputError(f"calibration format version {d['version']} is newer than this rigcal "
                              f"understands ({FORMAT_VERSION})")
         o = d["observations"]
         obs = Observations(np.array(o["station"], np.int64), np.array(o["camera"], np.int64),
@@ -534,7 +534,7 @@ class ModelSet:
         if not self.covariances:
             self.covariances = [None] * len(self.cameras)
         if not (len(self.cameras) == len(self.camera_names) == len(self.T_cam_cam0) == len(self.covariances)):
-            raise ValueError("cameras, camera_names, T_cam_cam0 and covariances differ in length")
+            raise InputError("cameras, camera_names, T_cam_cam0 and covariances differ in length")
 
     @classmethod
     def from_calibration(cls, cal: "Calibration", source: str = "") -> "ModelSet":
@@ -558,14 +558,14 @@ class ModelSet:
                 return k
         elif name_or_index in self.camera_names:
             return self.camera_names.index(name_or_index)
-        raise ValueError(f"no camera {name_or_index!r}; the cameras are {', '.join(self.camera_names)}")
+        raise InputError(f"no camera {name_or_index!r}; the cameras are {', '.join(self.camera_names)}")
 
 
 def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = False) -> Path:
     """Write ``data`` as JSON to ``path`` via a temporary file and a rename (no half-written file)."""
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite to replace it")
+        raise OutputExistsError(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -581,7 +581,7 @@ def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = Fals
 
 
 def _reject_constant(name: str) -> float:
-    raise ValueError(f"non-finite number {name} in a calibration file")
+    raise InputError(f"non-finite number {name} in a calibration file")
 
 
 def _mat(a: Array) -> Any:

@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rigcal.camera import CameraModel, pixel_grid
 from rigcal.errors import InputError
-from rigcal.geometry import chain_left_rotation
+from rigcal.geometry import chain_left_rotation, check_shape
 from rigcal.result import Calibration, ModelSet
 
 Array = NDArray[np.float64]
@@ -102,7 +102,7 @@ def camera_frame_points(camera: CameraModel, uv: ArrayLike, distance: float | No
     NaN where the undistortion does not converge.
     """
     d = _check_distance(distance)
-    ray = camera.unproject(np.asarray(uv, dtype=float).reshape(-1, 2))
+    ray = camera.unproject(check_shape(uv, (2,), "uv", "camera_frame_points", leading=1))
     return ray if math.isinf(d) else d * ray
 
 
@@ -124,7 +124,7 @@ def check_covariance(camera: CameraModel, cov_params: ArrayLike | None) -> Array
 def point_projection_covariance(camera: CameraModel, cov_params: ArrayLike, p_cam: ArrayLike) -> Array:
     """``J_theta Sigma J_theta^T`` (N, 2, 2) of camera-frame points ``p_cam`` (N, 3) held fixed."""
     cov = check_covariance(camera, cov_params)
-    p = np.asarray(p_cam, dtype=float).reshape(-1, 3)
+    p = check_shape(p_cam, (3,), "p_cam", "point_projection_covariance", leading=1)
     _, _, J = camera.dx_project(p)
     return np.einsum("nip,pq,njq->nij", J, cov, J)
 
@@ -261,7 +261,7 @@ def projection_std(models: "ModelSet | Calibration", uv: ArrayLike | None = None
         raise InputError(f"kind must be 'rms' or 'worst', got {kind!r}")
     models = ModelSet.of(models)
     c = models.camera_index(camera)
-    q = nine_points(models.cameras[c]) if uv is None else np.asarray(uv, dtype=float).reshape(-1, 2)
+    q = nine_points(models.cameras[c]) if uv is None else check_shape(uv, (2,), "uv", "projection_std", leading=1)
     rms, worst = std_from_covariance(models_projection_covariance(models, c, q, distance, frame))
     return rms if kind == "rms" else worst
 

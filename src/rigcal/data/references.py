@@ -39,7 +39,7 @@ class OpenCVReference:
 
 def opencv_left_reference(folder: Path | None = None) -> OpenCVReference:
     """OpenCV's sample calibration of the left camera (``reference/left_intrinsics.yml``)."""
-    import cv2
+    import cv2  # OpenCV's own reader for its own file; only the demo and tests ask for the reference
 
     path = (folder or opencv_left_right_path()) / "reference" / "left_intrinsics.yml"
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,7 +40,11 @@ from rigcal.handeye.closed_form import (
 from rigcal.handeye.optimal import SOLVERS, OptimalResult, error_model_jacobians, optimal_handeye
 from rigcal.handeye.reprojection import refine_reprojection
 from rigcal.handeye.stage3 import positioning_accuracy
-from rigcal.result import HandEyeResult, frame_names  # the result types live in the base layer; re-exported here
+from rigcal.result import (  # the result types live in the base layer; re-exported here
+    Calibration,
+    HandEyeResult,
+    frame_names,
+)
 
 Array = NDArray[np.float64]
 
@@ -76,7 +80,7 @@ class HandEyeOptions:
         return self
 
 
-def handeye_inputs(cal: Any, eye_to_hand: bool = False, T_world_tcp: Sequence[Array | None] | None = None
+def handeye_inputs(cal: Calibration, eye_to_hand: bool = False, T_world_tcp: Sequence[Array | None] | None = None
                    ) -> tuple[Array, Array, Array, list[int]]:
     """``(A, B, B_cov, stations)`` from a calibration: the stations with both a solved pose and a reading.
 
@@ -149,7 +153,7 @@ def _sigmas_from_errors(e: Array, n_par: int = 12) -> tuple[float, float]:
             math.sqrt(dof * float(np.sum(e[:, :3] ** 2)) / (3 * n)))
 
 
-def calibrate_handeye(cal: Any, options: HandEyeOptions | None = None,
+def calibrate_handeye(cal: Calibration, options: HandEyeOptions | None = None,
                       T_world_tcp: Sequence[Array | None] | None = None) -> HandEyeResult:
     """Hand-eye calibration (Stage 2) and positioning accuracy (Stage 3) from a Stage 1 calibration.
 
@@ -167,7 +171,7 @@ def calibrate_handeye(cal: Any, options: HandEyeOptions | None = None,
         raise HandEyeError(str(e)) from e
 
 
-def _calibrate_handeye(cal: Any, options: HandEyeOptions | None,
+def _calibrate_handeye(cal: Calibration, options: HandEyeOptions | None,
                        T_world_tcp: Sequence[Array | None] | None) -> HandEyeResult:
     t0 = time.perf_counter()
     opt = (options or HandEyeOptions()).check()
@@ -226,7 +230,7 @@ IMPLAUSIBLE_ROTATION_DEG = 5.0
 IMPLAUSIBLE_TRANSLATION_FRACTION = 0.1     # of the median camera-target distance
 
 
-def _sanity_checks(cal: Any, res: HandEyeResult, stations: list[int]) -> None:
+def _sanity_checks(cal: Calibration, res: HandEyeResult, stations: list[int]) -> None:
     """Warnings for results that cannot be right, or whose std cannot be trusted (in ``res.warnings``)."""
     s3 = res.stage3
     if s3 is None:

@@ -57,12 +57,14 @@ carry meaning when present, so that what rigcal writes reads back as it was:
   for the images ``left07.jpg``/``right07.jpg``.  Without it the station is named by the file stem.
 * ``# rigcal: no world->TCP reading`` — the station has no robot reading and the world->TCP line
   (which the format requires) is a placeholder: the station is read back with ``T_world_tcp = None``
-  instead of the placeholder's identity.
+  instead of the placeholder's identity.  A line that no longer holds the identity (the user wrote
+  the robot's reading into it) is read as that reading.
 """
 
 from __future__ import annotations
 
 import re
+from collections import Counter
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -330,7 +332,8 @@ def _parse(path: Path) -> PtsFile:
         views.append(View(object_points=block[:, :3], image_points=block[:, 3:], image_size=size, point_ids=ids))
     keys = [c[len(STATION_COMMENT):].strip() for c in header if c.startswith(STATION_COMMENT)]
     name = keys[0] if keys and keys[0] else path.stem
-    if any(c.strip() == NO_TCP_COMMENT for c in header):
+    # the mark names a placeholder: a line the user has since filled with a reading is that reading
+    if any(c.strip() == NO_TCP_COMMENT for c in header) and np.array_equal(T_world_tcp, np.eye(4)):
         T_world_tcp = None
     station = Station(views=views, T_world_tcp=T_world_tcp, name=name)
     return PtsFile(station, labels, magic.tokens[0], header)
@@ -428,6 +431,11 @@ def read_pts_folder(paths: PathArg | Sequence[PathArg]) -> Dataset:
             raise FormatError(f, None, f"{len(station.views)} cameras, but {files[0]} has "
                                        f"{len(stations[0].views)}")
         stations.append(station)
+    # a name that two files give (shot0.pts in two folders) is told apart by the file's folder
+    count = Counter(s.name for s in stations)
+    for f, s in zip(files, stations):
+        if count[s.name] > 1:
+            s.name = f"{f.parent.name}/{s.name}"
     return Dataset(stations=stations, camera_names=camera_names_from_labels(first_labels))
 
 

@@ -87,13 +87,22 @@ class ImageSet:
         """Index of the station with ``key`` (None when there is none).
 
         An exact match first; else keys compare case-insensitively with numbers by value, so that
-        ``7`` (a key written by an older rigcal) finds the station ``07``.
+        ``7`` finds the station ``07``; else, for a key that is only a number (as an older rigcal
+        recorded them), the one station whose key ends in that number (``1`` finds ``shot1`` or
+        ``left01``).
         """
         for s, (k, _) in enumerate(self.stations):
             if k == key:
                 return s
         loose = [s for s, (k, _) in enumerate(self.stations) if _loose_key(k) == _loose_key(key)]
-        return loose[0] if len(loose) == 1 else None
+        if len(loose) == 1:
+            return loose[0]
+        if str(key).strip().isdigit():
+            by_number = [s for s, (k, _) in enumerate(self.stations)
+                         if (m := re.search(r"([0-9]+)$", k)) and int(m.group(1)) == int(key)]
+            if len(by_number) == 1:
+                return by_number[0]
+        return None
 
 
 def _loose_key(key: str) -> tuple:

@@ -200,18 +200,18 @@ def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = Fals
     if outputs.json is not None:
         written.append(cal.save_json(outputs.json, overwrite=overwrite))
     if outputs.par is not None:
-        T10 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
+        T_cam1_cam0 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
         comment = f"rms {cal.rms:.4f} px, {len(cal.station_names)} stations"
         he = cal.handeye
         if he is not None and he.eye_to_hand:
             # CalLab's Rc, Tc are camleft->TCP, which a fixed camera does not have: say what was found
             comment += (f"; eye-to-hand: T_world_cam0 = {he.Z.round(9).tolist()}, "
                         f"T_tcp_object = {he.X.round(9).tolist()}")
-        written.append(write_par(outputs.par, cal.cameras, T10, T_cam0_tcp_of(cal), comment=comment,
+        written.append(write_par(outputs.par, cal.cameras, T_cam1_cam0, T_cam0_tcp_of(cal), comment=comment,
                                  overwrite=overwrite))
     if outputs.matlab is not None:
-        T10 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
-        written.append(write_bouguet_m(outputs.matlab, cal.cameras, T_cam_object_per_station(cal), T10,
+        T_cam1_cam0 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
+        written.append(write_bouguet_m(outputs.matlab, cal.cameras, T_cam_object_per_station(cal), T_cam1_cam0,
                                        overwrite=overwrite, station_names=cal.station_names))
     return written
 

@@ -24,6 +24,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from rigcal.camera import CameraModel  # noqa: E402
+from rigcal.errors import InputError, OutputExistsError  # noqa: E402
 from rigcal.report import maps  # noqa: E402
 from rigcal.result import Calibration, HandEyeResult  # noqa: E402
 
@@ -317,7 +318,7 @@ def handeye_histograms(he: HandEyeResult) -> bytes:
     """
     s3 = he.stage3
     if s3 is None:
-        raise ValueError("the hand-eye result has no Stage 3 part to plot")
+        raise InputError("the hand-eye result has no Stage 3 part to plot")
     t = np.array(s3.translation_error, float)
     r = np.array(s3.rotation_error_deg, float)
     fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.6), layout="constrained")
@@ -351,7 +352,7 @@ def plot_difference(result: "DiffResult", path: str | Path, overwrite: bool = Fa
     """
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite to replace it")
+        raise OutputExistsError(path)
     u, v = result.u, result.v
     w = float(u[-1] - u[0]) or 1.0
     h = float(v[-1] - v[0]) or 1.0

@@ -42,6 +42,7 @@ import numpy as np
 from rigcal import geometry as geo
 from rigcal._version import __version__
 from rigcal.analysis.uncertainty import projection_std_map
+from rigcal.errors import InputError, OutputExistsError
 from rigcal.io.textfile import write_text_atomic
 from rigcal.report import figures, maps
 from rigcal.report.summary import _fmt
@@ -85,7 +86,7 @@ class Report:
             return cls(ModelSet.from_calibration(source), source, distance)
         if isinstance(source, ModelSet):
             return cls(source, source.calibration, distance)
-        raise TypeError(f"a report needs a Calibration or a ModelSet, got {type(source).__name__}")
+        raise InputError(f"a report needs a Calibration or a ModelSet, got {type(source).__name__}")
 
     @property
     def origin(self) -> str:
@@ -535,7 +536,7 @@ table.kv td:first-child{white-space:nowrap}code{font-size:12.5px;word-break:brea
 def render_report(source: Calibration | ModelSet, distance: float | None = None) -> str:
     """The report as one HTML string (see the module docstring)."""
     if distance is not None and not (math.isfinite(float(distance)) and float(distance) > 0):
-        raise ValueError(f"the distance must be a positive number, got {distance}")
+        raise InputError(f"the distance must be a positive number, got {distance}")
     rep = Report.of(source, distance)
     done: list[str] = []
     present: list[tuple[str, str]] = []
@@ -574,8 +575,8 @@ def write_report(source: Calibration | ModelSet, path: str | os.PathLike, overwr
     """
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite to replace it")
+        raise OutputExistsError(path)
     if not path.resolve().parent.is_dir():
-        raise FileNotFoundError(f"{path.parent}: no such folder")
+        raise InputError(f"{path.parent}: no such folder")
     text = render_report(source, distance)
     return write_text_atomic(path, text, overwrite=overwrite)

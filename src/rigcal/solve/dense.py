@@ -44,7 +44,7 @@ def dense_levenberg_marquardt(linearize: Callable[[Any], tuple[Array, Array]],
     r, J = linearize(state)
     cost = 0.5 * float(r @ r)
     ctl = LMControl(cost, max_iterations=max_iterations, cost_tol=cost_tol, step_tol=step_tol,
-                    gradient_tol=gradient_tol, initial_lambda=initial_lambda)
+                    gradient_tol=gradient_tol, initial_lambda=initial_lambda, n_residuals=r.size)
     while ctl.next_iteration():
         A = J.T @ J
         g = J.T @ r

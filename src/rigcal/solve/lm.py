@@ -194,7 +194,7 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
     w = None if weight_fn is None else weight_fn(r)
     ne = build_normal_equations(r, Jg, Jb, layout, w)
     ctl = LMControl(ne.cost, max_iterations=max_iterations, cost_tol=cost_tol, step_tol=step_tol,
-                    gradient_tol=gradient_tol, initial_lambda=initial_lambda)
+                    gradient_tol=gradient_tol, initial_lambda=initial_lambda, n_residuals=r.size)
     n_params = problem.n_global + problem.n_blocks * problem.block_size
     while ctl.next_iteration():
         diag = np.concatenate([np.diag(ne.U), np.einsum("bii->bi", ne.V).ravel()])

@@ -29,8 +29,11 @@ Termination, tested in this order:
 * ``"converged: step"`` — after an accepted step, the scaled step
   ``||sqrt(D) dx|| <= step_tol * (sqrt(2 f_old) + step_tol)``; or after a rejected step whose trial
   point has the same cost to the last bits, ``|f' - f| <= eps f``, although the model predicted more
-  than ``cost_tol * f``: the step is below the floating-point resolution of the parameters (a fit
-  at the round-off floor of its residuals, such as noise-free data);
+  than ``cost_tol * f``, *and* the residuals are at the round-off floor, RMS
+  ``sqrt(2 f / m) <= ROUNDOFF_RMS`` (1e-9 in the residuals' units: pixels, mm, rad; far below any
+  sensor's noise): a fit to noise-free data, or a model compared with itself.  The same
+  unchanged cost at residuals above the floor means that the residual does not respond to its
+  parameters as the Jacobian says (quantised, or a wrong derivative): that is a stall;
 * ``"stalled: damping at its limit, no step decreases the cost"`` — the damping passed
   :data:`MAX_LAMBDA` while the model still promised a decrease along some parameter: the Jacobian
   disagrees with the residuals (a wrong derivative, a discontinuous residual).  Not converged;
@@ -51,9 +54,12 @@ Array = NDArray[np.float64]
 
 _EPS = float(np.finfo(float).eps)
 
+#: residual RMS (in the residuals' own units) below which a fit is at the floating-point floor
+ROUNDOFF_RMS = 1e-9
+
 __all__ = ["SolverReport", "LMControl", "MAX_LAMBDA", "GRADIENT", "COST", "STEP", "STALL", "MAX_ITERATIONS",
            "TERMINATIONS", "nielsen_accept", "nielsen_reject", "scaled_gradient", "scaled_step_norm",
-           "predicted_decrease"]
+           "predicted_decrease", "ROUNDOFF_RMS"]
 
 GRADIENT = "converged: gradient"
 COST = "converged: cost"
@@ -137,7 +143,7 @@ class LMControl:
     A loop drives it as::
 
         ctl = LMControl(cost, max_iterations=..., cost_tol=..., step_tol=..., gradient_tol=...,
-                        initial_lambda=...)
+                        initial_lambda=..., n_residuals=r.size)
         while ctl.next_iteration():
             if ctl.gradient_converged(g, D, cost):
                 break
@@ -152,7 +158,7 @@ class LMControl:
     """
 
     def __init__(self, cost: float, *, max_iterations: int, cost_tol: float, step_tol: float,
-                 gradient_tol: float, initial_lambda: float) -> None:
+                 gradient_tol: float, initial_lambda: float, n_residuals: int) -> None:
         self.max_iterations = int(max_iterations)
         self.cost_tol = float(cost_tol)
         self.step_tol = float(step_tol)
@@ -162,6 +168,7 @@ class LMControl:
         self.iterations = 0
         self.rejected = 0
         self.initial_cost = float(cost)
+        self.n_residuals = max(int(n_residuals), 1)
         self.history = [float(cost)]
         self.termination = MAX_ITERATIONS
         self.converged = False
@@ -214,9 +221,9 @@ class LMControl:
         * converged on the cost when ``pred <= cost_tol f`` and ``f max cos_i^2 <= max(cost_tol f,
           |f' - f|)``: neither the step nor any one parameter promises more than the tolerance, or
           than the change the cost shows for a step the model calls negligible (its round-off);
-        * converged on the step when ``|f' - f| <= eps f`` although ``pred > cost_tol f``: the trial
-          point has the same cost to the last bits, the step is below the resolution of the
-          parameters (a fit at the round-off floor of its residuals, e.g. noise-free data);
+        * converged on the step when ``|f' - f| <= eps f`` although ``pred > cost_tol f`` and the
+          residual RMS is at most :data:`ROUNDOFF_RMS`: the trial point has the same cost to the
+          last bits at the round-off floor of the residuals (e.g. noise-free data);
         * stalled when the damping passes :data:`MAX_LAMBDA`.
         """
         self.rejected += 1
@@ -228,7 +235,8 @@ class LMControl:
             if predicted <= tol and self._max_cos2 * cost <= max(tol, change):
                 self._finish(COST, True)
                 return
-            if finite and change <= _EPS * cost and predicted > tol:
+            at_floor = np.sqrt(2.0 * max(cost, 0.0) / self.n_residuals) <= ROUNDOFF_RMS
+            if finite and change <= _EPS * cost and predicted > tol and at_floor:
                 self._finish(STEP, True)
                 return
         if self.lam > MAX_LAMBDA:
