@@ -4,6 +4,7 @@ calibrate_handeye returns it without touching the calibration, and a malformed e
 import copy
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -276,3 +277,28 @@ def test_par_writer_reads_the_typed_result(eye_in_hand, tmp_path):
     assert f"T_world_cam0 = {e2h_cal.handeye.Z.round(9).tolist()}" in text
     assert f"T_tcp_object = {e2h_cal.handeye.X.round(9).tolist()}" in text
     assert read_par(tmp_path / "e2h.par").T_cam0_tcp is None
+
+
+def test_a_result_written_by_the_previous_rigcal_loads_as_a_typed_result(tmp_path, cli):
+    """A real file of before (tests/data/README.md), not one made by deleting keys from today's output."""
+    path = Path(__file__).parent / "data" / "rigcal_before_issue9_handeye.json"
+    stored = json.loads(path.read_text())["handeye"]
+    cal = Calibration.load_json(path)
+    he = cal.handeye
+    assert isinstance(he, HandEyeResult) and he.method == "optimal" and he.setup == "eye-in-hand"
+    np.testing.assert_array_equal(he.X, np.array(stored["T_tcp_cam0"]))
+    np.testing.assert_array_equal(he.Z, np.array(stored["T_world_object"]))
+    np.testing.assert_array_equal(he.covariance, np.array(stored["covariance"]))
+    assert he.sigma_r == math.radians(stored["sigma_r_deg"]) and he.sigma_t == stored["sigma_t"]
+    assert he.stations == stored["stations"] == cal.station_names
+    np.testing.assert_array_equal(he.stage3.translation_error,
+                                  [s["translation_error"] for s in stored["stage3"]["stations"]])
+    # written again, every key of before is there with the same values (plus sigma_r in radians)
+    again = he.to_dict()
+    assert set(stored) <= set(again) and set(again) - set(stored) == {"sigma_r"}
+    for key in ("T_tcp_cam0", "T_world_object", "covariance", "std", "sigma_t", "stage3", "solver"):
+        assert again[key] == stored[key], key
+    # and the commands take it
+    r = cli("handeye", path, "--method", "park", "--out", tmp_path / "park.json")
+    assert r.exit_code == 0, r.output
+    assert Calibration.load_json(tmp_path / "park.json").handeye.method == "park"

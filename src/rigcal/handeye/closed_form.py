@@ -52,6 +52,7 @@ from rigcal.geometry import (
     invert_transform,
     matrix_from_quaternion,
     quaternion_from_matrix,
+    rotation_angle,
     rotvec_from_matrix,
     transform_from_Rt,
 )
@@ -132,10 +133,8 @@ def check_motion(A: ArrayLike, B: ArrayLike, min_rotation_deg: float = 2.0,
             f"too few stations: {n} given, at least 3 are needed (two relative motions with "
             "different rotation axes)")
     R = A[:, :3, :3]
-    # cos(angle(R_i^T R_j)) = (trace(R_i^T R_j) - 1) / 2 with trace(R_i^T R_j) = sum(R_i * R_j)
     i, j = np.triu_indices(n, 1)
-    tr = np.einsum("kab,kab->k", R[i], R[j])
-    angle = np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
+    angle = np.degrees(rotation_angle(np.swapaxes(R[i], -1, -2) @ R[j]))     # of every relative motion
     largest = float(angle.max())
     if largest < min_rotation_deg:
         raise DegenerateMotionError(

@@ -247,7 +247,7 @@ def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg | None =
 
     ``spec`` is a :class:`rigcal.detect.PatternSpec` or its text (``"chessboard:9x6:30"``).  With
     ``out_dir`` the stations are also written as ``.pts`` files (:func:`write_detections`), with
-    ``overlays_dir`` one overlay PNG per image.  See the module docstring.  Raises ValueError for bad
+    ``overlays_dir`` one overlay PNG per image.  See the module docstring.  Raises :class:`rigcal.errors.InputError` for bad
     input (no images, ambiguous grouping, a bad pattern), :class:`rigcal.errors.OutputExistsError`
     when a target exists and ``overwrite`` is False, :class:`rigcal.pipeline.batch.BatchError` when
     the cluster cannot run.  When no station is usable, ``report.dataset`` is None and nothing is

@@ -24,7 +24,7 @@ rig order and, per station, one image path (or None) per camera.  Three rules, t
 
 The keys are the user's own names, never a renumbering: they name the stations in every output.
 A station where a camera has no image keeps that slot as None.  Ambiguous input raises
-:class:`ValueError` with a one-line message: two images for one camera and station, an image that
+:class:`rigcal.errors.InputError` (a ``ValueError``) with a one-line message: two images for one camera and station, an image that
 matches two globs, a glob that matches nothing, an image without a number to pair it by, names that
 break the CalLab rule once it applies.
 
@@ -123,7 +123,7 @@ def natural_key(name: str) -> tuple:
 def collect_images(paths: Sequence[PathArg]) -> list[Path]:
     """The image files named by ``paths`` (files, or folders whose png/jpg/jpeg files count).
 
-    Raises ValueError for a path that does not exist and when no image is found.
+    Raises :class:`rigcal.errors.InputError` for a path that does not exist and when no image is found.
     """
     if isinstance(paths, (str, PathLike)):
         paths = [paths]
@@ -272,7 +272,7 @@ def _group_single(files: list[Path]) -> ImageSet:
 def group_images(paths: Sequence[PathArg], camera_globs: Mapping[str, str] | None = None) -> ImageSet:
     """Group image files/folders into stations and cameras (rules in the module docstring).
 
-    Raises ValueError (one line) for missing paths, no images, and ambiguous input.
+    Raises :class:`rigcal.errors.InputError` (one line) for missing paths, no images, and ambiguous input.
     """
     files = collect_images(paths)
     if camera_globs:

@@ -62,9 +62,10 @@ def read_dataset(paths: PathArg | Sequence[PathArg]) -> Dataset:
 def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None) -> Calibration:
     """Stage 1 calibration of the stations in CalLab ``.pts`` files (files and/or folders).
 
-    Raises :class:`rigcal.io.FormatError` for malformed files, ``ValueError`` for data that cannot be
-    calibrated (too few views, a camera not linked to the rig), :class:`rigcal.calib.stage1.CalibrationError`
-    when the solve fails.
+    Raises :class:`rigcal.errors.FormatError` for malformed files,
+    :class:`rigcal.errors.DegenerateDataError` for data that cannot be calibrated (too few views, a
+    camera not linked to the rig), :class:`rigcal.calib.stage1.CalibrationError` (a
+    :class:`rigcal.errors.ConvergenceError`) when the solve fails.
     """
     files = find_pts_files(list(paths))
     dataset = read_pts_folder(files)
@@ -108,7 +109,7 @@ def robot_poses_for(cal: Calibration, poses: Any) -> list[Array | None]:
     written before station names were keys gives them in ``provenance["station_keys"]``); names
     compare case-insensitively and numbers by value.  When no name matches but both sides end in numbers (``shot3`` and ``3.yaml``)
     they are matched by that number.  What matched is recorded in ``provenance["poses_matched"]``.
-    Raises ValueError when no station matches (listing both sides).
+    Raises :class:`rigcal.errors.InputError` when no station matches (listing both sides).
     """
     keys = list(cal.provenance.get("station_keys") or cal.station_names)
     by = "name"

@@ -49,7 +49,7 @@ def detection_lines(report: "DetectReport") -> list[str]:
         out.append(f"removed {len(report.removed)} older .pts files beyond the last station")
     if report.ignored:
         names = ", ".join(p.name for p in report.ignored[:3]) + (", ..." if len(report.ignored) > 3 else "")
-        out.append(f"ignored {len(report.ignored)} images that match no --camera glob ({names})")
+        out.append(f"ignored {len(report.ignored)} images that match no camera's glob ({names})")
     if report.overlays:
         out.append(f"wrote {len(report.overlays)} overlays to {report.overlays[0].parent}")
     out.append(batch_line(report.batch, "images"))

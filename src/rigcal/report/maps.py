@@ -7,13 +7,10 @@ outlines in the cam0 frame.
 
 from __future__ import annotations
 
-import math
-from typing import Mapping
-
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.camera import CameraModel, dx_distort, pixel_grid, undistort
+from rigcal.camera import CameraModel, dx_distort, pixel_grid, radial_fold_radius, undistort
 from rigcal.geometry import invert_transform
 from rigcal.result import Calibration
 
@@ -54,7 +51,7 @@ def undistorted_normalised(cam: CameraModel, uv: Array) -> tuple[Array, NDArray[
     with np.errstate(invalid="ignore"):
         _, J, _ = dx_distort(np.nan_to_num(xy), cam.distortion)
         bad = ~np.all(np.isfinite(xy), axis=-1) | (np.linalg.det(J) <= 0)
-        bad |= np.linalg.norm(xy, axis=-1) > radial_fold(cam.distortion)
+        bad |= np.linalg.norm(xy, axis=-1) > radial_fold_radius(cam.distortion)
     return xy, bad
 
 
@@ -62,17 +59,6 @@ def invertible(cam: CameraModel, u: Array, v: Array) -> NDArray[np.bool_]:
     """(len(v), len(u)): where the model can be inverted at the pixels of the grid ``u`` x ``v``."""
     uv = np.stack(np.meshgrid(np.asarray(u, float), np.asarray(v, float)), axis=-1)
     return ~undistorted_normalised(cam, uv)[1]
-
-
-def radial_fold(coeffs: Mapping[str, float], r_max: float = 20.0) -> float:
-    """The smallest normalised radius where ``r (1 + k1 r^2 + k2 r^4 + k3 r^6)`` stops increasing
-    (inf when it never does below ``r_max``): the edge of the radial model's invertible disc."""
-    k1, k2, k3 = (float(coeffs.get(k, 0.0)) for k in ("k1", "k2", "k3"))
-    r = np.linspace(0.0, r_max, 20001)
-    r2 = r * r
-    slope = 1 + 3 * k1 * r2 + 5 * k2 * r2 ** 2 + 7 * k3 * r2 ** 3
-    down = np.flatnonzero(slope <= 0)
-    return float(r[down[0]]) if down.size else math.inf
 
 
 def coverage_histogram(cal: Calibration, c: int, cell: float | None = None) -> tuple[Array, Array, Array]:

@@ -37,7 +37,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.camera import CameraModel, dx_distort
+from rigcal.camera import CameraModel, dx_distort, radial_fold_radius
 from rigcal.dataset import Dataset, Station, View
 from rigcal.errors import FormatError, InputError, OutputExistsError
 from rigcal.geometry import (
@@ -299,16 +299,6 @@ def target_points(grid: tuple[int, int] = (10, 7), pitch: float = 20.0, planar: 
     return X, np.arange(cols * rows, dtype=np.int64)
 
 
-def _radial_fold(camera: CameraModel, r_max: float = 3.0, n: int = 3001) -> float:
-    """Smallest undistorted radius where ``d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)]`` is <= 0 (inf if none)."""
-    k1, k2, k3 = (camera.distortion.get(k, 0.0) for k in ("k1", "k2", "k3"))
-    r = np.linspace(0.0, r_max, n)
-    r2 = r * r
-    deriv = 1.0 + 3 * k1 * r2 + 5 * k2 * r2 ** 2 + 7 * k3 * r2 ** 3
-    bad = np.flatnonzero(deriv <= 0.0)
-    return float(r[bad[0]]) if bad.size else math.inf
-
-
 def monotonic_mask(camera: CameraModel, xy: Array, samples: int = 16) -> NDArray[np.bool_]:
     """Normalised points ``xy`` (N, 2) inside the region where the distortion is one-to-one.
 
@@ -319,7 +309,7 @@ def monotonic_mask(camera: CameraModel, xy: Array, samples: int = 16) -> NDArray
     """
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     r = np.linalg.norm(xy, axis=1)
-    ok = np.isfinite(r) & (r < _radial_fold(camera))
+    ok = np.isfinite(r) & (r < radial_fold_radius(camera.distortion))
     t = np.arange(1, samples + 1) / samples
     seg = np.where(np.isfinite(xy), xy, 0.0)[:, None, :] * t[None, :, None]
     _, J, _ = dx_distort(seg, camera.distortion)
