@@ -37,7 +37,8 @@ FLAG = re.compile(r"(?<![\w-])--[a-z][a-z-]*")
 
 
 def cli(*args):
-    return CliRunner().invoke(app, [str(a) for a in args])
+    # as the conftest runner: an exception is a test failure, never an exit code that happens to match
+    return CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
 
 
 def touch(folder: Path, *names: str) -> Path:

@@ -361,6 +361,18 @@ def test_refit_beats_dropping_and_approximations_warn_by_default(tmp_path):
     a = ex.approximations[0]
     assert a.max_error < 0.2 * a.max_error_dropped
     assert set(a.refitted) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"}
+    # the message gives the fitted values, which are the written model's
+    assert all(f"{k} = " in a.message() for k in a.refitted)
+    written = load_models(tmp_path / "k.yaml").cameras[0]
+    for k in a.refitted:
+        assert a.values[k] == pytest.approx(written.params[written.param_names.index(k)], rel=1e-12, abs=1e-15)
+
+
+def test_a_refit_that_does_not_help_says_so():
+    from rigcal.io.exporters import Approximation
+
+    a = Approximation("left", "kalibr", ["k3 (k3 = 0.01) has no Kalibr equivalent"], (), 0.4, 0.1, 0.4)
+    assert "did not improve on dropping the terms" in a.message() and "max error 0.4 px" in a.message()
 
 
 def test_skew_only_refit_keeps_the_camera_terms_and_costs_about_skew_times_y(tmp_path):

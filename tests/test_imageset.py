@@ -168,10 +168,11 @@ def test_one_camera_of_the_bundled_set():
 # collecting files
 # ------------------------------------------------------------------------------------------
 
-def test_folder_contributes_png_jpg_jpeg_case_insensitively(tmp_path):
-    touch(tmp_path, "a1.PNG", "a2.jpg", "a3.Jpeg", "a4.txt", "a5.pts", "a6.tif")
+def test_folder_contributes_the_image_formats_case_insensitively(tmp_path):
+    touch(tmp_path, "a1.PNG", "a2.jpg", "a3.Jpeg", "a4.txt", "a5.pts", "a6.tif", "a7.BMP", "a8.pgm", "a9.webp")
     (tmp_path / "sub").mkdir()
-    assert sorted(p.name for p in collect_images([tmp_path])) == ["a1.PNG", "a2.jpg", "a3.Jpeg"]
+    assert sorted(p.name for p in collect_images([tmp_path])) == ["a1.PNG", "a2.jpg", "a3.Jpeg", "a6.tif", "a7.BMP",
+                                                                  "a8.pgm", "a9.webp"]
 
 
 def test_explicit_file_of_any_extension_and_duplicates_count_once(tmp_path):
@@ -210,3 +211,20 @@ def test_station_index_finds_keys_an_older_rigcal_recorded(tmp_path):
     g = group_images([tmp_path / "shot1.left.png", tmp_path / "shot12.left.png"], {"left": "*.left.png"})
     assert [k for k, _ in g.stations] == ["shot1", "shot12"] and g.station_index("01") == 0
 
+
+
+def test_folders_contribute_every_image_format_opencv_reads(tmp_path):
+    import cv2
+
+    from rigcal.pipeline.detection import detect_images
+
+    left = sorted(opencv_left_right_path().glob("left0[1-4].jpg"))
+    for k, (p, ext) in enumerate(zip(left, (".tif", ".TIFF", ".bmp", ".png"))):
+        assert cv2.imwrite(str(tmp_path / f"img{k}{ext}"), cv2.imread(str(p)))
+    (tmp_path / "broken.tif").write_bytes(b"II*\x00 not really a tiff")
+    (tmp_path / "notes.txt").write_text("not an image")
+    s = group_images([tmp_path])
+    assert [k for k, _ in s.stations] == ["broken", "img0", "img1", "img2", "img3"]     # no notes.txt
+    report = detect_images([tmp_path], "chessboard:9x6:30", workers=1, progress=False)
+    assert report.dataset.station_names == ["img0", "img1", "img2", "img3"]          # every board found
+    assert len(report.problems()) == 1 and "broken.tif" in report.problems()[0]       # one line for it

@@ -10,7 +10,9 @@ parameter the problem is about, :data:`FLAG_HINTS` says how the command line set
 
 from __future__ import annotations
 
+import os
 import re
+import sys
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -22,8 +24,20 @@ from rigcal.errors import ConvergenceError, OutputExistsError, RigcalError
 from rigcal.pipeline.images import parse_camera_option
 from rigcal.report.detection import detection_lines, detection_table
 
-console = Console()
-err_console = Console(stderr=True)
+#: width of the tables when the output is not a terminal (a pipe, a file): wide enough that a rig's
+#: tables do not wrap, so that piped output stays one row per line; a terminal's own width, or
+#: COLUMNS when set, wins
+PIPED_WIDTH = 200
+
+
+def _console(stderr: bool = False) -> Console:
+    stream = sys.stderr if stderr else sys.stdout
+    piped = not (hasattr(stream, "isatty") and stream.isatty()) and "COLUMNS" not in os.environ
+    return Console(stderr=stderr, width=PIPED_WIDTH if piped else None)
+
+
+console = _console()
+err_console = _console(stderr=True)
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 

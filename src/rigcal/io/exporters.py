@@ -33,7 +33,7 @@ coefficients are all exactly zero is no loss and is dropped silently.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from typing import Callable, Sequence
@@ -106,12 +106,17 @@ class Approximation:
     max_error: float                    # px, max over the image of |approx - original| projection
     rms_error: float                    # px
     max_error_dropped: float            # px, the same for simply dropping the lost terms
+    values: dict[str, float] = field(default_factory=dict)   # the refitted parameters' values
 
     def message(self) -> str:
-        return (f"{self.format}: camera {self.camera!r}: {'; '.join(self.lost)}. Approximated by refitting "
-                f"{' '.join(self.refitted)} by least squares over the image: max error {self.max_error:.3g} px, "
-                f"RMS {self.rms_error:.3g} px (dropping the terms without a refit: max "
-                f"{self.max_error_dropped:.3g} px)")
+        head = f"{self.format}: camera {self.camera!r}: {'; '.join(self.lost)}."
+        if not self.refitted:
+            return (f"{head} The least-squares refit did not improve on dropping the terms, so they are dropped "
+                    f"without a refit: max error {self.max_error:.3g} px, RMS {self.rms_error:.3g} px")
+        fitted = ", ".join(f"{k} = {_fmt(v)}" for k, v in self.values.items()) or " ".join(self.refitted)
+        return (f"{head} Approximated by refitting {' '.join(self.refitted)} by least squares over the image "
+                f"({fitted}): max error {self.max_error:.3g} px, RMS {self.rms_error:.3g} px (dropping the terms "
+                f"without a refit: max {self.max_error_dropped:.3g} px)")
 
 
 def _fmt(x: float) -> str:
@@ -157,7 +162,8 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
     if not err[0] <= err_dropped[0]:        # the refit can only help; guard against a failed fit
         fitted, err, names = dropped, err_dropped, ()
     # coefficients the fit left at exactly zero (terms newly switched on but unused) are fine as they are
-    return fitted, Approximation(camera.name, fmt, lost, names, err[0], err[1], err_dropped[0])
+    values = {n: float(fitted.params[fitted.param_names.index(n)]) for n in names}
+    return fitted, Approximation(camera.name, fmt, lost, names, err[0], err[1], err_dropped[0], values)
 
 
 def _spec(fmt: str) -> FormatSpec:

@@ -28,7 +28,9 @@ A station where a camera has no image keeps that slot as None.  Ambiguous input 
 matches two globs, a glob that matches nothing, an image without a number to pair it by, names that
 break the CalLab rule once it applies.
 
-Folders contribute their ``*.png``, ``*.jpg``, ``*.jpeg`` files (case-insensitive, not recursive);
+Folders contribute their files in every image format OpenCV reads (:data:`FOLDER_EXTENSIONS`: png,
+jpg/jpeg, tif/tiff, bmp, pgm/ppm/pnm/pbm, webp, jp2, exr, hdr, ...; extensions case-insensitive, not
+recursive; a file that turns out unreadable is reported by the detection job, one line per image);
 files named explicitly are taken whatever their extension; the same file named twice counts once.
 """
 
@@ -46,10 +48,14 @@ from rigcal.errors import InputError
 PathArg = str | PathLike[str]
 
 #: extensions a folder contributes
-FOLDER_EXTENSIONS = (".png", ".jpg", ".jpeg")
+#: (the formats of OpenCV's imread: cv2.imread's documentation, "Image file reading and writing"; EXR
+#: and some others only where OpenCV's build enables them: an image it cannot read gets its one line)
+FOLDER_EXTENSIONS = (".png", ".jpg", ".jpeg", ".jpe", ".tif", ".tiff", ".bmp", ".dib", ".pgm", ".ppm", ".pnm",
+                     ".pbm", ".pxm", ".webp", ".jp2", ".exr", ".hdr", ".pic", ".sr", ".ras", ".avif")
+_EXT_PATTERN = "|".join(e.lstrip(".") for e in FOLDER_EXTENSIONS)
 
 _CALLAB = re.compile(r"(?P<project>[A-Za-z0-9_\-]*?)(?P<i>[0-9]+)\.(?P<camera>left|right|upper|lower|[0-9]+)"
-                     r"(?:\.(?P<free>.+))?\.(?P<ext>png|jpe?g|bmp|tiff?|pgm|ppm|pnm)", re.IGNORECASE)
+                     r"(?:\.(?P<free>.+))?\.(?P<ext>" + _EXT_PATTERN + ")", re.IGNORECASE)
 _WORD_RANK = {"left": (0, 0), "upper": (0, 1), "right": (1, 0), "lower": (1, 1)}
 _CAMERA_WORD = re.compile(r"left|right|upper|lower|cam(era)?[_\-]?[0-9]*")
 _NUMBER = re.compile(r"[0-9]+")
@@ -141,7 +147,8 @@ def collect_images(paths: Sequence[PathArg]) -> list[Path]:
         for q in candidates:
             found.setdefault(q.resolve(), q)
     if not found:
-        raise InputError(f"{', '.join(map(str, paths))}: no images found (folders contribute *.png, *.jpg, *.jpeg)")
+        raise InputError(f"{', '.join(map(str, paths))}: no images found (folders contribute the image formats "
+                         f"OpenCV reads: {', '.join(FOLDER_EXTENSIONS)})")
     return list(found.values())
 
 
