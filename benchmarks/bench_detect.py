@@ -244,7 +244,13 @@ def run(quick: bool) -> str:
 
 
 def write_section(path: Path, section: str) -> None:
-    """This benchmark's section of ``path`` (see :func:`sections.write_section`)."""
+    """This benchmark's section of ``path`` (see :func:`sections.write_section`), carrying over the
+    small-jobs block that ``bench_small_batch.py`` keeps inside it."""
+    inner_start, inner_end = "<!-- bench_small_batch:start -->", "<!-- bench_small_batch:end -->"
+    text = path.read_text(encoding="utf-8") if path.exists() else ""
+    a, b = text.find(inner_start), text.find(inner_end)
+    if a >= 0 and b > a and inner_start not in section:
+        section = section.rstrip() + "\n\n" + text[a:b + len(inner_end)] + "\n"
     _write_section(path, section, START, END)
 
 

@@ -36,7 +36,7 @@ def assert_clean(r) -> None:
 
 @pytest.fixture(scope="module")
 def detected(rigcal_process, tmp_path_factory):
-    """All 26 bundled images, default workers (a local Dask cluster), with overlays."""
+    """All 26 bundled images, default workers (a small batch: in this process), with overlays."""
     d = tmp_path_factory.mktemp("detected")
     r = rigcal_process("detect", DATA, *PATTERN, *GLOBS, "--out", d / "pts", "--overlays", d / "overlays")
     return d, r
@@ -47,7 +47,7 @@ def test_detect_finds_every_board_and_writes_the_stations(detected):
     assert r.returncode == 0, r.stderr
     assert_clean(r)
     assert warnings(r.stderr) == []
-    assert "local Dask cluster" in r.stdout and "26 images" in r.stdout
+    assert "26 images in" in r.stdout and "in this process (small batch)" in r.stdout
     assert table_rows(r.stdout) == {"left": ["13", "13", "702"], "right": ["13", "13", "702"]}
     ds = read_pts_folder(d / "pts")
     assert ds.n_stations == 13 and ds.camera_names == ["left", "right"]
@@ -234,3 +234,16 @@ def test_refine_with_kind_and_its_bad_input(rigcal_process, detected, tmp_path):
         r = rigcal_process("refine", one, *args, "--out", tmp_path / "bad")
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
+
+
+def test_dashboard_runs_on_a_cluster_and_prints_its_address(rigcal_process, tmp_path):
+    """--dashboard: a local cluster with its dashboard, the address on stderr, nothing else there."""
+    left = sorted(DATA.glob("left0*.jpg"))[:4]
+    r = rigcal_process("detect", *left, *PATTERN, "--out", tmp_path / "pts", "--dashboard")
+    assert r.returncode == 0, r.stderr
+    assert_clean(r)
+    assert "local Dask cluster" in r.stdout and "dashboard asked" in r.stdout
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Dask dashboard: http://"), r.stderr
+    r = rigcal_process("calibrate", DATA, "--dashboard")
+    assert r.returncode == 2 and "need --pattern" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -9,10 +9,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.io
 
+from rigcal.analysis.refit import projection_error
+from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import CameraModel
+from rigcal.errors import FormatError
 from rigcal.geometry import rotvec_from_matrix, transform_from_rt, transform_points
 from rigcal.io import format_bouguet_m, write_bouguet_m
+from rigcal.io.bouguet import parse_bouguet_m, read_bouguet_m, read_bouguet_mat
+from rigcal.io.importers import detect_format, load_models
+from rigcal.pipeline.jobs import OutputPaths, write_outputs
+from rigcal.simulate import simulate_scene
 
 OCTAVE = shutil.which("octave-cli") or shutil.which("octave")
 needs_octave = pytest.mark.skipif(OCTAVE is None,
@@ -207,3 +215,287 @@ def test_stereo_runs_in_octave(tmp_path):
     # X_right = R * X_left + T agrees with the right camera's own pose of the target
     np.testing.assert_allclose(v["Xr"], v["Xr_direct"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(v["Xr"].reshape(-1, 3), transform_points(T10 @ POSES[0], TARGET), atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------
+# uncertainties and points (fc_error ..., x_i, X_i) and reading back (.m and .mat)
+# ------------------------------------------------------------------------------------------
+
+STD_L = {"fx": 0.4, "fy": 0.43, "cx": 0.8, "cy": 0.75, "skew": 0.01, "k1": 3e-3, "k2": 1e-2, "k3": 2e-2,
+         "p1": 1e-4, "p2": 2e-4}
+STD_R = {"fx": 0.5, "fy": 0.52, "cx": 0.9, "cy": 0.7, "skew": 0.0, "k1": 4e-3, "k2": 2e-2}
+RIG_STD = np.array([1e-4, 2e-4, 3e-4, 0.05, 0.06, 0.07])
+
+
+def _obs(T, cam, keep=slice(None)):
+    return TARGET[keep], cam.project(transform_points(T, TARGET))[keep]
+
+
+def _stereo_inputs():
+    poses = [[POSES[0], T10 @ POSES[0]], [None, T10 @ POSES[1]], [POSES[2], None]]
+    obs = [[_obs(POSES[0], LEFT), _obs(T10 @ POSES[0], RIGHT, slice(0, 7))], [None, _obs(T10 @ POSES[1], RIGHT)],
+           [_obs(POSES[2], LEFT), None]]
+    return poses, obs
+
+
+def _same_model(a: CameraModel, b: CameraModel, tol: float = 1e-9) -> float:
+    assert (a.width, a.height) == (b.width, b.height)
+    err = max(projection_error(a, b)[0], projection_error(b, a)[0])
+    assert err <= tol, err
+    return err
+
+
+def test_error_fields_and_image_points_are_written():
+    poses = [POSES[0], None, POSES[2]]
+    obs = [[_obs(POSES[0], LEFT)], [None], [_obs(POSES[2], LEFT, slice(2, 9))]]
+    text = format_bouguet_m([LEFT], poses, stds=[STD_L], observations=obs)
+    assert "about 3 times the standard deviation" in text
+    v = {k: a for k, (a, _) in parse_bouguet_m("c.m", text).items()}
+    np.testing.assert_allclose(v["fc_error"].ravel(), [1.2, 1.29], rtol=1e-15)
+    np.testing.assert_allclose(v["cc_error"].ravel(), [2.4, 2.25], rtol=1e-15)
+    np.testing.assert_allclose(v["kc_error"].ravel(), 3 * np.array([3e-3, 1e-2, 1e-4, 2e-4, 2e-2]), rtol=1e-15)
+    alpha_std = np.hypot(0.01 / LEFT.fx, LEFT.skew * 0.4 / LEFT.fx ** 2)
+    np.testing.assert_allclose(v["alpha_c_error"].item(), 3 * alpha_std, rtol=1e-15)
+    assert v["x_1"].shape == (2, 9) and v["X_1"].shape == (3, 9) and v["x_3"].shape == (2, 7)
+    np.testing.assert_array_equal(v["x_1"], obs[0][0][1].T)
+    np.testing.assert_array_equal(v["X_3"], TARGET[2:9].T)
+    assert np.isnan(v["x_2"]).all() and v["x_2"].shape == (2, 1) and v["X_2"].shape == (3, 1)
+    # without the new arguments the file is as before
+    assert "_error" not in format_bouguet_m([LEFT], poses) and "x_1" not in format_bouguet_m([LEFT], poses)
+    with pytest.raises(ValueError, match="observations for 2 stations"):
+        format_bouguet_m([LEFT], poses, observations=obs[:2])
+    with pytest.raises(ValueError, match="not a finite number"):
+        format_bouguet_m([LEFT], poses, stds=[{"fx": float("nan")}])
+    with pytest.raises(ValueError, match="single camera"):
+        format_bouguet_m([LEFT], poses, rig_std=RIG_STD)
+
+
+def test_stereo_error_fields():
+    poses, obs = _stereo_inputs()
+    text = format_bouguet_m([LEFT, RIGHT], poses, T10, stds=[STD_L, STD_R], rig_std=RIG_STD, observations=obs)
+    v = {k: a for k, (a, _) in parse_bouguet_m("s.m", text).items()}
+    np.testing.assert_allclose(v["fc_left_error"].ravel(), [1.2, 1.29], rtol=1e-15)
+    np.testing.assert_allclose(v["fc_right_error"].ravel(), [1.5, 1.56], rtol=1e-15)
+    np.testing.assert_allclose(v["kc_right_error"].ravel(), [0.012, 0.06, 0, 0, 0], rtol=1e-15)
+    # skew fixed (std 0): alpha_c = skew / fx still varies with fx
+    assert v["alpha_c_right_error"].item() == pytest.approx(3 * RIGHT.skew * 0.5 / RIGHT.fx ** 2, rel=1e-14)
+    np.testing.assert_allclose(v["om_error"].ravel(), 3 * RIG_STD[:3], rtol=1e-15)
+    np.testing.assert_allclose(v["T_error"].ravel(), 3 * RIG_STD[3:], rtol=1e-15)
+    assert v["x_right_1"].shape == (2, 7) and v["X_left_1"].shape == (3, 9)
+    assert np.isnan(v["x_left_2"]).all() and np.isnan(v["X_right_3"]).all()
+    np.testing.assert_array_equal(v["x_right_2"], obs[1][1][1].T)
+
+
+def test_m_written_by_rigcal_reads_back_to_the_same_model(tmp_path):
+    path = write_bouguet_m(tmp_path / "Calib_Results.m", [LEFT], [POSES[0], None, POSES[2]],
+                           station_names=["a", "b", "c"], stds=[STD_L],
+                           observations=[[_obs(POSES[0], LEFT)], [None], [_obs(POSES[2], LEFT)]])
+    for models in (read_bouguet_m(path), load_models(path)):
+        assert models.format == "bouguet" and models.camera_names == ["cam0"]
+        cam = models.cameras[0]
+        _same_model(LEFT, cam)
+        assert (cam.fx, cam.fy, cam.cx, cam.cy) == (LEFT.fx, LEFT.fy, LEFT.cx, LEFT.cy)
+        assert cam.distortion == LEFT.distortion and abs(cam.skew - LEFT.skew) < 1e-12
+        # diagonal covariance with std = error / 3 (the skew's std also carries fx's share in alpha_c)
+        std = dict(zip(cam.param_names, np.sqrt(np.diag(models.covariances[0]))))
+        for k in ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2"):
+            assert std[k] == pytest.approx(STD_L[k], rel=1e-14)
+        assert std["skew"] == pytest.approx(np.hypot(0.01, LEFT.skew * 0.4 / LEFT.fx), rel=1e-12)
+    assert detect_format(path, path.read_text()) == "bouguet"
+    # without the error fields: no covariance
+    bare = write_bouguet_m(tmp_path / "bare.m", [RIGHT], [POSES[0]])
+    models = read_bouguet_m(bare)
+    assert models.covariances == [None]
+    _same_model(RIGHT, models.cameras[0])
+    assert models.cameras[0].terms == ("radial3", "radial5")
+
+
+def test_stereo_m_reads_back_to_the_same_rig(tmp_path):
+    poses, obs = _stereo_inputs()
+    path = write_bouguet_m(tmp_path / "Calib_Results_stereo.m", [LEFT, RIGHT], poses, T10, stds=[STD_L, STD_R],
+                           rig_std=RIG_STD, observations=obs)
+    models = load_models(path)
+    assert models.camera_names == ["left", "right"]
+    _same_model(LEFT, models.cameras[0])
+    _same_model(RIGHT, models.cameras[1])
+    np.testing.assert_array_equal(models.T_cam_cam0[1], T10)          # R is written exactly
+    assert models.covariances[1] is not None
+
+
+def test_toolbox_style_m_is_read(tmp_path):
+    """The layout of the toolbox's own Calib_Results.m: tabs and trailing comments, strings, rows on
+    several lines and ``...`` continuations, kc(5) = 0, no KK."""
+    text = """% Intrinsic and Extrinsic Camera Parameters
+%
+% This script file can be directly executed under Matlab to recover the camera intrinsic and extrinsic parameters.
+
+%-- Focal length:
+fc = [ 657.303254 ; 657.744638 ];
+
+%-- Principal point:
+cc = [ 302.717664 ; ...
+       242.334904 ];
+
+%-- Skew coefficient:
+alpha_c = 0.000000;
+
+%-- Distortion coefficients:
+kc = [ -0.256087 ; 0.135377 ; -0.000198 ; 0.000039 ; 0.000000 ];
+
+%-- Focal length uncertainty:
+fc_error = [ 0.403995 ; 0.433480 ];
+cc_error = [ 0.816279 ; 0.752094 ];
+alpha_c_error = 0.000000;
+kc_error = [ 0.003132 ; 0.012337 ; 0.000174 ; 0.000168 ; 0.000000 ];
+
+%-- Image size:
+nx = 640;
+ny = 480;
+calib_name = 'Image'; format_image = 'tif';   % strings; two statements on a line
+
+n_ima = 20;\t\t\t\t\t\t% Number of calibration images
+est_dist = [ 1 ; 1 ; 1 ; 1 ; 0 ];\t% Estimation indicator of the distortion coefficients
+
+%-- Image #1:
+omc_1 = [ 1.654 ; 1.653 ; -0.6; ];
+Tc_1  = [ -211.26 ; -117.85 ; 839.16 ];
+x_1 = [ 1 2 3
+        4 5 6 ];
+"""
+    p = tmp_path / "Calib_Results.m"
+    p.write_text(text)
+    models = load_models(p)
+    cam = models.cameras[0]
+    assert (cam.fx, cam.fy, cam.cx, cam.cy, cam.skew) == (657.303254, 657.744638, 302.717664, 242.334904, 0.0)
+    assert cam.terms == ("radial3", "radial5", "decentering2") and cam.image_size == (640, 480)
+    assert cam.distortion == {"k1": -0.256087, "k2": 0.135377, "p1": -0.000198, "p2": 0.000039}
+    assert np.sqrt(models.covariances[0][0, 0]) == pytest.approx(0.403995 / 3)
+    v = {k: a for k, (a, _) in parse_bouguet_m(p).items()}
+    assert v["x_1"].shape == (2, 3) and v["omc_1"].shape == (3, 1) and v["n_ima"].item() == 20
+    assert "calib_name" not in v
+    # the same file named .txt is still recognised by its content
+    q = tmp_path / "results.txt"
+    q.write_text(text)
+    assert load_models(q).cameras[0].fx == 657.303254
+
+
+def test_bad_bouguet_files(tmp_path):
+    p = tmp_path / "bad.m"
+    p.write_text("% nothing useful\nkc = [ 0 ; 0 ; 0 ; 0 ; 0 ];\n")
+    with pytest.raises(FormatError, match="no variable fc"):
+        load_models(p)
+    p.write_text("fc = [ 500 ; 500 ];\ncc = [ 1 2 3 ];\nnx = 640;\nny = 480;\n")
+    with pytest.raises(FormatError, match=r"bad\.m:2: cc must hold 2 numbers"):
+        load_models(p)
+    p.write_text("fc = [ 500 ; NaN ];\ncc = [ 1 ; 2 ];\nnx = 640;\nny = 480;\n")
+    with pytest.raises(FormatError, match=r":1: fc has a non-finite value"):
+        load_models(p)
+    p.write_text("fc_left = [ 500 ; 500 ];\ncc_left = [ 1 ; 2 ];\nfc_right = [ 500 ; 500 ];\n"
+                 "cc_right = [ 1 ; 2 ];\nnx = 640;\nny = 480;\n")
+    with pytest.raises(FormatError, match="without T"):
+        load_models(p)
+    m = tmp_path / "bad.mat"
+    m.write_bytes(b"not a mat file at all" * 10)
+    with pytest.raises(FormatError, match=r"bad\.mat: not a readable Matlab \.mat file"):
+        load_models(m)
+
+
+def _toolbox_mat(cam: CameraModel, suffix: str = "") -> dict:
+    d = cam.distortion
+    return {f"fc{suffix}": np.array([[cam.fx], [cam.fy]]), f"cc{suffix}": np.array([[cam.cx], [cam.cy]]),
+            f"alpha_c{suffix}": cam.skew / cam.fx,
+            f"kc{suffix}": np.array([[d.get(k, 0.0)] for k in ("k1", "k2", "p1", "p2", "k3")]),
+            f"KK{suffix}": cam.K, f"fc{suffix}_error": np.array([[1.2], [1.29]]),
+            f"cc{suffix}_error": np.array([[2.4], [2.25]]), f"alpha_c{suffix}_error": 0.0,
+            f"kc{suffix}_error": np.array([[0.009], [0.03], [3e-4], [6e-4], [0.06]])}
+
+
+def test_mat_round_trip(tmp_path):
+    """A Calib_Results.mat in the toolbox's variable names (scipy.io.savemat), read by rigcal."""
+    mat = {**_toolbox_mat(LEFT), "nx": 720.0, "ny": 576.0, "n_ima": 2.0, "calib_name": "Image",
+           "active_images": np.array([[1, 1]]), "omc_1": np.array([[0.1], [-0.2], [0.05]]),
+           "x_1": np.zeros((2, 9)), "X_1": TARGET.T}
+    path = tmp_path / "Calib_Results.mat"
+    scipy.io.savemat(path, mat)
+    for models in (read_bouguet_mat(path), load_models(path)):
+        _same_model(LEFT, models.cameras[0])
+        assert models.format == "bouguet"
+        assert np.sqrt(models.covariances[0][0, 0]) == pytest.approx(0.4)
+    stereo = {**_toolbox_mat(LEFT, "_left"), **_toolbox_mat(RIGHT, "_right"), "nx": 720.0, "ny": 576.0,
+              "om": rotvec_from_matrix(T10[:3, :3]).reshape(3, 1), "T": T10[:3, 3].reshape(3, 1),
+              "R": T10[:3, :3], "om_error": 3 * RIG_STD[:3].reshape(3, 1)}
+    spath = tmp_path / "Calib_Results_stereo.mat"
+    scipy.io.savemat(spath, stereo)
+    models = load_models(spath)
+    assert models.camera_names == ["left", "right"]
+    _same_model(LEFT, models.cameras[0])
+    right = models.cameras[1]
+    assert right.image_size == (720, 576)          # the toolbox's stereo file has one nx, ny
+    np.testing.assert_allclose(right.params, RIGHT.params, rtol=1e-15, atol=1e-15)
+    np.testing.assert_array_equal(models.T_cam_cam0[1], T10)
+    del stereo["R"]                                # from om alone
+    scipy.io.savemat(spath, stereo)
+    np.testing.assert_allclose(load_models(spath).T_cam_cam0[1], T10, atol=1e-14)
+
+
+def test_write_outputs_writes_the_uncertainties_and_points_of_a_calibration(tmp_path, cli):
+    ds, _ = simulate_scene(n_stations=6, n_cameras=2, seed=3)
+    cal = calibrate_stage1(ds, Stage1Options(terms=("radial3", "radial5"), reject=False))
+    m = tmp_path / "Calib_Results_stereo.m"
+    write_outputs(cal, OutputPaths(json=tmp_path / "cal.json", matlab=m))
+    text = m.read_text()
+    v = {k: a for k, (a, _) in parse_bouguet_m(m).items()}
+    for c, side in enumerate(("left", "right")):
+        std = cal.camera_std(c)
+        np.testing.assert_allclose(v[f"fc_{side}_error"].ravel(), [3 * std["fx"], 3 * std["fy"]], rtol=1e-15)
+        np.testing.assert_allclose(v[f"kc_{side}_error"].ravel()[:2], [3 * std["k1"], 3 * std["k2"]], rtol=1e-15)
+    np.testing.assert_allclose(v["T_error"].ravel(), 3 * cal.rig_std(1)[3:], rtol=1e-15)
+    o = cal.observations
+    sel = (o.station == 0) & (o.camera == 1) & cal.inlier
+    np.testing.assert_array_equal(v["x_right_1"], o.image_points[sel].T)
+    np.testing.assert_array_equal(v["X_right_1"], o.object_points[sel].T)
+    assert "about 3 times the standard deviation" in text
+    if OCTAVE is not None:                          # the whole file, with every station's points, runs
+        got = run_octave(m, ["fc_right_error", "x_right_1"])
+        np.testing.assert_array_equal(got["x_right_1"], o.image_points[sel].ravel())
+        np.testing.assert_array_equal(got["fc_right_error"], v["fc_right_error"].ravel())
+    models = load_models(m)
+    for c in range(2):
+        _same_model(cal.cameras[c], models.cameras[c])
+    np.testing.assert_allclose(models.T_cam_cam0[1], cal.T_cam_cam0[1], atol=1e-12)
+    # rigcal diff and rigcal export take the .m as a model source
+    r = cli("diff", m, tmp_path / "cal.json", "--camera", "right")
+    assert r.exit_code == 0, r.output
+    r = cli("export", m, "--format", "opencv", "--out", tmp_path / "rig.yml")
+    assert r.exit_code == 0, r.output
+    back = load_models(tmp_path / "rig.yml")
+    for c in range(2):
+        _same_model(cal.cameras[c], back.cameras[c], tol=1e-6)
+
+
+@needs_octave
+def test_error_fields_and_points_run_in_octave(tmp_path):
+    poses = [POSES[0], None, POSES[2]]
+    obs = [[_obs(POSES[0], LEFT)], [None], [_obs(POSES[2], LEFT, slice(2, 9))]]
+    path = write_bouguet_m(tmp_path / "Calib_Results.m", [LEFT], poses, stds=[STD_L], observations=obs)
+    # Bouguet's model projects X_1 with image 1's pose onto x_1
+    proj = _PROJECT.replace("X = [{X}]';", "X = X_1;") + "res = max(max(abs(uv - x_1)));"
+    v = run_octave(path, ["fc_error", "cc_error", "alpha_c_error", "kc_error", "x_1", "X_3", "x_2", "res"], proj)
+    np.testing.assert_allclose(v["fc_error"], [1.2, 1.29], rtol=1e-15)
+    np.testing.assert_allclose(v["kc_error"], 3 * np.array([3e-3, 1e-2, 1e-4, 2e-4, 2e-2]), rtol=1e-15)
+    np.testing.assert_array_equal(v["x_1"], obs[0][0][1].ravel())          # column-major 2xN
+    np.testing.assert_array_equal(v["X_3"], TARGET[2:9].ravel())
+    assert np.isnan(v["x_2"]).all() and v["x_2"].size == 2
+    assert v["res"][0] < 1e-9
+
+
+@needs_octave
+def test_stereo_error_fields_run_in_octave(tmp_path):
+    poses, obs = _stereo_inputs()
+    path = write_bouguet_m(tmp_path / "Calib_Results_stereo.m", [LEFT, RIGHT], poses, T10, stds=[STD_L, STD_R],
+                           rig_std=RIG_STD, observations=obs)
+    v = run_octave(path, ["om_error", "T_error", "fc_right_error", "kc_left_error", "x_right_1", "X_left_3"])
+    np.testing.assert_allclose(v["om_error"], 3 * RIG_STD[:3], rtol=1e-15)
+    np.testing.assert_allclose(v["T_error"], 3 * RIG_STD[3:], rtol=1e-15)
+    np.testing.assert_array_equal(v["x_right_1"], obs[0][1][1].ravel())
+    np.testing.assert_array_equal(v["X_left_3"], TARGET.ravel())

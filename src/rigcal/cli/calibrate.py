@@ -119,7 +119,10 @@ def calibrate(
                                               help="With --pattern: keep the detected .pts files in this folder."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="With --pattern: Dask scheduler address."),
     workers: Optional[int] = typer.Option(None, "--workers", help="With --pattern: local worker processes "
-                                                                  "(default: one per CPU; 1 = in this process)."),
+                                                                  "(default: this process for a small batch, else "
+                                                                  "one per CPU; 1 = in this process)."),
+    dashboard: bool = typer.Option(False, "--dashboard", help="With --pattern: detect on a local Dask cluster "
+                                                              "with its dashboard and print its address."),
     report: Optional[Path] = typer.Option(None, "--report", help="Also write the HTML report here "
                                                                  "(as `rigcal report`)."),
     handeye: bool = typer.Option(False, "--handeye", help="Then Stage 2/3: hand-eye calibration and the "
@@ -145,8 +148,10 @@ def calibrate(
         raise fail(f"{outputs.missing_folders()[0]}: no such folder")
     if report is not None and not report.resolve().parent.is_dir():
         raise fail(f"{report.parent}: no such folder")
-    if pattern is None and (camera or detections is not None or scheduler is not None or workers is not None):
-        raise fail("--camera, --detections, --scheduler and --workers need --pattern (PATHS are then images)")
+    if pattern is None and (camera or detections is not None or scheduler is not None or workers is not None
+                            or dashboard):
+        raise fail("--camera, --detections, --scheduler, --workers and --dashboard need --pattern "
+                   "(PATHS are then images)")
     check_workers(workers)
     globs = camera_globs(camera)
     with exit_on_error():
@@ -155,7 +160,7 @@ def calibrate(
                 cal = calibrate_pts(paths, options)
         else:
             cal, _ = calibrate_images(paths, pattern, options, globs, detections, scheduler, workers,
-                                      overwrite=overwrite, on_detection=print_detection)
+                                      overwrite=overwrite, on_detection=print_detection, dashboard=dashboard)
     console.print(calibration_summary(cal))
     if handeye or poses is not None:
         try:

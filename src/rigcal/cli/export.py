@@ -25,7 +25,7 @@ def register(app) -> None:
     @app.command("export")
     def export_command(
         result: Path = typer.Argument(..., help="A rigcal JSON calibration (or any camera model file rigcal "
-                                                "reads: OpenCV, mrcal, Kalibr, ROS)."),
+                                                "reads: OpenCV, mrcal, Kalibr, ROS, Bouguet .m/.mat)."),
         fmt: str = typer.Option(..., "--format", help=FORMAT_HELP),
         out: Path = typer.Option(..., "--out", help="The file to write."),
         camera: Optional[str] = typer.Option(None, "--camera", help="Write this camera only (name or index); "

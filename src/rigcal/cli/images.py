@@ -19,15 +19,19 @@ MULTI_VALUE_OPTIONS = {"refine": ("--images",)}
 
 
 def detect(
-    images: List[Path] = typer.Argument(..., help="Images or folders of images (*.png, *.jpg, *.jpeg)."),
+    images: List[Path] = typer.Argument(..., help="Images or folders of images (every format OpenCV reads: "
+                                                  "png, jpg, tif, bmp, ...)."),
     pattern: Optional[str] = typer.Option(None, "--pattern", help="The target, e.g. chessboard:9x6:30 "
                                                                   "(docs/cli.md lists the kinds)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Folder for the .pts files (<project><i>.pts)."),
     camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera (repeatable; "
                                                           "stations paired by the number in the name)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: one per "
-                                                                  "CPU; 1 = in this process)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: this process "
+                                                                  "for a small batch, else one per CPU; "
+                                                                  "1 = in this process)."),
+    dashboard: bool = typer.Option(False, "--dashboard", help="Run on a local Dask cluster with its dashboard "
+                                                              "and print its address."),
     overlays: Optional[Path] = typer.Option(None, "--overlays", help="Write each image with its points numbered "
                                                                      "into this folder."),
     no_refine: bool = typer.Option(False, "--no-refine", help="Skip the sub-pixel refinement."),
@@ -42,7 +46,7 @@ def detect(
     globs = camera_globs(camera)
     with exit_on_error():
         report = detect_images(images, pattern, out, globs, scheduler, workers, overlays, not no_refine,
-                               project, overwrite)
+                               project, overwrite, dashboard=dashboard)
     print_detection(report)
     if report.n_usable_stations == 0:
         raise fail("no image gave usable points; nothing written")
@@ -59,7 +63,11 @@ def refine(
     window: Optional[int] = typer.Option(None, "--window", help="Refinement half-window in pixels "
                                                                 "(default: chosen by the detector)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (1 = in this process)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: this process "
+                                                                  "for a small batch, else one per CPU; "
+                                                                  "1 = in this process)."),
+    dashboard: bool = typer.Option(False, "--dashboard", help="Run on a local Dask cluster with its dashboard "
+                                                              "and print its address."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Refine the points of .pts files against their images; report the shift per camera."""
@@ -73,7 +81,8 @@ def refine(
     check_workers(workers)
     globs = camera_globs(camera)
     with exit_on_error():
-        report = refine_pts(pts_paths, images, out, pattern, kind, globs, window, scheduler, workers, overwrite)
+        report = refine_pts(pts_paths, images, out, pattern, kind, globs, window, scheduler, workers, overwrite,
+                            dashboard=dashboard)
     for line in report.problems():
         warn(line)
     console.print(refine_table(report))

@@ -13,20 +13,26 @@ a ``.cameramodel`` file                 mrcal (:func:`rigcal.io.mrcal_model.read
 YAML with ``cam0:``, ``cam1:`` ...      Kalibr camchain (:func:`rigcal.io.kalibr.read_camchain`)
 YAML with ``camera_matrix`` (no tags)
 or ``K``/``D`` + ``width``/``height``   ROS camera_info (:func:`rigcal.io.ros_camera_info.read_camera_info`)
+a ``.m`` file, or ``fc = [`` /          Bouguet toolbox script, rigcal's or ``Calib_Results.m``
+``fc_left = [`` assignments             (:func:`rigcal.io.bouguet.read_bouguet_m`; no code runs)
+a ``.mat`` file                         Bouguet toolbox ``Calib_Results.mat`` (:func:`rigcal.io.bouguet.read_bouguet_mat`)
 =====================================  ==============================================================
 
-Imported models carry intrinsics and rig extrinsics only (no covariance).  Every failure is a
+Imported models carry intrinsics and rig extrinsics only (no covariance, except a Bouguet file's
+diagonal one from its ``*_error`` fields).  Every failure is a
 :class:`~rigcal.errors.FormatError` naming the file and, where known, the line.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from os import PathLike
 from pathlib import Path
 
 from rigcal.errors import FormatError
 from rigcal.io._yaml import YamlMap, load_yaml
+from rigcal.io.bouguet import read_bouguet_m, read_bouguet_mat
 from rigcal.io.kalibr import read_camchain
 from rigcal.io.mrcal_model import read_cameramodel
 from rigcal.io.opencv_yaml import read_opencv
@@ -44,12 +50,16 @@ def _strip_comments(text: str) -> str:
 
 
 def detect_format(path: PathArg, text: str) -> str:
-    """``rigcal``, ``opencv``, ``mrcal``, ``kalibr`` or ``ros`` for the file's content."""
+    """``rigcal``, ``opencv``, ``mrcal``, ``kalibr``, ``ros`` or ``bouguet`` for the file's content."""
     return _sniff(path, text)[0]
 
 
 def _no_constant(name: str) -> float:
     raise ValueError(f"non-finite number {name}")
+
+
+#: an assignment ``fc = [`` or ``fc_left = [`` at the start of a line: a Bouguet-toolbox script
+_BOUGUET_M = re.compile(r"^\s*fc(?:_left)?\s*=\s*\[", re.MULTILINE)
 
 
 def _sniff(path: PathArg, text: str):
@@ -60,6 +70,8 @@ def _sniff(path: PathArg, text: str):
         return "mrcal", None
     if body.startswith("%YAML"):
         return "opencv", None
+    if p.suffix.lower() == ".m" or _BOUGUET_M.search(text):
+        return "bouguet", None
     if body.startswith("<"):
         raise FormatError(p, None, "OpenCV XML files are not read by rigcal; convert to YAML or JSON "
                                    "(cv2.FileStorage reads XML and writes .yml)")
@@ -96,6 +108,11 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     ``intrinsics.yml``), ``extrinsics`` the R, T file that goes with such a file.
     """
     p = Path(path)
+    if p.suffix.lower() == ".mat":              # binary: Bouguet's Calib_Results.mat
+        if extrinsics is not None:
+            raise FormatError(p, None, "an extrinsics file only completes an OpenCV intrinsics file; this is a "
+                                       "Bouguet .mat file")
+        return read_bouguet_mat(p)
     text = read_text(p)
     fmt, obj = _sniff(p, text)
     if extrinsics is not None and fmt != "opencv":
@@ -115,13 +132,16 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
         return read_cameramodel(p, text)
     if fmt == "kalibr":
         return read_camchain(p, text)
+    if fmt == "bouguet":
+        return read_bouguet_m(p, text)
     return read_camera_info(p, text)
 
 
 def load(path: PathArg) -> "Calibration | ModelSet":
     """Any calibration file rigcal reads: a rigcal JSON result as its :class:`~rigcal.result.Calibration`
     (residuals, stations, hand-eye and all), another tool's camera models (OpenCV YAML/JSON, mrcal
-    ``.cameramodel``, Kalibr camchain, ROS camera_info) as a :class:`~rigcal.result.ModelSet`.
+    ``.cameramodel``, Kalibr camchain, ROS camera_info, Bouguet ``.m``/``.mat``) as a
+    :class:`~rigcal.result.ModelSet`.
 
     Raises :class:`rigcal.errors.FormatError` (file, line, reason) for a file it cannot read.
     """

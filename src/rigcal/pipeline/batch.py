@@ -6,9 +6,15 @@ depend on how it was run.  The items travel in chunks of consecutive items (abou
 :data:`CHUNKS_PER_WORKER` per worker), which keeps the scheduler's per-task cost small against
 per-image work of a few milliseconds.
 
-* **Default**: a :class:`distributed.LocalCluster` of worker *processes* (``n_workers`` = ``workers``
-  or the number of CPUs this process may use, at most one per item; one thread each), started for
-  the batch and shut down after it.
+* **Default** (``workers`` and ``scheduler`` None): decided by the work.  The batch starts in this
+  process; after each item (from the second on: the first one pays the imports) the work left is
+  estimated from the measured time per item, scaled by the file size of the items that name a
+  ``path`` (the image tasks), else per item.  A local cluster is started for the rest only when the
+  estimated saving of its workers, ``left * (1 - 1 / (n * CLUSTER_EFFICIENCY))``, exceeds
+  :data:`CLUSTER_STARTUP_S`; so a small batch (a few dozen images) never pays a cluster's start-up
+  and a large one runs on every core.  :class:`BatchInfo` records the mode and why (``reason``).
+* ``workers=N`` (N > 1): a :class:`distributed.LocalCluster` of N worker *processes* (at most one
+  per item; one thread each), started for the batch and shut down after it.
 * ``scheduler="tcp://host:8786"``: the tasks go to that running Dask scheduler and its workers
   (``workers`` is then ignored).  The workers need rigcal installed and must see the same files.
 * ``workers=1``, or a single item, runs in this process without a cluster (no start-up cost).
@@ -20,14 +26,22 @@ dies) does not stop the batch: that item's result is a :class:`TaskFailure` with
 Progress is a rich progress bar on stderr as results come in (``progress=False`` turns it off; so
 does a stderr that is not a terminal, so that logs stay clean);
 distributed's own logging is held at ERROR while the batch runs, so stderr stays clean.
+
+A local cluster has no dashboard unless ``dashboard=True``; its scheduler's HTTP server (which
+distributed starts anyway) then listens on a free port, so that a busy port 8787 gives no warning.
+With ``dashboard=True`` a local cluster is started whatever the size of the batch (the dashboard only
+exists on a cluster), preferably on port 8787, and its address is printed on stderr and kept in
+``BatchInfo.dashboard``; the dashboard's pages need the ``bokeh`` package.
 """
 
 from __future__ import annotations
 
 import functools
+import importlib.util
 import logging
 import os
 import time
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, Sequence
@@ -50,14 +64,19 @@ class TaskFailure:
 
 @dataclass
 class BatchInfo:
-    """How a batch ran: ``mode`` is ``"in-process"``, ``"local-cluster"`` or ``"scheduler"``."""
+    """How a batch ran: ``mode`` is ``"in-process"``, ``"local-cluster"`` or ``"scheduler"``, and
+    ``reason`` why (``"small batch"``, ``"large batch"``, ``"2 workers asked"``, ...)."""
 
     mode: str
     workers: int
     n_items: int
     startup_s: float = 0.0      # cluster start (or connection) time
-    run_s: float = 0.0          # from the first submission to the last result
+    run_s: float = 0.0          # from the first item (or submission) to the last result
     shutdown_s: float = 0.0
+    reason: str = ""
+    estimate_s: float | None = None     # the default's estimate of the whole batch's work in one process
+    in_process_items: int = 0           # items run in this process (all of them unless a cluster took over)
+    dashboard: str | None = None        # the dashboard's address when one was asked for
 
     @property
     def per_item_s(self) -> float:
@@ -80,6 +99,14 @@ class BatchError(RigcalError, RuntimeError):
 #: scheduler's cost per task (milliseconds on a small machine) does not dominate small items, enough
 #: that the workers stay balanced when items take different times
 CHUNKS_PER_WORKER = 4
+
+#: what a local cluster costs before it pays back, in seconds: its start (0.7-0.8 s measured on a
+#: 2-core machine), the workers' imports of OpenCV and rigcal (0.1-0.3 s) and its shut-down (0.15 s),
+#: with a margin for a cold start (a first run after boot measured several times that)
+CLUSTER_STARTUP_S = 2.0
+#: the speed-up of n local workers over one process is about ``n * CLUSTER_EFFICIENCY``
+#: (benchmarks/bench_detect.py: 1.8-2.0 on 2 cores)
+CLUSTER_EFFICIENCY = 0.9
 
 
 #: dask settings for the workers of a local cluster (see :func:`run_batch`).  Two of distributed's
@@ -153,8 +180,8 @@ def _quiet_distributed(level: int = logging.ERROR) -> Iterator[None]:
 
 
 def _run_in_process(func: Callable[[Any], Any], items: Sequence[Any], progress: bool,
-                    description: str) -> BatchResult:
-    info = BatchInfo("in-process", 1, len(items))
+                    description: str, reason: str = "") -> BatchResult:
+    info = BatchInfo("in-process", 1, len(items), reason=reason, in_process_items=len(items))
     t0 = time.perf_counter()
     results = []
     with _progress(progress, len(items), description) as bar:
@@ -164,6 +191,84 @@ def _run_in_process(func: Callable[[Any], Any], items: Sequence[Any], progress: 
             bar.advance(task)
     info.run_s = time.perf_counter() - t0
     return BatchResult(results, info)
+
+
+def cluster_saving_s(left_s: float, n_workers: int, startup_s: float = CLUSTER_STARTUP_S,
+                     efficiency: float = CLUSTER_EFFICIENCY) -> float:
+    """Seconds a local cluster of ``n_workers`` saves on ``left_s`` seconds of one process's work, its
+    start-up paid (negative: it does not pay)."""
+    if n_workers < 2:
+        return -startup_s
+    return left_s * (1.0 - 1.0 / (n_workers * efficiency)) - startup_s
+
+
+def _item_weights(items: Sequence[Any]) -> list[float]:
+    """The relative cost of each item: the size of the file an item names (``item.path``), so that a
+    batch of large images is estimated as such; 1 per item when an item names no readable file."""
+    sizes = []
+    for item in items:
+        path = getattr(item, "path", None)
+        try:
+            size = os.stat(path).st_size if path is not None else 0
+        except (OSError, TypeError, ValueError):
+            size = 0
+        if size <= 0:
+            return [1.0] * len(items)
+        sizes.append(float(size))
+    return sizes
+
+
+def estimate_left_s(times: Sequence[float], weights: Sequence[float]) -> float:
+    """The seconds the items after ``len(times)`` will take in this process, from the measured
+    ``times`` of the first items (the very first left out when there are more: it pays the imports)
+    and each item's weight (:func:`_item_weights`)."""
+    k = len(times)
+    if k == 0:
+        return 0.0
+    first = 1 if k > 1 else 0
+    per_weight = sum(times[first:]) / max(sum(weights[first:k]), 1e-300)
+    return per_weight * sum(weights[k:])
+
+
+def _run_default(func: Callable[[Any], Any], items: Sequence[Any], progress: bool, description: str,
+                 startup_s: float | None = None) -> tuple[BatchResult, int]:
+    """The default: run in this process until the work left would pay for a local cluster.
+
+    Returns the results of the items run here and how many of the items are done (all of them unless
+    a cluster should take the rest; ``info.reason``/``estimate_s`` say why)."""
+    startup_s = CLUSTER_STARTUP_S if startup_s is None else startup_s
+    cpus = available_cpus()
+    weights = _item_weights(items)
+    info = BatchInfo("in-process", 1, len(items), reason="small batch")
+    if cpus < 2:
+        info.reason = "1 CPU"
+    times: list[float] = []
+    results: list[Any] = []
+    # running sums for estimate_left_s (the first item left out): constant work per item
+    t_sum = w_sum = 0.0
+    w_left = sum(weights)
+    t0 = time.perf_counter()
+    with _progress(progress, len(items), description) as bar:
+        task = bar.add_task(description, total=len(items))
+        for k, item in enumerate(items):
+            if cpus >= 2 and k >= 2:
+                left = t_sum / max(w_sum, 1e-300) * w_left          # = estimate_left_s(times, weights)
+                if cluster_saving_s(left, min(cpus, len(items) - k), startup_s) > 0:
+                    info.reason = "large batch"
+                    info.estimate_s = sum(times) + left
+                    break
+            t = time.perf_counter()
+            results.append(_run_task(func, item, on_worker=False))
+            times.append(time.perf_counter() - t)
+            w_left -= weights[k]
+            if k >= 1:
+                t_sum, w_sum = t_sum + times[-1], w_sum + weights[k]
+            bar.advance(task)
+    info.run_s = time.perf_counter() - t0
+    info.in_process_items = len(results)
+    if info.estimate_s is None:
+        info.estimate_s = sum(times)
+    return BatchResult(results, info), len(results)
 
 
 def _run_chunk(func: Callable[[Any], Any], chunk: Sequence[Any]) -> list[Any]:
@@ -180,16 +285,17 @@ def chunk_bounds(n_items: int, n_workers: int, per_worker: int = CHUNKS_PER_WORK
 
 
 def _gather(client: Any, func: Callable[[Any], Any], items: Sequence[Any], n_workers: int, progress: bool,
-            description: str) -> list[Any]:
-    """Submit the items in chunks, collect the results as they complete, return them in input order."""
+            description: str, done: int = 0) -> list[Any]:
+    """Submit the items in chunks, collect the results as they complete, return them in input order
+    (``done``: items of the batch already run elsewhere, for the progress bar)."""
     from distributed import as_completed  # Dask only when a batch runs on a cluster
 
     bounds = chunk_bounds(len(items), max(1, n_workers))
     futures = client.map(functools.partial(_run_chunk, func), [items[a:b] for a, b in bounds], pure=False)
     index = {f.key: k for k, f in enumerate(futures)}
     results: list[Any] = [None] * len(items)
-    with _progress(progress, len(items), description) as bar:
-        task = bar.add_task(description, total=len(items))
+    with _progress(progress, done + len(items), description) as bar:
+        task = bar.add_task(description, total=done + len(items), completed=done)
         for fut in as_completed(futures, loop=client.loop):
             a, b = bounds[index[fut.key]]
             if fut.status == "error":
@@ -203,32 +309,70 @@ def _gather(client: Any, func: Callable[[Any], Any], items: Sequence[Any], n_wor
     return results
 
 
+#: the dashboard's preferred address (distributed's usual port; another free one when it is taken)
+DASHBOARD_ADDRESS = ":8787"
+#: the scheduler's HTTP server without a dashboard: a free port on the loopback, never a clash
+NO_DASHBOARD_ADDRESS = "127.0.0.1:0"
+
+
+def _local_cluster(n_workers: int, dashboard: bool) -> Any:
+    """A LocalCluster of ``n_workers`` single-threaded worker processes (see the module docstring)."""
+    import dask  # Dask only when a batch runs on a cluster: a .pts calibration never loads it
+    from distributed import LocalCluster  # (as dask above)
+
+    # distributed starts the scheduler's HTTP server even without a dashboard, on port 8787 unless
+    # told otherwise (and warns when that port is taken): without a dashboard it gets a free port
+    http = {} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": NO_DASHBOARD_ADDRESS}}
+    # the workers' statistical profiler samples every 10 ms and holds the GIL while it walks
+    # the stack: it cost ~20 % of each worker's time here, so local workers run without it
+    with dask.config.set(WORKER_CONFIG), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                            dashboard_address=DASHBOARD_ADDRESS if dashboard else None,
+                            silence_logs=logging.ERROR, **http)
+
+
+def _show_dashboard(client: Any) -> str | None:
+    """The dashboard's address, printed on stderr (with a note when bokeh is missing)."""
+    link = getattr(client, "dashboard_link", None)
+    if not link:
+        return None
+    note = "" if importlib.util.find_spec("bokeh") else " (its pages need the bokeh package: pip install bokeh)"
+    Console(stderr=True, highlight=False, soft_wrap=True).print(f"Dask dashboard: {link}{note}")
+    return str(link)
+
+
 def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str | None = None,
-              workers: int | None = None, progress: bool = True, description: str = "working") -> BatchResult:
-    """:func:`map_images` that also says how the batch ran (:class:`BatchInfo`: mode, workers, times)."""
+              workers: int | None = None, progress: bool = True, description: str = "working",
+              dashboard: bool = False) -> BatchResult:
+    """:func:`map_images` that also says how the batch ran (:class:`BatchInfo`: mode, why, workers, times)."""
     items = list(items)
     if workers is not None and workers < 1:
         raise InputError(f"the number of workers must be at least 1, got {workers}", option="workers")
     if not items:
         return BatchResult([], BatchInfo("in-process", 0, 0))
-    if scheduler is None and (workers == 1 or len(items) == 1):
-        return _run_in_process(func, items, progress, description)
+    done: list[Any] = []
+    first: BatchInfo | None = None
+    if scheduler is None and not dashboard:
+        if workers == 1:
+            return _run_in_process(func, items, progress, description, reason="1 worker asked")
+        if len(items) == 1:
+            return _run_in_process(func, items, progress, description, reason="a single item")
+        if workers is None:
+            head, k = _run_default(func, items, progress, description)
+            if k == len(items):
+                return head
+            done, first = head.results, head.info
 
-    # Dask only when a batch runs on a cluster: a .pts calibration never loads it
-    import dask
-    from distributed import Client, LocalCluster  # (as dask above)
+    from distributed import Client  # Dask only when a batch runs on a cluster: a .pts calibration never loads it
 
+    rest = items[len(done):]
     with _quiet_distributed():
         t0 = time.perf_counter()
         cluster = None
         try:
             if scheduler is None:
-                n = min(workers or available_cpus(), len(items))
-                # the workers' statistical profiler samples every 10 ms and holds the GIL while it walks
-                # the stack: it cost ~20 % of each worker's time here, so local workers run without it
-                with dask.config.set(WORKER_CONFIG):
-                    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=logging.ERROR)
+                cluster = _local_cluster(min(workers or available_cpus(), len(rest)), dashboard)
                 client = Client(cluster, set_as_default=False)
                 mode = "local-cluster"
             else:
@@ -241,10 +385,18 @@ def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str |
             raise BatchError(f"cannot start or reach {where}: {_one_line(e)}") from None
         info = BatchInfo(mode, len(client.scheduler_info().get("workers", {})), len(items))
         info.startup_s = time.perf_counter() - t0
+        if first is not None:
+            info.reason, info.estimate_s, info.in_process_items = first.reason, first.estimate_s, len(done)
+        elif dashboard:
+            info.reason = "dashboard asked"
+        elif workers is not None and scheduler is None:
+            info.reason = f"{workers} workers asked"
+        if dashboard:
+            info.dashboard = _show_dashboard(client)
         try:
             t1 = time.perf_counter()
-            results = _gather(client, func, items, info.workers, progress, description)
-            info.run_s = time.perf_counter() - t1
+            results = done + _gather(client, func, rest, info.workers, progress, description, len(done))
+            info.run_s = time.perf_counter() - t1 + (first.run_s if first is not None else 0.0)
         finally:
             t2 = time.perf_counter()
             client.close()
@@ -255,11 +407,11 @@ def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str |
 
 
 def map_images(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str | None = None,
-               workers: int | None = None, progress: bool = True) -> list[Any]:
+               workers: int | None = None, progress: bool = True, dashboard: bool = False) -> list[Any]:
     """``[func(item) for item in items]``, fanned out over Dask (see the module docstring).
 
     Results are in input order; an item whose ``func`` raised gets a :class:`TaskFailure`.
     ``func`` and the items must be picklable (module-level functions, dataclasses, paths).
     Raises :class:`BatchError` when the cluster cannot be started or the scheduler reached.
     """
-    return run_batch(func, items, scheduler, workers, progress).results
+    return run_batch(func, items, scheduler, workers, progress, dashboard=dashboard).results

@@ -242,12 +242,15 @@ def resolve_pattern(spec: Any) -> Any:
 def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg | None = None,
                   camera_globs: Mapping[str, str] | None = None, scheduler: str | None = None,
                   workers: int | None = None, overlays_dir: PathArg | None = None, refine: bool = True,
-                  project: str = "shot", overwrite: bool = False, progress: bool = True) -> DetectReport:
+                  project: str = "shot", overwrite: bool = False, progress: bool = True,
+                  dashboard: bool = False) -> DetectReport:
     """Detect ``spec`` in every image of ``paths``: the usable stations as ``report.dataset``.
 
     ``spec`` is a :class:`rigcal.detect.PatternSpec` or its text (``"chessboard:9x6:30"``).  With
     ``out_dir`` the stations are also written as ``.pts`` files (:func:`write_detections`), with
-    ``overlays_dir`` one overlay PNG per image.  See the module docstring.  Raises :class:`rigcal.errors.InputError` for bad
+    ``overlays_dir`` one overlay PNG per image.  ``scheduler``, ``workers`` and ``dashboard`` are those of
+    :func:`rigcal.pipeline.batch.run_batch` (by default a small batch runs in this process, a large one
+    on a local cluster).  See the module docstring.  Raises :class:`rigcal.errors.InputError` for bad
     input (no images, ambiguous grouping, a bad pattern), :class:`rigcal.errors.OutputExistsError`
     when a target exists and ``overwrite`` is False, :class:`rigcal.pipeline.batch.BatchError` when
     the cluster cannot run.  When no station is usable, ``report.dataset`` is None and nothing is
@@ -260,7 +263,8 @@ def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg | None =
     _check_targets(None if out_dir is None else Path(out_dir), project, overlays, overwrite)
 
     tasks = [DetectTask(p, spec, refine, overlays.get(p)) for _, _, p in images.images()]
-    batch = run_batch(detect_task, tasks, scheduler, workers, progress, description="detecting")
+    batch = run_batch(detect_task, tasks, scheduler, workers, progress, description="detecting",
+                      dashboard=dashboard)
     results = {t.path: _as_detection(r, t.path) for t, r in zip(tasks, batch.results)}
 
     pattern = str(spec)

@@ -26,7 +26,7 @@ from rigcal.camera import check_terms
 from rigcal.dataset import Dataset
 from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye
-from rigcal.io.bouguet import write_bouguet_m
+from rigcal.io.bouguet import calibration_stds, station_observations, write_bouguet_m
 from rigcal.io.par import write_par
 from rigcal.io.poses import read_poses
 from rigcal.io.pts import find_pts_files, read_pts_folder
@@ -212,8 +212,11 @@ def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = Fals
                                  overwrite=overwrite))
     if outputs.matlab is not None:
         T_cam1_cam0 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
+        stds, rig_std = calibration_stds(cal)
         written.append(write_bouguet_m(outputs.matlab, cal.cameras, T_cam_object_per_station(cal), T_cam1_cam0,
-                                       overwrite=overwrite, station_names=cal.station_names))
+                                       overwrite=overwrite, station_names=cal.station_names, stds=stds,
+                                       rig_std=rig_std if T_cam1_cam0 is not None else None,
+                                       observations=station_observations(cal)))
     return written
 
 
@@ -259,7 +262,7 @@ def calibrate_images(paths: Sequence[PathArg], spec: Any, options: Stage1Options
                      camera_globs: Mapping[str, str] | None = None, detections_dir: PathArg | None = None,
                      scheduler: str | None = None, workers: int | None = None, refine: bool = True,
                      overwrite: bool = False, progress: bool = True,
-                     on_detection: Callable[[DetectReport], None] | None = None
+                     on_detection: Callable[[DetectReport], None] | None = None, dashboard: bool = False
                      ) -> tuple[Calibration, DetectReport]:
     """Stage 1 calibration straight from images: :func:`detect_images`, then Stage 1 on its Dataset.
 
@@ -270,7 +273,7 @@ def calibrate_images(paths: Sequence[PathArg], spec: Any, options: Stage1Options
     what :func:`detect_images` and :func:`rigcal.calib.stage1.calibrate_stage1` raise.
     """
     report = detect_images(paths, spec, detections_dir, camera_globs, scheduler, workers, refine=refine,
-                           overwrite=overwrite, progress=progress)
+                           overwrite=overwrite, progress=progress, dashboard=dashboard)
     if on_detection is not None:
         on_detection(report)
     if report.dataset is None:

@@ -142,7 +142,7 @@ def spec_for_refinement(spec: Any, kind: str | None, pts: Sequence[PtsFile]) -> 
 def refine_pts(pts_paths: Sequence[PathArg], image_paths: Sequence[PathArg], out_dir: PathArg,
                spec: Any = None, kind: str | None = None, camera_globs: Mapping[str, str] | None = None,
                window: int | None = None, scheduler: str | None = None, workers: int | None = None,
-               overwrite: bool = False, progress: bool = True) -> RefineReport:
+               overwrite: bool = False, progress: bool = True, dashboard: bool = False) -> RefineReport:
     """Refine the points of ``.pts`` files against their images; write them to ``out_dir``.
 
     See the module docstring.  Raises :class:`rigcal.io.FormatError` for malformed ``.pts`` files,
@@ -177,7 +177,8 @@ def refine_pts(pts_paths: Sequence[PathArg], image_paths: Sequence[PathArg], out
                 continue
             tasks.append((k, c, RefineTask(image, view.image_points, view.image_size, spec, window,
                                            view.object_points)))
-    batch = run_batch(refine_task, [t for _, _, t in tasks], scheduler, workers, progress, description="refining")
+    batch = run_batch(refine_task, [t for _, _, t in tasks], scheduler, workers, progress, description="refining",
+                      dashboard=dashboard)
 
     report = RefineReport(names, list(views.values()), batch=batch.info)
     new_views: dict[tuple[int, int], np.ndarray] = {}

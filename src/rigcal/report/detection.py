@@ -23,15 +23,16 @@ def detection_table(report: "DetectReport") -> Table:
 
 
 def batch_line(info: "BatchInfo | None", what: str = "images") -> str:
-    """``"26 images in 0.84 s on 2 workers (local Dask cluster, started in 0.93 s)"``."""
+    """``"20 images in 0.10 s in this process (small batch)"``, ``"1200 images in 3.6 s on 2 workers
+    (local Dask cluster, started in 0.93 s; large batch)"``."""
     if info is None or info.n_items == 0:
         return f"no {what} processed"
-    where = {"in-process": "in this process", "local-cluster": "local Dask cluster",
-             "scheduler": "Dask scheduler"}[info.mode]
-    text = f"{info.n_items} {what} in {info.run_s:.2f} s on {info.workers} worker{'s' if info.workers != 1 else ''}"
+    reason = getattr(info, "reason", "")
     if info.mode == "in-process":
-        return f"{text} ({where})"
-    return f"{text} ({where}, started in {info.startup_s:.2f} s)"
+        return f"{info.n_items} {what} in {info.run_s:.2f} s in this process" + (f" ({reason})" if reason else "")
+    where = {"local-cluster": "local Dask cluster", "scheduler": "Dask scheduler"}[info.mode]
+    text = f"{info.n_items} {what} in {info.run_s:.2f} s on {info.workers} worker{'s' if info.workers != 1 else ''}"
+    return f"{text} ({where}, started in {info.startup_s:.2f} s{'; ' + reason if reason else ''})"
 
 
 def detection_lines(report: "DetectReport") -> list[str]:
