@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from rigcal.data import opencv_left_right_path
 from rigcal.detect import detect_pattern, parse_pattern, refine_points
 from rigcal.detect.ellipse_bias import apply_homography
 from rigcal.detect.render import pinhole_homography, render_target, similarity_homography
@@ -138,3 +141,83 @@ def test_refine_points_pulls_perturbed_corners_back():
     # a point outside the image is returned unchanged
     outside = refine_points(img, np.array([[-50.0, 10.0]]), SPEC)
     np.testing.assert_array_equal(outside, [[-50.0, 10.0]])
+
+
+# ------------------------------------------------------------------------------------------------
+# the findChessboardCornersSB fallback, the method reported, the order, the wrong-board refusal
+# ------------------------------------------------------------------------------------------------
+
+REAL = opencv_left_right_path()
+
+
+def _no_margin_render(angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """A 9x6 board whose outer squares end at a dark surround (no white margin): the classic
+    detector needs the margin, SB does not."""
+    import cv2
+
+    H = similarity_homography(angle, 1.2, (320, 240), (120, 75))
+    f = render_target(SPEC, H, SIZE, supersample=2, dtype=np.float32)
+    px = np.stack(np.meshgrid(np.arange(SIZE[0]), np.arange(SIZE[1])), -1).reshape(-1, 2).astype(float)
+    b = apply_homography(np.linalg.inv(H), px).reshape(SIZE[1], SIZE[0], 2)
+    f[(b[..., 0] < -30) | (b[..., 0] > 270) | (b[..., 1] < -30) | (b[..., 1] > 180)] = 0.12
+    return np.round(cv2.GaussianBlur(f, (0, 0), 0.7) * 255).astype(np.uint8), H
+
+
+@pytest.mark.parametrize("angle", [180, 270])
+def test_sb_finds_the_board_the_classic_detector_misses(angle):
+    from rigcal.detect.chessboard import find_chessboard_corners
+
+    img, H = _no_margin_render(angle)
+    assert find_chessboard_corners(img, 9, 6) is None
+    d = detect_pattern(img, SPEC)
+    assert d.method == "sb" and d.n_points == 54
+    assert np.abs(d.image_points - _truth(H, d)).max() < 0.25     # the classic ids (a wrong id is >= 36 px off)
+
+
+def test_method_is_classic_when_the_classic_detector_finds_the_board():
+    H = similarity_homography(10, 1.2, (320, 240), (120, 75))
+    assert detect_pattern(render_target(SPEC, H, SIZE, supersample=2, blur=0.7), SPEC).method == "classic"
+    from rigcal.detect import detect_file
+    assert detect_file(REAL / "left01.jpg", SPEC).method == "classic"
+    assert detect_pattern(np.full((480, 640), 128, np.uint8), SPEC).method == ""
+
+
+def test_sb_points_come_in_the_classic_order_on_real_images():
+    """SB's own order is the reverse of the classic's on these images; classic_order fixes it."""
+    import cv2
+
+    from rigcal.detect.chessboard import _smooth, classic_order, find_chessboard_corners, find_chessboard_corners_sb
+
+    n_both = 0
+    for path in sorted(REAL.glob("left*.jpg"))[:8]:
+        g = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        c, sb = find_chessboard_corners(g, 9, 6), find_chessboard_corners_sb(g, 9, 6)
+        if c is None or sb is None:
+            continue
+        n_both += 1
+        ordered = classic_order(_smooth(g), sb, 9, 6)
+        assert np.abs(ordered - c).max() < 5.0, path.name      # same ids (neighbours are >= 20 px apart)
+    assert n_both >= 6
+
+
+@pytest.mark.parametrize("name", ["left02.jpg", "left07.jpg", "left12.jpg", "right05.jpg", "right09.jpg"])
+def test_part_of_the_real_9x6_board_is_refused(name):
+    """Both OpenCV detectors report success for a part of the 9x6 board (e.g. classic 8x6 in all
+    but one of the sample images, SB 7x5 / 6x5 in several): rigcal refuses them (wrong ids)."""
+    from rigcal.detect import detect_file
+
+    for wrong in ("chessboard:8x6:30", "chessboard:7x5:30", "chessboard:6x5:30"):
+        d = detect_file(REAL / name, wrong)
+        assert d.n_points == 0, (name, wrong, d.method)
+    assert detect_file(REAL / name, SPEC).n_points >= 50
+
+
+def test_found_by_counts_the_methods():
+    from types import SimpleNamespace
+
+    from rigcal.pipeline.detection import ImageReport
+    from rigcal.report.detection import found_by
+
+    images = [ImageReport(Path(f"{i}.png"), "cam", str(i), 54 if i < 4 else 0, "", i < 4,
+                          method="sb" if i == 2 else ("classic" if i < 4 else "")) for i in range(5)]
+    assert found_by(SimpleNamespace(images=images)) == {"classic": 3, "sb": 1}

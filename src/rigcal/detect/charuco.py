@@ -32,7 +32,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.detect.detection import Detection, empty_detection, make_detection
+from rigcal.detect.consistency import checked_detection
+from rigcal.detect.detection import Detection, empty_detection
 from rigcal.detect.image import image_size, to_uint8
 from rigcal.detect.patterns import PatternSpec, aruco_dictionary_names
 from rigcal.errors import InputError
@@ -84,4 +85,5 @@ def detect_charuco(gray: NDArray, spec: PatternSpec, refine: bool = True,
     if board.checkCharucoCornersCollinear(ids.astype(np.int32).reshape(-1, 1)):
         return empty_detection(size, f"the {len(ids)} ChArUco corners found are collinear")
     keep = (ids >= 0) & (ids < spec.n_points)
-    return make_detection(spec, size, ids[keep], pts[keep])
+    # OpenCV refined the corners (no initial estimates here): the local homography test only
+    return checked_detection(spec, size, ids[keep], pts[keep], None, method="charuco")

@@ -138,7 +138,7 @@ def finish_grid(g8: NDArray[np.uint8], gf: NDArray[np.float32], raw: NDArray[np.
         big_id = int(np.flatnonzero(perm == big)[0])
         if big_id != 0:
             notes.append(f"the large dot is id {big_id}, not 0: is the grid {spec.rows}x{spec.cols}?")
-    return make_detection(spec, size, np.arange(spec.n_points), points, "; ".join(notes))
+    return make_detection(spec, size, np.arange(spec.n_points), points, "; ".join(notes), method="circles")
 
 
 def neighbour_area_ratio(centres: NDArray[np.float64], areas: NDArray[np.float64]) -> NDArray[np.float64]:

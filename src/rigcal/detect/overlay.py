@@ -8,6 +8,8 @@ target's grid is known and the neighbours of id 0 along x and y were seen, short
 Labels are sized from the point spacing and drawn with a dark outline to stay readable on any
 background; when the points are too close for readable labels (e.g. the 17 px spacing of the
 ROS-Industrial 10x10 dots in 640x480 images) the picture is enlarged by an integer factor.
+Corners dropped as gross after refinement (``Detection.dropped_points``,
+:mod:`rigcal.detect.consistency`) get a red cross and are counted in the caption.
 """
 
 from __future__ import annotations
@@ -112,8 +114,21 @@ def draw_overlay(image: NDArray, detection: Detection, spec: PatternSpec | None 
             _text(img, str(int(ids[k])), org, font_scale, (255, 255, 255))
         if spec is not None:
             _axes(img, ids, pts, spec, thick)
+    _crosses(img, detection, scale, spacing)
     _caption(img, detection, spec)
     return img
+
+
+def _crosses(img: NDArray[np.uint8], detection: Detection, scale: int, spacing: float) -> None:
+    """A red cross on each corner dropped as gross after refinement (``Detection.dropped_points``)."""
+    bad = getattr(detection, "dropped_points", None)
+    if bad is None or len(bad) == 0:
+        return
+    bad = scale * (np.asarray(bad, dtype=float).reshape(-1, 2) + 0.5) - 0.5
+    arm = float(np.clip(0.25 * spacing, 4.0, 16.0)) if spacing > 0 else 6.0
+    for p in bad:
+        for d in (np.array([arm, arm]), np.array([arm, -arm])):
+            cv2.line(img, _fixed(p - d), _fixed(p + d), (0, 0, 255), 2, cv2.LINE_AA, _SHIFT)
 
 
 def _axes(img: NDArray[np.uint8], ids: NDArray[np.int64], pts: NDArray[np.float64], spec: PatternSpec,
@@ -138,7 +153,8 @@ def _caption(img: NDArray[np.uint8], detection: Detection, spec: PatternSpec | N
     n = detection.n_points
     head = f"{spec}: " if spec is not None else ""
     total = f" of {spec.n_points}" if spec is not None else ""
-    lines = [f"{head}{n}{total} points found"]
+    dropped = int(getattr(detection, "dropped", 0) or 0)
+    lines = [f"{head}{n}{total} points found" + (f", {dropped} dropped (red crosses)" if dropped else "")]
     if detection.message:
         lines.append(detection.message)
     scale = max(0.45, min(1.2, w / 1400.0))

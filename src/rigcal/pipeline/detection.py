@@ -63,6 +63,8 @@ class ImageReport:
     n_points: int
     message: str            # the problem when ``ok`` is False, else the detector's message
     ok: bool
+    dropped: int = 0        # corners dropped as gross after refinement (rigcal.detect.consistency)
+    method: str = ""         # what found the points (classic, sb, circles, charuco; "" if none)
 
     def line(self) -> str:
         """``"<path>: <message>"`` (the one line a problem is reported with; just the message when it
@@ -220,7 +222,8 @@ def assemble(images: ImageSet, results: dict[Path, ImageDetection], pattern: str
                                   image_path=p))
             if r is not None:
                 reports.append(ImageReport(p, images.camera_names[c], key, r.n_points,
-                                           r.problem if r.problem is not None else r.message, r.problem is None))
+                                           r.problem if r.problem is not None else r.message, r.problem is None,
+                                           dropped=r.dropped, method=r.method))
         if all(v.n_points == 0 for v in views):
             skipped.append(key)
             continue

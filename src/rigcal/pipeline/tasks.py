@@ -62,6 +62,8 @@ class ImageDetection:
     message: str = ""
     problem: str | None = None
     overlay: Path | None = None
+    dropped: int = 0          # corners dropped as gross after refinement (Detection.dropped)
+    method: str = ""           # what found the points (Detection.method: classic, sb, circles, charuco)
 
     @property
     def n_points(self) -> int:
@@ -116,7 +118,9 @@ def detect_task(task: DetectTask) -> ImageDetection:
     if not (np.all(np.isfinite(uv)) and np.all(np.isfinite(xyz))) or not len(ids) == len(uv) == len(xyz):
         return ImageDetection.failed(task.path, "the detector returned invalid points", size)
     problem = None if len(ids) else (message or f"no {task.spec} found")
-    out = ImageDetection(task.path, size, ids, uv, xyz, message, problem)
+    out = ImageDetection(task.path, size, ids, uv, xyz, message, problem,
+                         dropped=int(getattr(det, "dropped", 0) or 0),
+                         method=str(getattr(det, "method", "") or ""))
     if task.overlay is not None:
         overlay_problem = _write_overlay(task, det)
         if overlay_problem is None:

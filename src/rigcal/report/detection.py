@@ -35,6 +35,16 @@ def batch_line(info: "BatchInfo | None", what: str = "images") -> str:
     return f"{text} ({where}, started in {info.startup_s:.2f} s{'; ' + reason if reason else ''})"
 
 
+def found_by(report: "DetectReport") -> dict[str, int]:
+    """Images with points per detection method (``{"classic": 24, "sb": 2}``; chessboards: classic =
+    ``findChessboardCorners``, sb = the ``findChessboardCornersSB`` fallback), in order of first use."""
+    out: dict[str, int] = {}
+    for r in report.images:
+        if r.ok and r.n_points and getattr(r, "method", ""):
+            out[r.method] = out.get(r.method, 0) + 1
+    return out
+
+
 def detection_lines(report: "DetectReport") -> list[str]:
     """What was written, skipped and ignored, and how the batch ran (one line each)."""
     out = []
@@ -51,6 +61,13 @@ def detection_lines(report: "DetectReport") -> list[str]:
     if report.ignored:
         names = ", ".join(p.name for p in report.ignored[:3]) + (", ..." if len(report.ignored) > 3 else "")
         out.append(f"ignored {len(report.ignored)} images that match no camera's glob ({names})")
+    by = found_by(report)
+    if by:
+        out.append("found by: " + ", ".join(f"{m} {n}" for m, n in by.items()))
+    dropped = [r.dropped for r in report.images if r.dropped]
+    if dropped:
+        out.append(f"{sum(dropped)} corner{'s' if sum(dropped) != 1 else ''} dropped in {len(dropped)} "
+                   f"image{'s' if len(dropped) != 1 else ''} (refinement ran off or off the local grid)")
     if report.overlays:
         out.append(f"wrote {len(report.overlays)} overlays to {report.overlays[0].parent}")
     out.append(batch_line(report.batch, "images"))
