@@ -8,6 +8,7 @@ from typing import List, Optional
 
 import typer
 
+from rigcal.cli import options as opt
 from rigcal.cli._common import camera_globs, check_workers, console, exit_on_error, fail, print_detection, say, warn
 from rigcal.pipeline.jobs import detect_images, refine_pts
 from rigcal.report.detection import batch_line, refine_table
@@ -26,12 +27,7 @@ def detect(
     out: Optional[Path] = typer.Option(None, "--out", help="Folder for the .pts files (<project><i>.pts)."),
     camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera (repeatable; "
                                                           "stations paired by the number in the name)."),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: this process "
-                                                                  "for a small batch, else one per CPU; "
-                                                                  "1 = in this process)."),
-    dashboard: bool = typer.Option(False, "--dashboard", help="Run on a local Dask cluster with its dashboard "
-                                                              "and print its address."),
+    scheduler: Optional[str] = opt.SCHEDULER, workers: Optional[int] = opt.WORKERS, dashboard: bool = opt.DASHBOARD,
     overlays: Optional[Path] = typer.Option(None, "--overlays", help="Write each image with its points numbered "
                                                                      "into this folder."),
     no_refine: bool = typer.Option(False, "--no-refine", help="Skip the sub-pixel refinement."),
@@ -62,12 +58,7 @@ def refine(
     camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera (repeatable)."),
     window: Optional[int] = typer.Option(None, "--window", help="Refinement half-window in pixels "
                                                                 "(default: chosen by the detector)."),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: this process "
-                                                                  "for a small batch, else one per CPU; "
-                                                                  "1 = in this process)."),
-    dashboard: bool = typer.Option(False, "--dashboard", help="Run on a local Dask cluster with its dashboard "
-                                                              "and print its address."),
+    scheduler: Optional[str] = opt.SCHEDULER, workers: Optional[int] = opt.WORKERS, dashboard: bool = opt.DASHBOARD,
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Refine the points of .pts files against their images; report the shift per camera."""

@@ -15,3 +15,11 @@ FIX_PRINCIPAL_POINT = typer.Option(False, "--fix-principal-point")
 FIX_ASPECT_RATIO = typer.Option(False, "--fix-aspect-ratio")
 FIX = typer.Option([], "--fix", help="Hold a parameter at its initial value (repeatable).")
 MAX_ITERATIONS = typer.Option(100, "--max-iterations")
+
+# --- the Dask fan-out of image work (detect, refine) ---
+SCHEDULER = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler.")
+WORKERS = typer.Option(None, "--workers", help="Local worker processes (default: this process for a small batch, "
+                                               "else one per CPU; 1 = in this process).")
+DASHBOARD = typer.Option(False, "--dashboard", help="Run on a local Dask cluster with its dashboard and print its "
+                                                    "address.")
+
