@@ -143,6 +143,7 @@ def test_a_small_batch_runs_in_this_process_by_default():
     assert 0 < info.estimate_s < 1
 
 
+@pytest.mark.slow
 def test_explicit_workers_are_respected_whatever_the_size():
     from rigcal.pipeline.batch import _run_default
 

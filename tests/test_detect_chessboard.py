@@ -83,6 +83,7 @@ def test_no_board_gives_zero_points_and_a_message():
     assert d.image_size == (640, 480)
 
 
+@pytest.mark.slow
 def test_wrong_pattern_size_gives_zero_points():
     H = similarity_homography(10, 1.2, (320, 240), (120, 75))
     img = render_target(SPEC, H, SIZE, supersample=2, blur=0.7)
@@ -182,6 +183,7 @@ def test_method_is_classic_when_the_classic_detector_finds_the_board():
     assert detect_pattern(np.full((480, 640), 128, np.uint8), SPEC).method == ""
 
 
+@pytest.mark.slow
 def test_sb_points_come_in_the_classic_order_on_real_images():
     """SB's own order is the reverse of the classic's on these images; classic_order fixes it."""
     import cv2
@@ -200,6 +202,7 @@ def test_sb_points_come_in_the_classic_order_on_real_images():
     assert n_both >= 6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["left02.jpg", "left07.jpg", "left12.jpg", "right05.jpg", "right09.jpg"])
 def test_part_of_the_real_9x6_board_is_refused(name):
     """Both OpenCV detectors report success for a part of the 9x6 board (e.g. classic 8x6 in all

@@ -90,6 +90,7 @@ def test_dropped_corners_reach_the_job_report(tmp_path):
     assert "1 corner dropped in 1 image (refinement ran off or off the local grid)" in detection_lines(report)
 
 
+@pytest.mark.slow
 def test_rendered_boards_keep_every_corner():
     spec = parse_pattern("chessboard:9x6:30")
     _, xyz = spec.object_points()

@@ -438,6 +438,7 @@ def test_mat_round_trip(tmp_path):
     np.testing.assert_allclose(load_models(spath).T_cam_cam0[1], T10, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_write_outputs_writes_the_uncertainties_and_points_of_a_calibration(tmp_path, cli):
     ds, _ = simulate_scene(n_stations=6, n_cameras=2, seed=3)
     cal = calibrate_stage1(ds, Stage1Options(terms=("radial3", "radial5"), reject=False))

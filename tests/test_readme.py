@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import rigcal
 
 README = Path(__file__).resolve().parent.parent / "README.md"
@@ -21,6 +23,7 @@ def python_snippet() -> str:
     return m.group(1)
 
 
+@pytest.mark.slow
 def test_readme_python_snippet_runs_as_written(tmp_path):
     # the snippet reads the scene that the README's `rigcal simulate sim/ ...` line writes
     sim = subprocess.run([sys.executable, "-m", "rigcal.cli", "simulate", "sim/", "--cameras", "2", "--stations",
@@ -36,6 +39,7 @@ def test_readme_python_snippet_runs_as_written(tmp_path):
     assert (tmp_path / "result.json").is_file() and (tmp_path / "stereo.yml").read_text().startswith("%YAML:1.0")
 
 
+@pytest.mark.slow
 def test_help_lists_the_facade():
     text = pydoc.render_doc(rigcal, renderer=pydoc.plaintext)
     for name in ("read_dataset", "load", "detect_images", "calibrate", "calibrate_handeye", "projection_std",

@@ -52,6 +52,7 @@ def one_camera_folder(tmp_path_factory) -> Path:
     return d
 
 
+@pytest.mark.slow
 def test_one_camera_from_images_names_the_stations_by_the_image_stems(one_camera_folder, tmp_path):
     stems = [f"Image{int(k)}" for k in NUMBERS]
     out, m, html = tmp_path / "r.json", tmp_path / "r.m", tmp_path / "r.html"
@@ -72,6 +73,7 @@ def test_one_camera_from_images_names_the_stations_by_the_image_stems(one_camera
     assert cal.station_names == stems and all(T is None for T in cal.T_world_tcp)
 
 
+@pytest.mark.slow
 def test_detect_then_calibrate_keeps_the_images_keys_and_no_robot_pose(tmp_path):
     det = tmp_path / "det"
     r = run("detect", DATA, *PATTERN, "--camera", "left=left*.jpg", "--camera", "right=right*.jpg",
@@ -97,6 +99,7 @@ def test_detect_then_calibrate_keeps_the_images_keys_and_no_robot_pose(tmp_path)
     assert direct.cameras[0].params.tolist() == cal.cameras[0].params.tolist()
 
 
+@pytest.mark.slow
 def test_callab_image_names_give_the_project_and_number(tmp_path):
     for k in NUMBERS[:6]:
         shutil.copy(DATA / f"left{k}.jpg", tmp_path / f"shot{int(k)}.left.png.jpg")
