@@ -124,7 +124,11 @@ def test_ros_industrial_circle_grid_all_found_with_big_dot_at_id0(circle_grid):
     signs = []
     for path in circle_grid:
         d = detect_file(path, spec)
-        assert d.n_points == 100, f"{path.name}: {d.message}"
+        if path.name == "2.png":    # its big dot is cut by the image border: no unbiased centre, dropped
+            assert d.n_points == 99 and 0 not in d.point_ids and d.dropped == 1, d.message
+            assert "cut by the image border" in d.message and "id 0" in d.message
+            continue
+        assert d.n_points == 100 and d.dropped == 0, f"{path.name}: {d.message}"
         gray = load_image(path)
         # the big dot: more dark pixels around id 0 than around any other point
         spacing = np.median(np.linalg.norm(np.diff(d.image_points.reshape(10, 10, 2), axis=1), axis=2))
@@ -137,8 +141,7 @@ def test_ros_industrial_circle_grid_all_found_with_big_dot_at_id0(circle_grid):
         assert np.argmax(dark) == 0 and dark[0] > 2 * np.median(dark), path.name
         H = homography_dlt(d.object_points[:, :2], d.image_points)
         signs.append(np.sign(homography_jacobian_det(H, d.object_points[:, :2])))
-        # the points form the lattice: a homography fits within lens distortion (<= 2.1 px at the
-        # image edge of 2.png, where the big dot is cut by the border and keeps OpenCV's centre)
+        # the points form the lattice: a homography fits within lens distortion
         assert np.abs(apply_homography(H, d.object_points[:, :2]) - d.image_points).max() < 3.0
     assert np.all(np.concatenate(signs) == 1.0)     # one handedness everywhere: right-handed, z into the target
 

@@ -34,11 +34,13 @@ from numpy.typing import NDArray
 
 from rigcal.detect.consistency import checked_detection
 from rigcal.detect.detection import Detection, empty_detection
-from rigcal.detect.image import image_size, to_uint8
+from rigcal.detect.image import image_size, to_float, to_uint8
 from rigcal.detect.patterns import PatternSpec, aruco_dictionary_names
+from rigcal.detect.subpix import FIT_FRACTION, fit_junctions, fit_windows
 from rigcal.errors import InputError
 
 MIN_CORNERS = 4
+MARKER_CLEARANCE = 0.8
 
 
 def charuco_board(spec: PatternSpec, legacy: bool = False):
@@ -85,5 +87,20 @@ def detect_charuco(gray: NDArray, spec: PatternSpec, refine: bool = True,
     if board.checkCharucoCornersCollinear(ids.astype(np.int32).reshape(-1, 1)):
         return empty_detection(size, f"the {len(ids)} ChArUco corners found are collinear")
     keep = (ids >= 0) & (ids < spec.n_points)
+    ids, pts = ids[keep], pts[keep]
+    if refine:
+        pts = fit_junctions(to_float(gray), pts, fit_windows(pts, charuco_fit_fraction(spec)))
     # OpenCV refined the corners (no initial estimates here): the local homography test only
-    return checked_detection(spec, size, ids[keep], pts[keep], None, method="charuco")
+    return checked_detection(spec, size, ids, pts, None, method="charuco")
+
+
+def charuco_fit_fraction(spec: PatternSpec) -> float:
+    """Junction-fit window of a ChArUco corner, as a fraction of the corner spacing: the usual 0.35,
+    or less so that the disc stays clear of the markers.
+
+    The markers (side ``m``) sit in the middle of the white squares (side ``s``); the nearest marker
+    point to a chessboard corner is a marker corner, ``sqrt(2) (s - m) / 2`` away. The window keeps
+    ``MARKER_CLEARANCE`` of that distance (the rest: the blur and the perspective of a tilted board).
+    """
+    clearance = MARKER_CLEARANCE * np.sqrt(2.0) * (spec.pitch - float(spec.marker)) / (2.0 * spec.pitch)
+    return float(min(FIT_FRACTION, clearance))

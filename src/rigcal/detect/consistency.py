@@ -28,17 +28,16 @@ points ``x_i`` (the ``(x, y)`` of ``spec.object_points()``):
     (``s``: the median corner spacing of the image). The worst inconsistent corner is dropped
     and the residuals are recomputed without it (a gross corner also spoils its neighbours'
     fits), until none is left. Measured on the 26 bundled images (strong barrel distortion,
-    k1 = -0.27): residual median 0.27 px, 99th percentile 0.71 px, max 2.07 px (an extrapolated
-    board corner), max 0.046 of the spacing, max (r - median) / sigma = 8.8; on the rendered boards
-    median 0.033 px, max 0.17 px (0.010 of the spacing). ``(r - median) / sigma`` is <= 5.4 in
-    25 of the 26 images; the 8.8 is the 2.07 px corner, below the pixel floor. A gross corner
-    also inflates ``sigma`` through its neighbours' fits (0.45 instead of 0.2-0.3 px with one
-    corner 6 px off, which is then at 11 sigma). Hence ``K_SIGMA = 8``,
-    ``MIN_RESIDUAL_PX = 3`` (1.45x the largest good residual, below the 4-13 px of the run-off
-    corners of issue 10) and ``MIN_RESIDUAL_FRACTION = 0.075`` (1.6x the largest good ratio: large
-    images have proportionally larger distortion residuals).
-    On the real ChArUco set (ic_handeye_charuco_static_cam, 1600x1200, 10 images, spacing
-    55-125 px) the largest residual is 0.60 of its limit (4.09 px, 0.045 of the spacing).
+    k1 = -0.27, corners refined by :func:`rigcal.detect.subpix.refine_corners`): the largest residual
+    is 1.41 px (an extrapolated board corner), the largest residual over the median spacing 0.045,
+    the largest ``(r - median) / sigma`` 7.0; on the real ChArUco set (ic_handeye_charuco_static_cam,
+    1600x1200, spacing 55-125 px, OpenCV's corners) 4.09 px, 0.045 and 6.0. A corner moved by 6 px
+    (40 random corners, directions and images of the bundled set, plus the five of the tests) ends
+    3.4-6.2 px from its neighbours' prediction, 0.088-0.18 of the spacing, 7.9-21 sigma. A limit
+    must be passed in all three measures, hence ``K_SIGMA = 6``, ``MIN_RESIDUAL_PX = 2`` (1.4x the
+    largest good residual of the bundled set) and ``MIN_RESIDUAL_FRACTION = 0.065`` (1.44x the
+    largest good ratio of both sets: large images have proportionally larger distortion residuals):
+    no good corner of either set passes all three, every moved corner does.
     ChArUco corners come refined by OpenCV (no initial estimates): test (b) only.
     A corner with fewer than ``MIN_NEIGHBOURS`` live neighbours, or with neighbours on one line
     (the homography is then undetermined), is not tested by (b).
@@ -60,9 +59,9 @@ from rigcal.geometry import homography_dlt
 MAX_SHIFT_FRACTION = 0.25
 NEIGHBOUR_RADIUS = 2.0
 MIN_NEIGHBOURS = 5
-K_SIGMA = 8.0
-MIN_RESIDUAL_PX = 3.0
-MIN_RESIDUAL_FRACTION = 0.075
+K_SIGMA = 6.0
+MIN_RESIDUAL_PX = 2.0
+MIN_RESIDUAL_FRACTION = 0.065
 NEIGHBOURS = 8
 
 

@@ -20,20 +20,69 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import map_coordinates
 
+from rigcal.camera import distort, undistort
 from rigcal.detect.charuco import charuco_board
 from rigcal.detect.patterns import PatternSpec
+from rigcal.errors import InputError
+
+Lens = tuple[NDArray[np.float64], dict[str, float]]   # (K 3x3, distortion coefficients by rigcal name)
 
 DARK, LIGHT, SURROUND = 0.12, 0.88, 0.5
 _ROWS_PER_CHUNK = 16
+_LENS_STEP = 4
 
 
-def _plane_samples(H: NDArray[np.float64], w: int, y0: int, y1: int, ss: int) -> tuple[NDArray, NDArray]:
+class _LensMap:
+    """Pinhole pixels of distorted pixels, ``K undistort(K^-1 (u, v))``, for an image of ``size``.
+
+    Undistorting every supersample by Newton's method would take a minute per image; the map is
+    smooth, so it is undistorted on a grid of every ``_LENS_STEP`` pixels and interpolated with cubic
+    splines (``scipy.ndimage.map_coordinates``; error below 1e-4 px for the lenses of the tests).
+    """
+
+    def __init__(self, lens: Lens, size: tuple[int, int]) -> None:
+        K, coeffs = np.asarray(lens[0], dtype=float), lens[1]
+        self.K = K
+        s = _LENS_STEP
+        gu = np.arange(-8 * s, size[0] + 8 * s + 1, s, dtype=float)   # margin: the spline's edge effects
+        gv = np.arange(-8 * s, size[1] + 8 * s + 1, s, dtype=float)
+        self.origin = (gu[0], gv[0])
+        U, V = np.meshgrid(gu, gv)
+        Ki = np.linalg.inv(K)
+        xd = np.stack([Ki[0, 0] * U + Ki[0, 1] * V + Ki[0, 2], Ki[1, 1] * V + Ki[1, 2]], axis=-1)
+        xy, _ = undistort(xd, coeffs)     # NaN beyond the fold: those samples see the surround
+        self.x, self.y = xy[..., 0], xy[..., 1]
+
+    def __call__(self, X: NDArray, Y: NDArray) -> tuple[NDArray, NDArray]:
+        coords = [(Y - self.origin[1]) / _LENS_STEP, (X - self.origin[0]) / _LENS_STEP]
+        x = map_coordinates(self.x, coords, order=3, mode="nearest")
+        y = map_coordinates(self.y, coords, order=3, mode="nearest")
+        K = self.K
+        return K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]
+
+
+def distort_pixels(uv: NDArray[np.float64], lens: Lens | None) -> NDArray[np.float64]:
+    """Where the lens puts pinhole pixels ``uv`` (n, 2): ``K distort(K^-1 uv)`` — the renderer's truth."""
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    if lens is None:
+        return uv.copy()
+    K = np.asarray(lens[0], dtype=float)
+    xy = (np.c_[uv, np.ones(len(uv))] @ np.linalg.inv(K).T)[:, :2]
+    xd = distort(xy, lens[1])
+    return (np.c_[xd, np.ones(len(xd))] @ K.T)[:, :2]
+
+
+def _plane_samples(H: NDArray[np.float64], w: int, y0: int, y1: int, ss: int,
+                   lens: _LensMap | None = None) -> tuple[NDArray, NDArray]:
     """Target-plane coordinates of the supersamples of image rows y0..y1-1 (shape ((y1-y0)*ss, w*ss))."""
     o = (np.arange(ss) + 0.5) / ss - 0.5
     xs = (np.arange(w)[:, None] + o[None, :]).reshape(-1)
     ys = (np.arange(y0, y1)[:, None] + o[None, :]).reshape(-1)
     X, Y = np.meshgrid(xs, ys)
+    if lens is not None:
+        X, Y = lens(X, Y)
     Hi = np.linalg.inv(H)
     den = Hi[2, 0] * X + Hi[2, 1] * Y + Hi[2, 2]
     bx = (Hi[0, 0] * X + Hi[0, 1] * Y + Hi[0, 2]) / den
@@ -109,13 +158,18 @@ def _charuco(spec: PatternSpec, H: NDArray[np.float64], size: tuple[int, int], s
 def render_target(spec: PatternSpec, H: NDArray[np.float64], size: tuple[int, int], supersample: int = 4,
                   radius: float | None = None, big_dot: int | None = None, big_radius: float | None = None,
                   blur: float = 0.0, noise: float = 0.0, seed: int | None = None,
-                  dtype: type = np.uint8, charuco_legacy: bool = False) -> NDArray:
+                  dtype: type = np.uint8, charuco_legacy: bool = False, lens: Lens | None = None) -> NDArray:
     """An image (height, width) of ``spec`` through ``H`` (module docstring).
 
     ``blur``: Gaussian sigma in px; ``noise``: Gaussian noise sigma as a fraction of full scale;
     ``dtype``: uint8, uint16 (full 16-bit range) or float32 (0..1); ``charuco_legacy``: draw a
-    ChArUco board in OpenCV's pre-4.6 layout (``CharucoBoard.setLegacyPattern``).
+    ChArUco board in OpenCV's pre-4.6 layout (``CharucoBoard.setLegacyPattern``); ``lens``:
+    ``(K, coefficients)`` of a distorting lens (rigcal's model, :func:`rigcal.camera.distort`) in
+    front of the pinhole camera whose image of the plane is ``H`` — pixel ``K distort(K^-1 H X)``
+    sees target point X (:func:`distort_pixels` gives the true corners); chessboards only.
     """
+    if lens is not None and spec.kind != "chessboard":
+        raise InputError(f"render_target: a distorting lens is drawn for chessboards only, not {spec.kind}")
     w, h = int(size[0]), int(size[1])
     H = np.asarray(H, dtype=float)
     ss = int(supersample)
@@ -125,9 +179,10 @@ def render_target(spec: PatternSpec, H: NDArray[np.float64], size: tuple[int, in
         r = radius if radius is not None else 0.25 * spec.point_spacing
         rb = big_radius if big_radius is not None else 2.0 * r
         img = np.empty((h, w))
+        lens_map = _LensMap(lens, (w, h)) if lens is not None else None
         for y0 in range(0, h, _ROWS_PER_CHUNK):
             y1 = min(h, y0 + _ROWS_PER_CHUNK)
-            bx, by = _plane_samples(H, w, y0, y1, ss)
+            bx, by = _plane_samples(H, w, y0, y1, ss, lens_map)
             v = _chessboard_value(spec, bx, by) if spec.kind == "chessboard" else _dots_background(spec, bx, by)
             img[y0:y1] = v.reshape(y1 - y0, ss, w, ss).mean(axis=(1, 3))
         if spec.kind != "chessboard":
