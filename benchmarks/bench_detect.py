@@ -14,8 +14,17 @@ circle grid and ChArUco sets from ../shared/data when present):
    and every core (a Dask LocalCluster of worker processes).  Images per second are counted from the
    first submission to the last result; the cluster's start-up is reported on its own.
 
+3. Corner accuracy (``--accuracy`` runs only this part): corner error against the truth on rendered
+   chessboards (:func:`rigcal.detect.render.render_board_views`: a 1280x960 camera with strong
+   barrel distortion, a 13x12-corner board tilted up to 29 degrees, 8-bit, noise 2 grey levels) at
+   two blur levels, rigcal (``detect_pattern``) against each OpenCV recipe on the same images:
+   ``findChessboardCorners`` + ``cornerSubPix`` with winSize 5x5 and 11x11, and
+   ``findChessboardCornersSB`` with CALIB_CB_ACCURACY. OpenCV's points are matched to the nearest
+   true corner (its id order may be the reverse of rigcal's).
+
 Run: ``.venv/bin/python benchmarks/bench_detect.py`` (``--quick`` for a smoke run, ``--out PATH``).
-It rewrites the "Detection" section of BENCHMARKS.md between its markers and leaves the rest.
+It rewrites the "Detection" and "Corner accuracy" sections of BENCHMARKS.md between their markers
+and leaves the rest.
 """
 
 from __future__ import annotations
@@ -45,6 +54,14 @@ from sections import write_section as _write_section  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RIGCAL_SHARED_DATA", ROOT.parent / "shared" / "data"))
 START, END = "<!-- bench_detect:start -->", "<!-- bench_detect:end -->"
+ACC_START, ACC_END = "<!-- bench_detect_accuracy:start -->", "<!-- bench_detect_accuracy:end -->"
+ACC_PATTERN = "chessboard:13x12:20"
+ACC_SIZE = (1280, 960)
+ACC_K = np.array([[1000.0, 0.0, 639.5], [0.0, 1000.0, 479.5], [0.0, 0.0, 1.0]])
+ACC_LENS = {"k1": -0.25, "k2": 0.08, "p1": 0.001, "p2": -0.0005}
+ACC_BLURS = (0.7, 1.5)
+ACC_NOISE_GREY = 2.0
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
 
 
 @dataclass
@@ -243,6 +260,78 @@ def run(quick: bool) -> str:
     return body
 
 
+def corner_recipes(cols: int, rows: int) -> dict[str, Callable[[np.ndarray], np.ndarray | None]]:
+    """The OpenCV recipes of the accuracy table: image -> (n, 2) corners or None."""
+    def classic(win: int) -> Callable[[np.ndarray], np.ndarray | None]:
+        def run(img: np.ndarray) -> np.ndarray | None:
+            ok, c = cv2.findChessboardCorners(img, (cols, rows), cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            if not ok:
+                return None
+            return cv2.cornerSubPix(img, c, (win, win), (-1, -1), _SUBPIX_CRITERIA).reshape(-1, 2).astype(float)
+        return run
+
+    def sb(img: np.ndarray) -> np.ndarray | None:
+        ok, c = cv2.findChessboardCornersSB(img, (cols, rows), cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE
+                                            | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        return c.reshape(-1, 2).astype(float) if ok else None
+    return {"findChessboardCorners + cornerSubPix 5x5": classic(5),
+            "findChessboardCorners + cornerSubPix 11x11": classic(11),
+            "findChessboardCornersSB (ACCURACY)": sb}
+
+
+def corner_errors(views: Sequence[tuple[np.ndarray, np.ndarray]], pattern: str = ACC_PATTERN
+                  ) -> dict[str, tuple[np.ndarray, int]]:
+    """Per method: (errors (px) of every corner it reports, over all views; corners expected)."""
+    from scipy.spatial import cKDTree
+
+    from rigcal.detect import detect_pattern
+
+    spec = parse_pattern(pattern)
+    out: dict[str, tuple[list, int]] = {}
+    n_expected = spec.n_points * len(views)
+    for name, fn in [("rigcal detect_pattern", None)] + list(corner_recipes(spec.cols, spec.rows).items()):
+        errs = []
+        for img, truth in views:
+            if fn is None:
+                d = detect_pattern(img, spec)
+                errs.append(np.linalg.norm(d.image_points - truth[d.point_ids], axis=1))
+            else:
+                c = fn(img)
+                if c is not None:
+                    errs.append(cKDTree(truth).query(c)[0])
+        out[name] = (np.concatenate(errs) if errs else np.zeros(0), n_expected)
+    return out
+
+
+def accuracy_views(blur: float, n_views: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    from rigcal.detect.render import render_board_views
+    return render_board_views(parse_pattern(ACC_PATTERN), ACC_SIZE, ACC_K, ACC_LENS, n_views, blur,
+                              ACC_NOISE_GREY, seed=seed)
+
+
+def run_accuracy(quick: bool) -> str:
+    n_views = 2 if quick else 8
+    rows = []
+    for blur in ACC_BLURS:
+        errs = corner_errors(accuracy_views(blur, n_views))
+        best_cv = min(np.sqrt(np.mean(e ** 2)) for k, (e, _) in errs.items() if k != "rigcal detect_pattern" and len(e))
+        for name, (e, n) in errs.items():
+            rms = float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")
+            rows.append([fmt(blur, 2), name, f"{len(e)} / {n}", f"{rms:.4f}", f"{np.median(e):.4f}" if len(e) else "-",
+                         f"{e.max():.3f}" if len(e) else "-", fmt(rms / best_cv)])
+    head = (f"## Corner accuracy: rigcal vs OpenCV on rendered truth\n\n"
+            f"Generated {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC by `benchmarks/bench_detect.py --accuracy`"
+            f"{' (--quick: not acceptance figures)' if quick else ''}; OpenCV {cv2.__version__}. {n_views} views per blur "
+            f"level of a {ACC_PATTERN.split(':')[1]}-corner chessboard rendered by `rigcal.detect.render.render_board_views`: "
+            f"{ACC_SIZE[0]}x{ACC_SIZE[1]}, f = {ACC_K[0, 0]:g} px, lens {ACC_LENS}, supersampled box-filter pixels, "
+            f"Gaussian blur, noise {ACC_NOISE_GREY:g} grey levels, 8-bit. Error = distance to the true corner (px). "
+            "Acceptance (issue 10 a): rigcal's RMS <= the best OpenCV recipe's at both blur levels, no rigcal corner "
+            "beyond 0.5 px.\n")
+    table = ["| blur (px) | method | corners | RMS error (px) | median (px) | max (px) | RMS / best OpenCV RMS |",
+             "| --- | --- | --- | --- | --- | --- | --- |"] + ["| " + " | ".join(r) + " |" for r in rows]
+    return head + "\n" + "\n".join(table) + "\n"
+
+
 def write_section(path: Path, section: str) -> None:
     """This benchmark's section of ``path`` (see :func:`sections.write_section`), carrying over the
     small-jobs block that ``bench_small_batch.py`` keeps inside it."""
@@ -257,15 +346,22 @@ def write_section(path: Path, section: str) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a few images, one repeat (smoke run)")
+    ap.add_argument("--accuracy", action="store_true", help="only the corner-accuracy section")
     ap.add_argument("--out", type=Path, default=None, help="Markdown file to update (default BENCHMARKS.md; "
                                                            "--quick only prints unless --out is given)")
     args = ap.parse_args(argv)
-    section = run(args.quick)
-    print(section)
     out = args.out or (None if args.quick else ROOT / "BENCHMARKS.md")
+    if not args.accuracy:
+        section = run(args.quick)
+        print(section)
+        if out is not None:
+            write_section(out, section)
+            print(f"wrote the Detection section of {out}", file=sys.stderr)
+    accuracy = run_accuracy(args.quick)
+    print(accuracy)
     if out is not None:
-        write_section(out, section)
-        print(f"wrote the Detection section of {out}", file=sys.stderr)
+        _write_section(out, accuracy, ACC_START, ACC_END)
+        print(f"wrote the Corner accuracy section of {out}", file=sys.stderr)
     return 0
 
 

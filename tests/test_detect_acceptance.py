@@ -139,3 +139,58 @@ def test_charuco_set_matches_its_reference_intrinsics():
     cal = calibrate_set(files, "charuco:5x7:36.195:18.256:DICT_6X6_250", ())
     assert cal.rms < 1.5                                   # upstream's threshold, sqrt(cost/obs) < 1.5 px
     assert_within_3_std(cal, {"fx": 1352.02747, "fy": 1356.14287, "cx": 789.67065, "cy": 627.2995})
+
+
+# ----------------------------------------------------------------- issue 10 b): no gross point kept
+# Every board a good OpenCV detector finds is found, and a calibration on all the detected points
+# (no outlier rejection) has no residual beyond 5 pixel sigmas. The distortion model must fit the
+# lens, or its systematic residuals at the image border are what exceeds 5 sigma: the circle-grid
+# set needs the full model (7.5 sigma with k1, k2 alone, all of it in the outer 30 px of the image).
+FULL_MODEL = ("radial3", "radial5", "radial7", "decentering2", "decentering4", "thinprism2", "thinprism4")
+
+
+def max_residual_in_sigmas(cal):
+    return float(np.linalg.norm(cal.residuals, axis=1).max() / np.sqrt(cal.covariance.sigma2))
+
+
+@pytest.mark.parametrize("camera", [0, 1], ids=["left", "right"])
+def test_stereo_set_no_reject_calibration_has_no_residual_beyond_5_sigma(camera, detections):
+    cal = calibrate_stage1(Dataset([Station([view_of(d)]) for d in detections[camera]]),
+                           Stage1Options(reject=False))                       # rigcal's default model
+    assert max_residual_in_sigmas(cal) <= 5.0
+
+
+def test_stereo_set_boards_found_wherever_sb_finds_them(images, detections):
+    for files, dets in zip(images, detections):
+        for f, d in zip(files, dets):
+            ok, _ = cv2.findChessboardCornersSB(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE), (9, 6),
+                                                cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+            assert d.found or not ok, f.name
+
+
+def test_circle_grid_set_every_board_found_and_no_residual_beyond_5_sigma():
+    files = shared_set("ic_handeye_circlegrid_10x10")
+    params = cv2.SimpleBlobDetector_Params()
+    params.minArea, params.maxArea = 25, 5000
+    params.filterByConvexity = params.filterByInertia = params.filterByCircularity = False
+    found_cv = 0
+    for f in files:
+        gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        found_cv += any(cv2.findCirclesGrid(gray, (10, 10), flags=cv2.CALIB_CB_SYMMETRIC_GRID, blobDetector=b)[0]
+                        for b in (None, cv2.SimpleBlobDetector_create(params)))
+    spec = parse_pattern("circles:10x10:25.4")
+    assert sum(detect_file(f, spec).found for f in files) >= found_cv
+    cal = calibrate_set(files, "circles:10x10:25.4", FULL_MODEL)             # asserts every board found
+    assert max_residual_in_sigmas(cal) <= 5.0
+
+
+def test_charuco_set_every_board_found_and_no_residual_beyond_5_sigma():
+    files = shared_set("ic_handeye_charuco_static_cam")
+    spec = parse_pattern("charuco:5x7:36.195:18.256:DICT_6X6_250")
+    board = cv2.aruco.CharucoBoard((5, 7), 36.195, 18.256, cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250))
+    detector = cv2.aruco.CharucoDetector(board)
+    for f in files:
+        corners, ids, _, _ = detector.detectBoard(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
+        assert detect_file(f, spec).n_points >= (0 if ids is None else len(ids)), f.name
+    cal = calibrate_set(files, "charuco:5x7:36.195:18.256:DICT_6X6_250", ("radial3", "radial5"))
+    assert max_residual_in_sigmas(cal) <= 5.0

@@ -87,7 +87,8 @@ def test_dropped_corners_reach_the_job_report(tmp_path):
     by_name = {r.path.name: r for r in report.images}
     assert by_name["a01.png"].dropped == 1 and by_name["a01.png"].n_points == 53
     assert by_name["a02.png"].dropped == 0 and by_name["a02.png"].n_points == 54
-    assert "1 corner dropped in 1 image (refinement ran off or off the local grid)" in detection_lines(report)
+    assert "1 point dropped in 1 image (refinement ran off, off the local grid, or a dot cut by the image border)" \
+        in detection_lines(report)
 
 
 @pytest.mark.slow

@@ -156,16 +156,17 @@ def gross_corners(object_xy: NDArray[np.float64], initial: NDArray[np.float64] |
     return bad
 
 
-def dropped_message(n: int) -> str:
-    """``"2 corners dropped (refinement ran off or off the local grid)"``, ``""`` for 0."""
+def dropped_message(n: int, what: str = "corner") -> str:
+    """``"2 corners dropped (refinement ran off or off the local grid)"``, ``""`` for 0; ``what``
+    names the points (``"dot"`` for circle grids)."""
     if n == 0:
         return ""
-    return f"{n} corner{'s' if n != 1 else ''} dropped (refinement ran off or off the local grid)"
+    return f"{n} {what}{'s' if n != 1 else ''} dropped (refinement ran off or off the local grid)"
 
 
 def checked_detection(spec: PatternSpec, image_size: tuple[int, int], ids: NDArray[np.int64],
                       refined: NDArray[np.float64], initial: NDArray[np.float64] | None = None,
-                      message: str = "", method: str = "") -> Detection:
+                      message: str = "", method: str = "", what: str = "corner") -> Detection:
     """:func:`~rigcal.detect.detection.make_detection` of the corners :func:`gross_corners` keeps;
     the dropped ones are counted (``Detection.dropped``, their refined positions in
     ``Detection.dropped_points``) and said in the message."""
@@ -173,7 +174,7 @@ def checked_detection(spec: PatternSpec, image_size: tuple[int, int], ids: NDArr
     u = np.asarray(refined, dtype=np.float64).reshape(-1, 2)
     _, xyz = spec.object_points()
     bad = gross_corners(xyz[ids, :2], initial, u, spec.point_spacing)
-    note = dropped_message(int(bad.sum()))
+    note = dropped_message(int(bad.sum()), what)
     text = "; ".join(t for t in (message, note) if t)
     det = make_detection(spec, image_size, ids[~bad], u[~bad], text, method=method)
     det.dropped = int(bad.sum())

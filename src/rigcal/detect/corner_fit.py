@@ -42,6 +42,8 @@ _RING_SAMPLES = 32
 _SQRT2 = np.sqrt(2.0)
 _SQRT2_PI = np.sqrt(2.0 / np.pi)
 MIN_HALF = 3          # px: smaller windows hold too few edge pixels for nine parameters
+MIN_CONTRAST_SHARE = 0.5   # of the window's grey-level range, for the fitted contrast 2|A|
+MAX_REL_RMS = 0.25    # fit RMS over |A|: real corners 0.01-0.07 (bundled set), a flat or noisy patch more
 MAX_BLUR = 6.0         # px: a fit that wants more blur than this found no junction
 
 
@@ -161,8 +163,11 @@ def _fit_group(img: NDArray[np.float64], start: NDArray[np.float64], half: int
         theta[again], cost[again] = _levenberg_marquardt(t, q2, d, z2)
     c = theta[:, :2].copy()
     rel_rms = np.sqrt(cost / len(d)) / np.maximum(np.abs(theta[:, 6]), 1e-12)
+    spread = np.ptp(z, axis=1)
+    # a junction: its two-sided contrast 2|A| spans most of the window's grey levels, and fits them
     ok = np.all(np.isfinite(c), axis=1) & (theta[:, 4] < MAX_BLUR) & \
-        (np.max(np.abs(c - start), axis=1) <= half)
+        (np.max(np.abs(c - start), axis=1) <= half) & (spread > 0) & \
+        (2 * np.abs(theta[:, 6]) >= MIN_CONTRAST_SHARE * spread) & (rel_rms < MAX_REL_RMS)
     return c, rel_rms, ok
 
 

@@ -217,3 +217,35 @@ def pinhole_homography(K: NDArray[np.float64], R: NDArray[np.float64], t: NDArra
     """``H = K [r1 r2 t]``: the target plane z = 0 seen by a pinhole camera ``x_cam = R X + t``."""
     R = np.asarray(R, dtype=float)
     return np.asarray(K, dtype=float) @ np.c_[R[:, 0], R[:, 1], np.asarray(t, dtype=float).reshape(3)]
+
+
+def render_board_views(spec: PatternSpec, size: tuple[int, int], K: NDArray[np.float64],
+                       coeffs: dict[str, float], n_views: int, blur: float, noise_grey: float,
+                       seed: int = 0, distance: tuple[float, float] = (0.9, 1.25),
+                       tilt_rad: float = 0.5) -> list[tuple[NDArray[np.uint8], NDArray[np.float64]]]:
+    """``n_views`` 8-bit images of a chessboard through a distorting camera, each with its true corners.
+
+    The board faces the camera (its centre on the optical axis, shifted by up to 5 % of the
+    distance sideways), tilted about x and y by up to ``tilt_rad`` and turned about z by up to 0.6 of
+    it, at a distance of ``distance`` times the one where the board spans 60 % of the image width;
+    ``lens = (K, coeffs)`` (:func:`render_target`), Gaussian ``blur`` (px) and pixel noise of
+    ``noise_grey`` grey levels (of 255). Returns ``[(image, truth (n_points, 2) px in id order)]``.
+    Seeded: the same arguments give the same images.
+    """
+    rng = np.random.default_rng(seed)
+    _, xyz = spec.object_points()
+    centre = 0.5 * (xyz.min(axis=0) + xyz.max(axis=0))
+    span = float(np.ptp(xyz[:, 0])) + 2 * spec.pitch
+    z0 = K[0, 0] * span / (0.6 * size[0])
+    out = []
+    for k in range(n_views):
+        rv = rng.uniform(-tilt_rad, tilt_rad, 3) * np.array([1.0, 1.0, 0.6])
+        R, _ = cv2.Rodrigues(rv)
+        z = z0 * rng.uniform(*distance)
+        t = np.r_[rng.uniform(-0.05, 0.05, 2) * z, z] - R @ centre
+        H = pinhole_homography(K, R, t)
+        img = render_target(spec, H, size, blur=blur, noise=noise_grey / 255.0, seed=seed * 1000 + k,
+                            lens=(K, coeffs))
+        p = np.c_[xyz[:, :2], np.ones(len(xyz))] @ H.T
+        out.append((img, distort_pixels(p[:, :2] / p[:, 2:3], (K, coeffs))))
+    return out

@@ -66,8 +66,9 @@ def detection_lines(report: "DetectReport") -> list[str]:
         out.append("found by: " + ", ".join(f"{m} {n}" for m, n in by.items()))
     dropped = [r.dropped for r in report.images if r.dropped]
     if dropped:
-        out.append(f"{sum(dropped)} corner{'s' if sum(dropped) != 1 else ''} dropped in {len(dropped)} "
-                   f"image{'s' if len(dropped) != 1 else ''} (refinement ran off or off the local grid)")
+        out.append(f"{sum(dropped)} point{'s' if sum(dropped) != 1 else ''} dropped in {len(dropped)} "
+                   f"image{'s' if len(dropped) != 1 else ''} (refinement ran off, off the local grid, or a dot "
+                   f"cut by the image border)")
     if report.overlays:
         out.append(f"wrote {len(report.overlays)} overlays to {report.overlays[0].parent}")
     out.append(batch_line(report.batch, "images"))

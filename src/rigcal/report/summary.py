@@ -96,6 +96,30 @@ def termination_text(cal: Calibration) -> Text:
     return Text(msg, style=style)
 
 
+GROSS_SIGMAS = 5.0   # a residual beyond this many pixel sigmas is no Gaussian noise (1 in ~270 000 for 2-D)
+
+
+def gross_residual_text(cal: Calibration) -> Text | None:
+    """A warning when a point kept without outlier rejection has a residual beyond 5 pixel sigmas:
+    a gross point, or a distortion model that does not fit the lens; None otherwise."""
+    if cal.settings.get("reject", True):
+        return None
+    n = np.linalg.norm(cal.residuals[cal.inlier], axis=1)
+    sigma = float(np.sqrt(cal.covariance.sigma2))
+    if not len(n) or not np.isfinite(sigma) or sigma <= 0 or np.nanmax(n) <= GROSS_SIGMAS * sigma:
+        return None
+    inl = np.flatnonzero(cal.inlier)
+    k = int(inl[np.nanargmax(n)])
+    worst = float(n[np.nanargmax(n)])
+    where = (f"station {cal.station_names[cal.observations.station[k]]}, "
+             f"camera {cal.camera_names[cal.observations.camera[k]]}, point {cal.observations.point_id[k]}")
+    count = int(np.sum(n > GROSS_SIGMAS * sigma))
+    return Text(f"WARNING: without outlier rejection {count} point(s) have residuals beyond {GROSS_SIGMAS:g} pixel "
+                f"sigmas (largest {worst:.3g} px = {worst / sigma:.1f} sigma: {where}): a gross point, or a model "
+                "that does not fit (the distortion, or a station whose cameras did not see one target pose); "
+                "drop --no-reject, or try a richer --distortion", style="bold yellow")
+
+
 def stations_text(cal: Calibration, limit: int = 24) -> Text:
     """One line naming the stations by their keys (the user's own names), the unsolved ones marked."""
     names = [n if T is not None else f"{n} (not solved)" for n, T in zip(cal.station_names, cal.T_cam0_object)]
@@ -106,5 +130,5 @@ def stations_text(cal: Calibration, limit: int = 24) -> Text:
 def calibration_summary(cal: Calibration) -> RenderableType:
     """Everything above as one group, ready for ``rich.console.Console.print``."""
     parts: Iterable = [stations_text(cal), camera_table(cal), rig_table(cal), dropped_table(cal),
-                       termination_text(cal)]
+                       termination_text(cal), gross_residual_text(cal)]
     return Group(*[p for p in parts if p is not None])
