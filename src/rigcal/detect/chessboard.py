@@ -137,11 +137,13 @@ def own_corner_scores(smooth: NDArray[np.float32], corners: NDArray[np.float64],
 
 def not_all_x_corners(own: NDArray[np.float64]) -> int:
     """How many found corners are no X-corner: saddle contrast below ``WEAK_CORNER`` times the
-    median of the found corners (SB's wrong readings mix in board edges and margin points)."""
+    median of the found corners (SB's wrong readings mix in board edges and margin points). A corner
+    too near the image border for its quadrants to be sampled (NaN) is not judged: a real board
+    corner can be that near (a corner 8 px from the border of a rendered 1280x960 view was refused)."""
     ref = np.nanmedian(own) if np.any(np.isfinite(own)) else np.nan
     if not np.isfinite(ref) or ref <= 0:
         return int(own.size)
-    return int(np.sum(~(own >= WEAK_CORNER * ref)))
+    return int(np.sum(np.isfinite(own) & (own < WEAK_CORNER * ref)))
 
 
 def extends_beyond(smooth: NDArray[np.float32], corners: NDArray[np.float64], cols: int, rows: int,
