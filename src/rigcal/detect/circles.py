@@ -7,7 +7,9 @@ Steps, per image:
    permissive ones (``minArea`` 25 px, no circularity / convexity / inertia filters — what small,
    blurred or strongly tilted dots such as the ROS-Industrial 10x10 target need), first for dark
    dots on a light background, then for light dots. ``maxArea`` is raised to the largest area a
-   dot of a grid that fits in the image can have.
+   dot of a grid that fits in the image can have. The detector runs first and ``findCirclesGrid``
+   gets its blob centres (``blobDetector=None``; the same result as passing the detector), so an
+   attempt with fewer blobs than the grid has dots is skipped without the grid search.
 2. Centres refined by the grey-level weighted centroid of each dot
    (:mod:`rigcal.detect.circle_centres`), which also measures each dot's area.
 3. A dot markedly larger than its neighbours (area >= 2x the median of its 8 nearest dots, all
@@ -42,14 +44,13 @@ and y exchanged and z reversed.
 
 from __future__ import annotations
 
-import warnings
-
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from rigcal.detect.circle_centres import refine_circle_centres
+from rigcal.detect.consistency import checked_detection
 from rigcal.detect.detection import Detection, empty_detection, make_detection
 from rigcal.detect.ellipse_bias import correct_projection_bias
 from rigcal.detect.grid_order import order_grid
@@ -62,6 +63,7 @@ OTHERS_MAX_RATIO = 1.5     # every other dot stays below this ratio
 LATTICE_TOLERANCE = 0.4    # second difference / local spacing
 AREA_TOLERANCE = 4.0       # area ratio to the neighbours allowed for ordinary dots
 _NEIGHBOURS = 8
+_GRID_PARAMS = cv2.CirclesGridFinderParameters()   # findCirclesGrid's default
 
 
 def blob_detector(strict: bool, dark: bool, size: tuple[int, int], n_points: int):
@@ -86,8 +88,13 @@ def detect_circles(gray: NDArray, spec: PatternSpec, refine: bool = True) -> Det
     rejected = ""
     for dark in (True, False):
         for strict in (True, False):
-            det = blob_detector(strict, dark, size, spec.n_points)
-            ok, centres = cv2.findCirclesGrid(g8, (spec.cols, spec.rows), flags=flags, blobDetector=det)
+            # the blobs first, then findCirclesGrid on them (what it does with a blob detector):
+            # with fewer blobs than the grid has dots, its grid search cannot succeed and is skipped
+            blobs = blob_detector(strict, dark, size, spec.n_points).detect(g8)
+            if len(blobs) < spec.n_points:
+                continue
+            pts = cv2.KeyPoint_convert(blobs).reshape(-1, 1, 2)
+            ok, centres = cv2.findCirclesGrid(pts, (spec.cols, spec.rows), flags, None, _GRID_PARAMS)
             if not ok or centres is None or len(centres) != spec.n_points:
                 continue
             got = finish_grid(g8, gf, centres.reshape(-1, 2).astype(np.float64), spec, dark, refine, size)
@@ -125,20 +132,25 @@ def finish_grid(g8: NDArray[np.uint8], gf: NDArray[np.float32], raw: NDArray[np.
     if bad_area.size:
         return f"circle grid rejected: dot id {int(bad_area[0])} has {r[bad_area[0]]:.1f}x its neighbours' area"
     notes = []
-    if refine:
-        points = correct_projection_bias(centres[perm], areas[perm], xyz[:, :2])
-        unrefined = np.flatnonzero(~ok[perm])
-        if unrefined.size:
-            shown = ", ".join(str(int(i)) for i in unrefined[:5]) + (", ..." if unrefined.size > 5 else "")
-            notes.append(f"OpenCV's centre kept for {unrefined.size} dot(s) cut by the image border or unclear "
-                         f"(id {shown})")
-    else:
-        points = raw[perm]
     if big is not None:
         big_id = int(np.flatnonzero(perm == big)[0])
         if big_id != 0:
             notes.append(f"the large dot is id {big_id}, not 0: is the grid {spec.rows}x{spec.cols}?")
-    return make_detection(spec, size, np.arange(spec.n_points), points, "; ".join(notes), method="circles")
+    ids = np.arange(spec.n_points)
+    if not refine:
+        return make_detection(spec, size, ids, raw[perm], "; ".join(notes), method="circles")
+    points = correct_projection_bias(centres[perm], areas[perm], xyz[:, :2])
+    # a dot cut by the image border (or without a clear outline) has no unbiased centre: it is dropped
+    unrefined = np.flatnonzero(~ok[perm])
+    if unrefined.size:
+        shown = ", ".join(str(int(i)) for i in unrefined[:5]) + (", ..." if unrefined.size > 5 else "")
+        notes.append(f"{unrefined.size} dot(s) cut by the image border or unclear dropped (id {shown})")
+    keep = ok[perm]
+    det = checked_detection(spec, size, ids[keep], points[keep], None, "; ".join(notes), method="circles",
+                            what="dot")
+    det.dropped += int(unrefined.size)
+    det.dropped_points = np.r_[points[unrefined], det.dropped_points].reshape(-1, 2)
+    return det
 
 
 def neighbour_area_ratio(centres: NDArray[np.float64], areas: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -148,9 +160,14 @@ def neighbour_area_ratio(centres: NDArray[np.float64], areas: NDArray[np.float64
     if k < 1:
         return np.full(n, np.nan)
     _, nb = cKDTree(centres).query(centres, k=k + 1)
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore", RuntimeWarning)   # all-NaN neighbourhoods give NaN
-        return areas / np.nanmedian(areas[nb[:, 1:]], axis=1)
+    # np.nanmedian over axis 1, vectorised (np.nanmedian loops over rows): NaNs sort last
+    v = np.sort(areas[nb[:, 1:]], axis=1)
+    cnt = (~np.isnan(v)).sum(axis=1)
+    rows = np.arange(n)
+    lo, hi = np.maximum(cnt - 1, 0) // 2, np.minimum(cnt // 2, k - 1)
+    with np.errstate(all="ignore"):
+        med = np.where(cnt > 0, (v[rows, lo] + v[rows, hi]) / 2, np.nan)
+        return areas / med
 
 
 def big_dot(ratio: NDArray[np.float64]) -> int | None:
@@ -188,19 +205,20 @@ def grid_continues(g8: NDArray[np.uint8], gf: NDArray[np.float32], points: NDArr
     g = points.reshape(spec.rows, spec.cols, 2)
     a = areas.reshape(spec.rows, spec.cols)
     h, w = g8.shape
-    sides = {"first row": (g[0], g[1], a[0]), "last row": (g[-1], g[-2], a[-1]),
-             "first column": (g[:, 0], g[:, 1], a[:, 0]), "last column": (g[:, -1], g[:, -2], a[:, -1])}
-    for name, (outer, inner, outer_area) in sides.items():
-        step = np.linalg.norm(outer - inner, axis=1)
-        guess = 2 * outer - inner
-        inside = (guess[:, 0] >= 0) & (guess[:, 1] >= 0) & (guess[:, 0] <= w - 1) & (guess[:, 1] <= h - 1)
-        if not inside.any():
-            continue
-        found, area, ok = refine_circle_centres(g8, gf, guess[inside], step[inside], dark)
-        near = np.linalg.norm(found - guess[inside], axis=1) < 0.3 * step[inside]
-        with np.errstate(invalid="ignore"):
-            alike = (area > 0.4 * outer_area[inside]) & (area < 2.5 * outer_area[inside])
-        hits = int((ok & near & alike).sum())
-        if hits >= max(2, 0.5 * len(outer)):
-            return name
-    return ""
+    names = ("first row", "last row", "first column", "last column")
+    outer = np.concatenate([g[0], g[-1], g[:, 0], g[:, -1]])
+    inner = np.concatenate([g[1], g[-2], g[:, 1], g[:, -2]])
+    outer_area = np.concatenate([a[0], a[-1], a[:, 0], a[:, -1]])
+    side = np.repeat(np.arange(4), [spec.cols, spec.cols, spec.rows, spec.rows])
+    step = np.linalg.norm(outer - inner, axis=1)
+    guess = 2 * outer - inner
+    inside = (guess[:, 0] >= 0) & (guess[:, 1] >= 0) & (guess[:, 0] <= w - 1) & (guess[:, 1] <= h - 1)
+    # every side's candidate dots in one refinement call (each dot is refined on its own)
+    found, area, ok = refine_circle_centres(g8, gf, guess[inside], step[inside], dark)
+    near = np.linalg.norm(found - guess[inside], axis=1) < 0.3 * step[inside]
+    with np.errstate(invalid="ignore"):
+        alike = (area > 0.4 * outer_area[inside]) & (area < 2.5 * outer_area[inside])
+    hits = np.bincount(side[inside][ok & near & alike], minlength=4)
+    length = np.array([spec.cols, spec.cols, spec.rows, spec.rows])
+    cont = np.flatnonzero(hits >= np.maximum(2, 0.5 * length))
+    return names[int(cont[0])] if cont.size else ""
