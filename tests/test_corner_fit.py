@@ -22,17 +22,21 @@ LENS = {"k1": -0.28, "k2": 0.1, "p1": 0.001, "p2": -0.0008}     # the barrel of 
 
 def test_model_jacobian_matches_finite_differences():
     rng = np.random.default_rng(0)
-    d = np.c_[rng.uniform(-6, 6, 40), rng.uniform(-6, 6, 40)]
-    q = (np.array([100.0, 50.0]) + d)[None]
+    d = np.c_[rng.integers(-6, 7, 40), rng.integers(-6, 7, 40)].astype(float)
+    centre = np.array([[100.0, 50.0]])
     theta = np.array([[100.3, 49.8, 0.2, 1.9, 1.1, 0.5, 0.3, 0.01, -0.02]])
-    _, J = _model(theta, q, d, True)
+    _, J = _model(theta, centre, d, True, np.float64)
     eps = 1e-6
     for k in range(theta.shape[1]):
         tp, tm = theta.copy(), theta.copy()
         tp[0, k] += eps
         tm[0, k] -= eps
-        num = (_model(tp, q, d, False)[0] - _model(tm, q, d, False)[0]) / (2 * eps)
-        np.testing.assert_allclose(J[0, :, k], num[0], atol=1e-7, rtol=1e-6)
+        num = (_model(tp, centre, d, False, np.float64)[0] - _model(tm, centre, d, False, np.float64)[0]) / (2 * eps)
+        np.testing.assert_allclose(J[0, k], num[0], atol=1e-7, rtol=1e-6)
+    # the float32 evaluation the fit uses agrees with it
+    f32, J32 = _model(theta, centre, d, True)
+    np.testing.assert_allclose(J32[0], J[0], atol=2e-5)
+    np.testing.assert_allclose(f32[0], _model(theta, centre, d, False, np.float64)[0][0], atol=1e-6)
 
 
 @pytest.mark.parametrize("tilt", [(0.0, 0.0), (0.9, 0.4)], ids=["facing", "tilted 55 deg"])

@@ -11,8 +11,9 @@ Gaussian blur of ``s`` pixels, the model of a pixel is
 linear illumination gradient and ``A`` (signed) the contrast.  The product of the two error functions
 is the exact blurred junction when the edges are perpendicular; when they are not (a tilted board) it
 still has the junction's point symmetry about ``c``, so that the fitted ``c`` stays unbiased.  The nine
-parameters are fitted to the pixels of a circular window by Levenberg-Marquardt, all corners of a
-window size at once (batched 9x9 normal equations), and the window is re-centred once on the result.
+parameters are fitted to the pixels of a circular window by Levenberg-Marquardt, all corners at once
+(batched 9x9 normal equations; the discs padded to the largest with zero weight), and a window whose
+corner ended more than a pixel from its centre is re-centred once.
 This is the maximum-likelihood corner under white pixel noise — it uses every pixel of the window
 with its proper weight, where ``cornerSubPix`` (Förstner) weighs pixels by their squared gradient,
 and a saddle fit (Lucchese & Mitra 2002, "Using saddle points for subpixel feature detection in
@@ -37,10 +38,13 @@ from scipy.special import erf
 
 _N_PARAMS = 9          # cx, cy, t1, t2, s, m, A, gx, gy
 _ITERATIONS = 30
-_STEP_TOL = 1e-4      # px: a corner whose LM step moves it less has converged
+_STEP_TOL = 1e-3      # px: a corner whose LM step moves it less has converged (errors are ~1e-2)
+_WINDOW_BANDS = (6, 9, 12)   # half windows <= 6, 7-9, 10-12, > 12 px are fitted in separate batches
+_COARSE_TOL = 0.01    # px: the same on every other row and column of the window (the coarse pass)
 _RING_SAMPLES = 32
 _SQRT2 = np.sqrt(2.0)
 _SQRT2_PI = np.sqrt(2.0 / np.pi)
+RECENTRE_PX = 1.0     # px: a fit this far from its window's centre pixel is fitted again, re-centred
 MIN_HALF = 3          # px: smaller windows hold too few edge pixels for nine parameters
 MIN_CONTRAST_SHARE = 0.5   # of the window's grey-level range, for the fitted contrast 2|A|
 MAX_REL_RMS = 0.25    # fit RMS over |A|: real corners 0.01-0.07 (bundled set), a flat or noisy patch more
@@ -55,10 +59,11 @@ def _window_offsets(half: int) -> NDArray[np.float64]:
     return np.c_[dx[keep], dy[keep]].astype(float)
 
 
-def _start_angles(img: NDArray[np.float64], c: NDArray[np.float64], radius: float
+def _start_angles(img: NDArray[np.float64], c: NDArray[np.float64], radius: float | NDArray
                   ) -> tuple[NDArray, NDArray, NDArray]:
     """Edge angles t1, t1 + 90 deg and contrast A from the ring profile's second harmonic; (n,) each."""
     phi = 2 * np.pi * np.arange(_RING_SAMPLES) / _RING_SAMPLES
+    radius = np.broadcast_to(np.asarray(radius, dtype=float), (len(c),))[:, None]
     x = c[:, 0:1] + radius * np.cos(phi)
     y = c[:, 1:2] + radius * np.sin(phi)
     f = map_coordinates(img, [y.ravel(), x.ravel()], order=1, mode="nearest").reshape(x.shape)
@@ -69,101 +74,130 @@ def _start_angles(img: NDArray[np.float64], c: NDArray[np.float64], radius: floa
     return t1, t1 + np.pi / 2, np.pi / 4 * b
 
 
-def _model(theta: NDArray, q: NDArray, d: NDArray, jac: bool):
-    """Model values (n, p) and, when ``jac``, the Jacobian (n, p, 9) at parameters ``theta`` (n, 9).
+def _model(theta: NDArray, centre: NDArray, d: NDArray, jac: bool, dtype: type = np.float32):
+    """Model values (n, p) and, when ``jac``, the Jacobian (n, 9, p) at parameters ``theta`` (n, 9).
 
-    ``q`` (n, p, 2): pixel coordinates; ``d`` (p, 2): their offsets from the window centre.
+    Pixel k of corner i is at ``centre[i] + d[k]``: ``centre`` (n, 2) the window's centre pixel,
+    ``d`` (p, 2) the offsets. Computed in ``dtype``, float32 by default (relative to the window
+    centre, so that no large coordinate loses precision: 1e-6 px of a 10 px offset).
     """
-    cx, cy, t1, t2, s, m, A, gx, gy = (theta[:, k:k + 1] for k in range(_N_PARAMS))
-    qx, qy = q[..., 0] - cx, q[..., 1] - cy
+    f32 = dtype
+    off = (centre - theta[:, :2]).astype(f32)                  # window centre - corner, small
+    t1, t2, s, m, A, gx, gy = (theta[:, k:k + 1].astype(f32) for k in range(2, _N_PARAMS))
+    dx, dy = d[:, 0].astype(f32), d[:, 1].astype(f32)
+    qx, qy = dx + off[:, 0:1], dy + off[:, 1:2]                # pixel - corner
     s1, c1, s2, c2 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2)
-    d1 = -s1 * qx + c1 * qy
-    d2 = -s2 * qx + c2 * qy
-    e1, e2 = erf(d1 / (_SQRT2 * s)), erf(d2 / (_SQRT2 * s))
-    f = m + gx * d[:, 0] + gy * d[:, 1] + A * e1 * e2
+    k = f32(1.0 / _SQRT2) / s
+    u1 = (c1 * qy - s1 * qx) * k                               # d_1 / (sqrt2 s)
+    u2 = (c2 * qy - s2 * qx) * k
+    e1, e2 = erf(u1), erf(u2)
+    e12 = e1 * e2
+    f = m + gx * dx + gy * dy + A * e12
     if not jac:
         return f, None
-    g1 = _SQRT2_PI / s * np.exp(-0.5 * (d1 / s) ** 2)     # d erf(d / (sqrt2 s)) / d d
-    g2 = _SQRT2_PI / s * np.exp(-0.5 * (d2 / s) ** 2)
-    a1, a2 = A * g1 * e2, A * e1 * g2                        # df / d d1, df / d d2
-    J = np.empty(f.shape + (_N_PARAMS,))
-    J[..., 0] = a1 * s1 + a2 * s2                            # d d_k / d cx = sin t_k
-    J[..., 1] = -a1 * c1 - a2 * c2
-    J[..., 2] = a1 * (-c1 * qx - s1 * qy)
-    J[..., 3] = a2 * (-c2 * qx - s2 * qy)
-    J[..., 4] = -(a1 * d1 + a2 * d2) / s                     # d erf(d/(sqrt2 s)) / ds = -(d/s) g
-    J[..., 5] = 1.0
-    J[..., 6] = e1 * e2
-    J[..., 7] = d[:, 0]
-    J[..., 8] = d[:, 1]
+    gs = f32(_SQRT2_PI) / s
+    a1 = (A * gs) * np.exp(-u1 * u1) * e2                     # df / d d1 (d erf(d/(sqrt2 s))/dd = g)
+    a2 = (A * gs) * np.exp(-u2 * u2) * e1                     # df / d d2
+    J = np.empty((f.shape[0], _N_PARAMS, f.shape[1]), dtype=f32)
+    J[:, 0] = a1 * s1 + a2 * s2                               # d d_k / d cx = sin t_k
+    J[:, 1] = -a1 * c1 - a2 * c2
+    J[:, 2] = a1 * (-c1 * qx - s1 * qy)
+    J[:, 3] = a2 * (-c2 * qx - s2 * qy)
+    J[:, 4] = -(a1 * u1 + a2 * u2) * f32(_SQRT2)               # -(d/s) g, with d/s = sqrt2 u
+    J[:, 5] = 1.0
+    J[:, 6] = e12
+    J[:, 7] = dx
+    J[:, 8] = dy
     return f, J
 
 
-def _levenberg_marquardt(theta: NDArray, q: NDArray, d: NDArray, z: NDArray) -> tuple[NDArray, NDArray]:
-    """Batched LM on the corners' own 9x9 problems; a corner leaves the batch when its step stops
-    moving the corner by more than ``_STEP_TOL`` px.  Returns the parameters and final costs (n,)."""
+def _levenberg_marquardt(theta: NDArray, centre: NDArray, d: NDArray, z: NDArray, wts: NDArray,
+                         tol: float = 1e-4) -> tuple[NDArray, NDArray]:
+    """Batched LM on the corners' own 9x9 problems; pixel weights ``wts`` (n, p) are 1 inside a
+    corner's disc, 0 in the padding.  A corner leaves the batch when its step stops moving it by
+    more than ``tol`` px.  Returns the parameters and final costs (n,)."""
     theta = theta.copy()
-    f, J = _model(theta, q, d, True)
-    r = z - f
-    cost = np.einsum("np,np->n", r, r)
+    f, J = _model(theta, centre, d, True)
+    r = wts * (z - f)
+    J *= wts[:, None, :]
+    cost = np.einsum("np,np->n", r, r, dtype=np.float64)
     lam = np.full(len(theta), 1e-3)
     active = np.arange(len(theta))
     eye = np.eye(_N_PARAMS)
     for _ in range(_ITERATIONS):
-        Ja, ra = J[active] if len(active) < len(theta) else J, r[active]
-        JtJ = np.matmul(Ja.transpose(0, 2, 1), Ja)
-        g = np.matmul(Ja.transpose(0, 2, 1), ra[..., None])
+        Ja, ra = (J[active], r[active]) if len(active) < len(theta) else (J, r)
+        JtJ = np.matmul(Ja, Ja.transpose(0, 2, 1)).astype(np.float64)
+        g = np.matmul(Ja, ra[..., None]).astype(np.float64)
         diag = np.einsum("nii->ni", JtJ)
         Ad = JtJ + (lam[active, None] * (diag + 1e-12))[:, :, None] * eye
         try:
             step = np.linalg.solve(Ad, g)[..., 0]
         except np.linalg.LinAlgError:      # a degenerate window (flat patch): least squares, corner by corner
             step = np.stack([np.linalg.lstsq(a_, b_, rcond=None)[0][:, 0] for a_, b_ in zip(Ad, g)])
+        full = len(active) == len(theta)
         trial = theta[active] + step
         trial[:, 4] = np.abs(trial[:, 4]) + 1e-3          # the blur stays positive
-        f_t, J_t = _model(trial, q[active], d, True)
-        r_t = z[active] - f_t
-        cost_t = np.einsum("np,np->n", r_t, r_t)
+        f_t, J_t = _model(trial, centre if full else centre[active], d, True)
+        w_a = wts if full else wts[active]
+        r_t = w_a * ((z if full else z[active]) - f_t)
+        cost_t = np.einsum("np,np->n", r_t, r_t, dtype=np.float64)
         better = np.isfinite(cost_t) & (cost_t < cost[active])
         idx = active[better]
-        theta[idx], J[idx], r[idx], cost[idx] = trial[better], J_t[better], r_t[better], cost_t[better]
+        theta[idx], r[idx], cost[idx] = trial[better], r_t[better], cost_t[better]
+        J_t *= w_a[:, None, :]
+        if full and better.all():
+            J = J_t
+        else:
+            J[idx] = J_t[better]
         lam[active] = np.where(better, lam[active] / 3, lam[active] * 4)
-        moving = (np.max(np.abs(step[:, :2]), axis=1) > _STEP_TOL) & (lam[active] < 1e6)
+        moving = (np.max(np.abs(step[:, :2]), axis=1) > tol) & (lam[active] < 1e6)
         active = active[moving]
         if not len(active):
             break
     return theta, cost
 
 
-def _fit_group(img: NDArray[np.float64], start: NDArray[np.float64], half: int
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """Fit the junction model to the corners ``start`` (n, 2) sharing the half window ``half``;
-    corners whose fit ends more than half a pixel from their window's centre pixel are fitted
-    again in a window re-centred there."""
+def _fit_all(img: NDArray[np.float64], start: NDArray[np.float64], half: NDArray[np.int64]
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Fit the junction model to the corners ``start`` (n, 2), each over its disc of half size
+    ``half`` (n,), all in one batch (the discs padded to the largest, with zero weight); corners whose
+    fit ends more than ``RECENTRE_PX`` from their window's centre pixel are fitted again in a window
+    re-centred on them."""
     h, w = img.shape
-    d = _window_offsets(half)
+    d = _window_offsets(int(half.max()))
+    wts = (np.sum(d * d, axis=1)[None, :] <= (half[:, None] + 0.5) ** 2).astype(np.float32)     # (n, p)
+    n_px = wts.sum(axis=1)
 
-    def window(centre: NDArray) -> tuple[NDArray, NDArray]:
-        q = centre[:, None, :] + d[None, :, :]                                   # (n, p, 2)
-        qi = np.clip(q, 0, [w - 1, h - 1]).astype(np.intp)
-        return q, img[qi[..., 1], qi[..., 0]]
+    def window(centre: NDArray) -> NDArray:
+        """(n, p) float32 pixel values of the windows around ``centre`` (n, 2)."""
+        q = (centre[:, None, :] + d[None, :, :]).astype(np.intp)                 # (n, p, 2)
+        np.clip(q, 0, [w - 1, h - 1], out=q)
+        return img[q[..., 1], q[..., 0]].astype(np.float32)
 
     centre = np.rint(start)
-    q, z = window(centre)
+    z = window(centre)
     t1, t2, A = _start_angles(img, start, 0.6 * half)
-    theta0 = np.c_[start, t1, t2, np.ones(len(start)), z.mean(axis=1), A, np.zeros((len(start), 2))]
-    theta, cost = _levenberg_marquardt(theta0, q, d, z)
+    m0 = np.sum(wts * z, axis=1, dtype=np.float64) / n_px
+    theta0 = np.c_[start, t1, t2, np.ones(len(start)), m0, A, np.zeros((len(start), 2))]
+    # coarse to fine: the first iterations, which move the corner, the edges and the blur most, on a
+    # quarter of the pixels (even dx and dy); then all pixels from there
+    sub = np.flatnonzero((d[:, 0] % 2 == 0) & (d[:, 1] % 2 == 0))
+    theta0, _ = _levenberg_marquardt(theta0, centre, d[sub], z[:, sub], wts[:, sub], _COARSE_TOL)
+    theta, cost = _levenberg_marquardt(theta0, centre, d, z, wts, _STEP_TOL)
     c = theta[:, :2]
-    again = np.flatnonzero(np.all(np.isfinite(c), axis=1) & np.any(np.rint(c) != centre, axis=1))
+    again = np.flatnonzero(np.all(np.isfinite(c), axis=1) & (np.max(np.abs(c - centre), axis=1) > RECENTRE_PX))
     if len(again):
         moved = np.rint(c[again]) - centre[again]   # the gradient terms are relative to the window centre
         t = theta[again].copy()
         t[:, 5] += t[:, 7] * moved[:, 0] + t[:, 8] * moved[:, 1]
-        q2, z2 = window(centre[again] + moved)
-        theta[again], cost[again] = _levenberg_marquardt(t, q2, d, z2)
+        centre[again] += moved
+        z2 = window(centre[again])
+        z[again] = z2
+        theta[again], cost[again] = _levenberg_marquardt(t, centre[again], d, z2, wts[again], _STEP_TOL)
     c = theta[:, :2].copy()
-    rel_rms = np.sqrt(cost / len(d)) / np.maximum(np.abs(theta[:, 6]), 1e-12)
-    spread = np.ptp(z, axis=1)
+    rel_rms = np.sqrt(cost / n_px) / np.maximum(np.abs(theta[:, 6]), 1e-12)
+    zin = np.where(wts > 0, z, np.nan)
+    spread = np.nanmax(zin, axis=1) - np.nanmin(zin, axis=1)
     # a junction: its two-sided contrast 2|A| spans most of the window's grey levels, and fits them
     ok = np.all(np.isfinite(c), axis=1) & (theta[:, 4] < MAX_BLUR) & \
         (np.max(np.abs(c - start), axis=1) <= half) & (spread > 0) & \
@@ -188,9 +222,11 @@ def fit_x_corners(img: NDArray, points: NDArray[np.float64], half: NDArray[np.in
     inside = np.all(np.isfinite(pts), axis=1) & (half >= MIN_HALF)
     inside[inside] &= (pts[inside, 0] - half[inside] - 1 >= 0) & (pts[inside, 1] - half[inside] - 1 >= 0) & \
         (pts[inside, 0] + half[inside] + 1 <= w - 1) & (pts[inside, 1] + half[inside] + 1 <= h - 1)
-    for size in np.unique(half[inside]):
-        sel = np.flatnonzero(inside & (half == size))
-        c, r, good = _fit_group(img, pts[sel], int(size))
+    # a batch per band of window sizes, so that a small window is not padded to the largest one
+    band = np.searchsorted(_WINDOW_BANDS, half)
+    for b in np.unique(band[inside]):
+        sel = np.flatnonzero(inside & (band == b))
+        c, r, good = _fit_all(img, pts[sel], half[sel])
         out[sel[good]] = c[good]
         rel[sel] = r
         ok[sel] = good

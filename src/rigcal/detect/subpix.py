@@ -12,13 +12,16 @@ moves by more than its window (the iteration ran off to a neighbouring structure
 
 Stage 2, :func:`rigcal.detect.corner_fit.fit_x_corners`: the maximum-likelihood fit of a blurred
 two-edge junction to the pixels of a disc of half size 0.35 of the corner spacing, clipped to
-[3, 15] and shrunk to stay inside the image. Measured (``benchmarks/bench_detect.py --accuracy``,
+[3, 11] and shrunk to stay inside the image. Measured (``benchmarks/bench_detect.py --accuracy``,
 BENCHMARKS.md "Corner accuracy"): on rendered distorted boards its RMS error against the truth is
 about a third of the best OpenCV recipe's; on the 26 real stereo images the rigcal calibration's RMS
 reprojection error drops from 0.177 / 0.180 px (stage 1 alone) to 0.158 / 0.155 px. Fractions
 0.2 / 0.25 / 0.3 / 0.35 / 0.4 / 0.5 gave 0.161 / 0.160 / 0.159 / 0.158 / 0.158 / 0.156 px (left),
 but at 0.5 the largest residual of the right camera grew from 3.8 to 5.7 sigma (curved edges of the
 strong barrel distortion): 0.35 is the largest fraction that keeps every residual below 4 sigma.
+The cap: 11, 13 and 15 px give 0.1585 / 0.1582 / 0.1581 px (left) and, on the rendered boards
+(spacing 38-70 px), 0.0168 / 0.0156 / 0.0154 px RMS error at blur 0.7 px, for 14 / 19 / 24 ms of fit
+per 54-corner image: 11, the cap of stage 1 too, keeps nearly all of the gain at 60 % of the cost.
 
 OpenCV's corner coordinates have pixel centres at integer values, the rigcal convention; the
 synthetic tests verify this to better than 0.05 px.
@@ -38,7 +41,7 @@ WINDOW_FRACTION = 0.3
 MIN_WINDOW = 3
 MAX_WINDOW = 11
 FIT_FRACTION = 0.35
-FIT_MAX_WINDOW = 15
+FIT_MAX_WINDOW = 11
 _CRITERIA_ITER = 40
 _CRITERIA_EPS = 1e-3
 
@@ -62,7 +65,7 @@ def corner_windows(points: NDArray[np.float64]) -> NDArray[np.int64]:
 
 def fit_windows(points: NDArray[np.float64], fraction: float = FIT_FRACTION) -> NDArray[np.int64]:
     """Per-corner half window of the junction fit: ``fraction`` (default 0.35) of the nearest-neighbour
-    distance, clipped to [3, 15]."""
+    distance, clipped to [3, 11]."""
     nn = nearest_neighbour_distance(points)
     half = np.round(fraction * np.nan_to_num(nn, posinf=4 * FIT_MAX_WINDOW))
     return np.clip(half, MIN_WINDOW, FIT_MAX_WINDOW).astype(np.int64)
