@@ -33,7 +33,9 @@ PIPED_WIDTH = 200
 def _console(stderr: bool = False) -> Console:
     stream = sys.stderr if stderr else sys.stdout
     piped = not (hasattr(stream, "isatty") and stream.isatty()) and "COLUMNS" not in os.environ
-    return Console(stderr=stderr, width=PIPED_WIDTH if piped else None)
+    # markup off: every string printed, table cells included, is user or file text shown literally
+    # (a camera named "[/b] CAM", a path "[x].json", a YAML message quoting "[fx, s, cx]")
+    return Console(stderr=stderr, width=PIPED_WIDTH if piped else None, markup=False)
 
 
 console = _console()

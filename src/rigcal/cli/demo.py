@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from rigcal.calib.stage1 import calibrate_stage1
 from rigcal.data import opencv_left_right_path
@@ -94,10 +95,11 @@ def baseline_table(cal) -> Table:
 
 def run_demo(out_dir: Path, console: Console | None = None, workers: int | None = None) -> int:
     """Detect and calibrate the bundled real images (see the module docstring); returns the exit code."""
-    console = console or Console()
+    console = console or Console(markup=False)
     out_dir = Path(out_dir)
     images = opencv_left_right_path()
-    console.print(f"[bold]rigcal demo[/]: OpenCV's stereo chessboard images ({images}), pattern {PATTERN}")
+    console.print(Text.assemble(("rigcal demo", "bold"),
+                                f": OpenCV's stereo chessboard images ({images}), pattern {PATTERN}"))
     report = detect_images([images], PATTERN, out_dir / "detections", camera_globs=CAMERA_GLOBS, workers=workers,
                            overwrite=True)
     for line in report.problems():
@@ -147,13 +149,14 @@ def truth_table(cal, truth) -> Table:
 
 def run_simulated_demo(out_dir: Path, seed: int = 1, console: Console | None = None) -> int:
     """Simulate a stereo rig with 2 % gross outliers, calibrate it from its .pts files, compare with the truth."""
-    console = console or Console()
+    console = console or Console(markup=False)
     out_dir = Path(out_dir)
     dataset, truth = simulate_scene(n_stations=20, n_cameras=2, terms=("radial3", "radial5"), pixel_sigma=0.3,
                                     outlier_fraction=0.02, seed=seed)
     files = write_scene(out_dir / "pts", dataset, truth, project="shot", overwrite=True)
-    console.print(f"[bold]rigcal demo --simulated[/]: a stereo rig, {dataset.n_stations} stations, "
-                  f"{len(truth.outliers)} gross outliers; wrote {len(files) - 1} .pts files to {out_dir / 'pts'}")
+    console.print(Text.assemble(("rigcal demo --simulated", "bold"),
+                                f": a stereo rig, {dataset.n_stations} stations, {len(truth.outliers)} gross "
+                                f"outliers; wrote {len(files) - 1} .pts files to {out_dir / 'pts'}"))
     cal = calibrate_pts([out_dir / "pts"], stage1_options("radial3,radial5"))
     console.print(calibration_summary(cal))
     console.print(truth_table(cal, truth))

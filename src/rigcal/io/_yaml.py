@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import reprlib
 from os import PathLike
 from typing import Any, Sequence
 
@@ -31,7 +32,7 @@ from rigcal.io.numbers import NumberError, parse_floats
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
 
-__all__ = ["YamlMap", "load_yaml", "key_line", "where", "as_floats", "as_int", "yaml_float", "quoted",
+__all__ = ["YamlMap", "load_yaml", "key_line", "where", "as_floats", "as_int", "shown", "yaml_float", "quoted",
            "flow_list"]
 
 
@@ -117,7 +118,12 @@ def load_yaml(path: PathArg, text: str, opencv_directive: bool = False) -> Any:
                 lines[i] = ""
             break
         text = "\n".join(lines)
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)
+    except yaml.reader.ReaderError as e:       # a control character: PyYAML checks the text first
+        line = text.count("\n", 0, e.position) + 1 if isinstance(e.position, int) else None
+        code = e.character if isinstance(e.character, int) else ord(str(e.character)[:1] or "\0")
+        raise FormatError(path, line, f"control character 0x{code:02x} is not allowed in YAML") from None
     try:
         try:
             node = loader.get_single_node()
@@ -127,41 +133,64 @@ def load_yaml(path: PathArg, text: str, opencv_directive: bool = False) -> Any:
             raise FormatError(path, None if mark is None else mark.line + 1, f"not valid YAML: {msg}") from None
         except yaml.YAMLError as e:
             raise FormatError(path, None, f"not valid YAML: {e}") from None
+        except RecursionError:
+            raise FormatError(path, None, f"nested deeper than rigcal reads (at most {MAX_DEPTH} levels)") from None
         if node is None:
             raise FormatError(path, None, "the file is empty")
-        return _convert(node, loader, path, set())
+        return _convert(node, loader, path, set(), {}, [0], 0)
     finally:
         loader.dispose()
 
 
-def _convert(node: Any, loader: Any, path: PathArg, active: set[int]) -> Any:
+#: limits that keep a hostile file from exhausting the stack, memory or time: a camera file is a few
+#: levels deep and has a few hundred values; an alias bomb (10 levels of 10 aliases) expands to 10^10
+MAX_DEPTH = 100
+MAX_NODES = 1_000_000
+
+
+def _convert(node: Any, loader: Any, path: PathArg, active: set[int], done: dict[int, Any],
+             count: list[int], depth: int) -> Any:
+    """The Python value of ``node``: ``active`` holds the nodes being converted (a recursive alias),
+    ``done`` the nodes converted already (an alias is converted once and shared, so that an alias
+    bomb costs its size in the file, not its expansion), ``count`` the values made so far."""
     if id(node) in active:
         raise FormatError(path, node.start_mark.line + 1, "recursive YAML alias")
+    if id(node) in done:
+        return done[id(node)]
+    if depth > MAX_DEPTH:
+        raise FormatError(path, node.start_mark.line + 1, f"nested deeper than rigcal reads (at most {MAX_DEPTH} levels)")
+    count[0] += 1
+    if count[0] > MAX_NODES:
+        raise FormatError(path, node.start_mark.line + 1, f"more than {MAX_NODES} values: not a camera file")
     if isinstance(node, yaml.MappingNode):
         active.add(id(node))
         out = YamlMap()
         out.line = node.start_mark.line + 1
         out.tag = node.tag or ""
         for knode, vnode in node.value:
-            key = _convert(knode, loader, path, active)
+            key = _convert(knode, loader, path, active, done, count, depth + 1)
             if isinstance(key, (dict, list)):
                 raise FormatError(path, knode.start_mark.line + 1, "a mapping key must be a plain value")
             if key in out:
                 raise FormatError(path, knode.start_mark.line + 1,
                                   f"key {key!r} appears twice (first on line {out.lines[key]})")
-            out[key] = _convert(vnode, loader, path, active)
+            out[key] = _convert(vnode, loader, path, active, done, count, depth + 1)
             out.lines[key] = knode.start_mark.line + 1
         active.discard(id(node))
+        done[id(node)] = out
         return out
     if isinstance(node, yaml.SequenceNode):
         active.add(id(node))
-        seq = [_convert(v, loader, path, active) for v in node.value]
+        seq = [_convert(v, loader, path, active, done, count, depth + 1) for v in node.value]
         active.discard(id(node))
+        done[id(node)] = seq
         return seq
     try:
-        return loader.construct_object(node, deep=True)
-    except yaml.YAMLError:
-        return str(node.value)
+        value = loader.construct_object(node, deep=True)
+    except (yaml.YAMLError, ValueError, OverflowError):
+        value = str(node.value)
+    done[id(node)] = value
+    return value
 
 
 def key_line(text: str, key: str) -> int | None:
@@ -179,6 +208,16 @@ def where(tree: Any, key: Any, text: str) -> int | None:
     return key_line(text, str(key))
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 1, 3, 3, 40, 40, 24
+
+
+def shown(value: Any) -> str:
+    """A short ``repr`` of a value read from a file, for a message: a few items of a few levels
+    (an aliased YAML structure can be huge, a string or integer thousands of characters)."""
+    return _REPR.repr(value)
+
+
 def as_floats(value: Any, path: PathArg, line: int | None, what: str) -> Array:
     """A flat list of finite numbers (numbers, or number strings such as YAML 1.1's ``1e-05``)."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -188,22 +227,28 @@ def as_floats(value: Any, path: PathArg, line: int | None, what: str) -> Array:
     tokens = []
     for v in value:
         if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-            raise FormatError(path, line, f"{what}: {v!r} is not a number")
+            raise FormatError(path, line, f"{what}: {shown(v)} is not a number")
         if isinstance(v, float) and not math.isfinite(v):
             raise FormatError(path, line, f"{what}: non-finite value {v!r}")
-        tokens.append(repr(float(v)) if isinstance(v, (int, float)) else v.strip())
+        try:
+            tokens.append(repr(float(v)) if isinstance(v, (int, float)) else v.strip())
+        except OverflowError:
+            raise FormatError(path, line, f"{what}: {shown(v)} is too large for a number") from None
     try:
         return parse_floats(tokens)
     except NumberError as e:
         raise FormatError(path, line, f"{what}: {e.reason}") from None
 
 
-def as_int(value: Any, path: PathArg, line: int | None, what: str, minimum: int = 1) -> int:
-    """``value`` as an integer of at least ``minimum`` (an integral float is taken); else FormatError."""
+def as_int(value: Any, path: PathArg, line: int | None, what: str, minimum: int = 1,
+           maximum: int = 1_000_000_000) -> int:
+    """``value`` as an integer in ``minimum..maximum`` (an integral float is taken); else FormatError."""
     if isinstance(value, float) and value.is_integer():
         value = int(value)
     if isinstance(value, bool) or not isinstance(value, int):
-        raise FormatError(path, line, f"{what}: expected an integer, found {value!r}")
+        raise FormatError(path, line, f"{what}: expected an integer, found {shown(value)}")
     if value < minimum:
-        raise FormatError(path, line, f"{what}: must be at least {minimum}, found {value}")
+        raise FormatError(path, line, f"{what}: must be at least {minimum}, found {shown(value)}")
+    if value > maximum:
+        raise FormatError(path, line, f"{what}: must be at most {maximum}, found {shown(value)}")
     return value

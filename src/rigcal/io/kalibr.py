@@ -36,7 +36,7 @@ from rigcal.camera import CameraModel
 from rigcal.errors import FormatError, InputError
 from rigcal.geometry import check_transform, invert_transform
 from rigcal.io._distortion import camera_from_coefficients
-from rigcal.io._yaml import YamlMap, as_floats, as_int, flow_list, load_yaml
+from rigcal.io._yaml import YamlMap, as_floats, as_int, flow_list, load_yaml, shown
 from rigcal.io.textfile import read_text
 from rigcal.result import ModelSet
 
@@ -137,7 +137,7 @@ def read_camchain(path: PathArg, text: str | None = None):
         res = c["resolution"]
         line_r = c.line_of("resolution")
         if not isinstance(res, list) or len(res) != 2:
-            raise FormatError(p, line_r, f"{key}: resolution must be [width, height], found {res!r}")
+            raise FormatError(p, line_r, f"{key}: resolution must be [width, height], found {shown(res)}")
         w = as_int(res[0], p, line_r, f"{key}.resolution width")
         h = as_int(res[1], p, line_r, f"{key}.resolution height")
         fu, fv, pu, pv = intr.tolist()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from rich.table import Table
+from rich.text import Text
 
 if TYPE_CHECKING:  # pragma: no cover
     from rigcal.pipeline.batch import BatchInfo
@@ -14,7 +15,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 def detection_table(report: "DetectReport") -> Table:
     """Per camera: images, images where the pattern was detected, points found."""
-    t = Table(title=f"Detection of {report.pattern}", title_justify="left")
+    t = Table(title=Text(f"Detection of {report.pattern}"), title_justify="left")
     for col in ("camera", "images", "detected", "points"):
         t.add_column(col, justify="right" if col != "camera" else "left")
     for row in report.camera_summary():

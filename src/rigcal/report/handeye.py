@@ -28,9 +28,10 @@ def _pose_rows(t: Table, label: str, T: Any, std: dict[str, float], key: str) ->
 def handeye_summary(he: HandEyeResult) -> RenderableType:
     """Rich renderables for a hand-eye result (``Calibration.handeye``): X and Z with their std, the
     positioning system's precision, the Stage 3 figures and the solver's termination."""
-    t = Table(title=f"Hand-eye ({he.setup}, method {he.method}): rotation vector \\[deg] and translation, "
-                    "± standard deviation (of the rotation as a small turn about each axis)", title_justify="left")
-    for col in ("transform", "axis", "rotation \\[deg]", "±", "translation", "±"):
+    t = Table(title=Text(f"Hand-eye ({he.setup}, method {he.method}): rotation vector [deg] and translation, "
+                         "± standard deviation (of the rotation as a small turn about each axis)"),
+              title_justify="left")
+    for col in ("transform", "axis", Text("rotation [deg]"), "±", "translation", "±"):
         t.add_column(col, justify="right")
     std = he.std()
     x_name, z_name = he.frame_names

@@ -45,8 +45,8 @@ def camera_table(cal: Calibration) -> Table:
         t.add_row(*row)
     stats = [cal.residual_stats(c) for c in range(len(cal.cameras))]
     t.add_section()
-    t.add_row("RMS residual \\[px]", *sum(([f"{s['rms']:.4f}", ""] for s in stats), []))
-    t.add_row("max residual \\[px]", *sum(([f"{s['max']:.4f}", ""] for s in stats), []))
+    t.add_row(Text("RMS residual [px]"), *sum(([f"{s['rms']:.4f}", ""] for s in stats), []))
+    t.add_row(Text("max residual [px]"), *sum(([f"{s['max']:.4f}", ""] for s in stats), []))
     t.add_row("points used", *sum(([str(s["points"]), ""] for s in stats), []))
     return t
 
@@ -55,7 +55,7 @@ def rig_table(cal: Calibration) -> Table | None:
     if len(cal.cameras) < 2:
         return None
     t = Table(title="Rig extrinsics T_cam_cam0 (maps cam0 points into the camera)", title_justify="left")
-    for col in ("camera", "axis", "rotation vector \\[deg]", "±", "translation", "±"):
+    for col in ("camera", "axis", Text("rotation vector [deg]"), "±", "translation", "±"):
         t.add_column(col, justify="right")
     for c in range(1, len(cal.cameras)):
         T = cal.T_cam_cam0[c]
@@ -73,7 +73,7 @@ def dropped_table(cal: Calibration, limit: int = 15) -> Table | None:
         return None
     t = Table(title=f"Dropped outliers: {len(cal.dropped)} of {int(np.isfinite(cal.residuals[:, 0]).sum())} points",
               title_justify="left")
-    for col in ("station", "camera", "point", "residual \\[px]"):
+    for col in ("station", "camera", "point", Text("residual [px]")):
         t.add_column(col, justify="right")
     worst = sorted(cal.dropped, key=lambda d: -d.residual)
     for d in worst[:limit]:
