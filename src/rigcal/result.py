@@ -18,6 +18,7 @@ import datetime as _dt
 import json
 import math
 import os
+import reprlib
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from numpy.typing import NDArray
 from rigcal._version import __version__
 from rigcal.camera import CameraModel
 from rigcal.dataset import Observations
-from rigcal.errors import InputError, OutputExistsError
+from rigcal.errors import FormatError, InputError, OutputExistsError, RigcalError
 from rigcal.geometry import invert_transform, matrix_from_rotvec
 from rigcal.solve.lm import SolverReport
 
@@ -467,17 +468,46 @@ class Calibration:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Calibration":
+        """The calibration of a result JSON's object; anything malformed raises :class:`InputError`
+        (a missing key, a wrong type, a bad shape: one line, never a traceback)."""
+        try:
+            return cls._from_dict(d)
+        except RigcalError:
+            raise
+        except KeyError as e:
+            raise InputError(f"not a readable rigcal calibration: the key {e} is missing") from None
+        except RecursionError:
+            raise InputError("not a readable rigcal calibration: nested too deep") from None
+        except (TypeError, ValueError, IndexError, OverflowError, AttributeError) as e:
+            raise InputError(f"not a readable rigcal calibration: {_short_message(e)}") from None
+
+    @classmethod
+    def _from_dict(cls, d: dict[str, Any]) -> "Calibration":
         if not isinstance(d, dict):
             raise InputError(f"not a rigcal calibration (a JSON {type(d).__name__}, not an object)")
         if d.get("format") != FORMAT_NAME:
             raise InputError(f"not a rigcal calibration (format {d.get('format')!r})")
-        if int(d.get("version", 0)) > FORMAT_VERSION:
+        version = d.get("version", 0)
+        if isinstance(version, bool) or not isinstance(version, (int, float)) or not math.isfinite(version):
+            raise InputError(f"version must be a number, found {_short(version)}")
+        if version > FORMAT_VERSION:
             raise InputError(f"calibration format version {d['version']} is newer than this rigcal "
                              f"understands ({FORMAT_VERSION})")
+        n_cam, n_st = _check_lengths(d)
         o = d["observations"]
         obs = Observations(np.array(o["station"], np.int64), np.array(o["camera"], np.int64),
                            np.array(o["point_id"], np.int64), _arr(o["object_points"], (-1, 3)),
                            _arr(o["image_points"], (-1, 2)))
+        m = len(obs.station)
+        for key, arr in (("camera", obs.camera), ("point_id", obs.point_id), ("object_points", obs.object_points),
+                         ("image_points", obs.image_points), ("residuals", o["residuals"]), ("inlier", o["inlier"])):
+            if len(arr) != m:
+                raise InputError(f"observations.{key} has {len(arr)} entries, observations.station {m}")
+        for key, idx, n in (("camera", obs.camera, n_cam), ("station", obs.station, n_st)):
+            bad = np.flatnonzero((idx < 0) | (idx >= n))
+            if bad.size:
+                raise InputError(f"observations.{key}[{int(bad[0])}] = {int(idx[bad[0]])} is not one of the "
+                                 f"{n} {key}s")
         s = d["solver"]
         st = d["stations"]
         return cls(
@@ -513,8 +543,23 @@ class Calibration:
 
     @classmethod
     def load_json(cls, path: str | os.PathLike) -> "Calibration":
-        with open(path, encoding="utf-8") as f:
-            return cls.from_dict(json.load(f, parse_constant=_reject_constant))
+        """Read a result JSON; a file that is no readable calibration raises :class:`FormatError` naming it."""
+        p = Path(path)
+        try:
+            with open(p, encoding="utf-8") as f:
+                d = json.load(f, parse_constant=_reject_constant)
+        except RecursionError:
+            raise FormatError(p, None, "nested deeper than a calibration file can be") from None
+        except json.JSONDecodeError as e:
+            raise FormatError(p, e.lineno, f"not valid JSON: {e.msg}") from None
+        except UnicodeDecodeError:
+            raise FormatError(p, None, "not UTF-8 text") from None
+        except InputError as e:
+            raise FormatError(p, None, str(e)) from None
+        try:
+            return cls.from_dict(d)
+        except InputError as e:
+            raise FormatError(p, None, str(e)) from None
 
 
 @dataclass
@@ -578,6 +623,35 @@ def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = Fals
             os.unlink(tmp)
         raise
     return path
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 1, 3, 3, 40, 40, 24
+
+
+def _check_lengths(d: dict[str, Any]) -> tuple[int, int]:
+    """(cameras, stations) of a result JSON object, after checking that the per-camera and
+    per-station lists agree."""
+    cams, names, rig, stations = d["cameras"], d["camera_names"], d["rig"], d["stations"]
+    for key, v in (("cameras", cams), ("camera_names", names), ("rig", rig), ("stations", stations)):
+        if not isinstance(v, list):
+            raise InputError(f"{key} must be a list, found {type(v).__name__}")
+    if not cams:
+        raise InputError("cameras is empty: a calibration has at least one camera")
+    if not (len(cams) == len(names) == len(rig)):
+        raise InputError(f"{len(cams)} cameras, {len(names)} camera_names and {len(rig)} rig entries: "
+                         "one of each per camera")
+    return len(cams), len(stations)
+
+
+def _short(value: Any) -> str:
+    """A short repr of a value read from a file (a few items, a few levels, a few dozen characters)."""
+    return _REPR.repr(value)
+
+
+def _short_message(e: BaseException) -> str:
+    text = str(e)
+    return text if len(text) <= 200 else text[:200] + "..."
 
 
 def _reject_constant(name: str) -> float:

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.calib.init import InitialGuess, initialise
+from rigcal.calib.sanity import drop_impossible_points
 from rigcal.camera import DEFAULT_TERMS, CameraModel, check_terms
 from rigcal.dataset import Dataset, Observations
 from rigcal.errors import ConvergenceError
@@ -94,6 +95,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     t0 = time.perf_counter()
     options = options or Stage1Options()
     terms = check_terms(options.terms)
+    dataset, refused = drop_impossible_points(dataset)
     iopt = options.intrinsics or IntrinsicsOptions()
     init = initial or initialise(dataset, terms, estimate_skew=iopt.estimate_skew)
     located = [s for s, T in enumerate(init.T_cam0_object) if T is not None]
@@ -193,6 +195,6 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         settings={"terms": list(terms), "estimate_skew": iopt.estimate_skew,
                   "fix_principal_point": iopt.fix_principal_point, "fix_aspect_ratio": iopt.fix_aspect_ratio,
                   "fixed": list(iopt.fixed), "reject": options.reject, "reject_k": options.reject_k,
-                  "reject_rounds": rounds},
+                  "reject_rounds": rounds, "refused_points": refused},
         timing={"stage1_seconds": elapsed_solve},
     )

@@ -78,6 +78,8 @@ def _sniff(path: PathArg, text: str):
     if _strip_comments(body).startswith("{"):
         try:
             d = json.loads(body, parse_constant=_no_constant)
+        except RecursionError:
+            raise FormatError(p, None, "nested deeper than a camera or calibration file can be") from None
         except (json.JSONDecodeError, ValueError) as e:
             if "lensmodel" in body or "distortion_model" in body or "lens_model" in body:
                 return "mrcal", None

@@ -185,6 +185,8 @@ def parse_opencv_text(path: PathArg, text: str) -> Any:
             raise FormatError(path, e.lineno, f"not valid JSON: {e.msg}") from None
         except ValueError as e:
             raise FormatError(path, None, str(e)) from None
+        except RecursionError:
+            raise FormatError(path, None, "nested deeper than a camera file can be") from None
     return load_yaml(path, body, opencv_directive=True)
 
 

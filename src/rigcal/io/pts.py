@@ -89,6 +89,7 @@ NO_TCP_COMMENT = "rigcal: no world->TCP reading"
 _ID_COMMENT = re.compile(r"\s*id\b(.*)", re.IGNORECASE)
 
 #: comment texts that are the manual's column headers, not camera labels
+MAX_IMAGE_SIDE = 100_000   # px: larger than any sensor; a bigger number is a typo or hostile
 _HEADER_COMMENT = re.compile(r"(world\s+to\s+tcp|width\b|height\b|number\s+of\s+points|grid\s+coord|x\s+y\s+z\b)",
                              re.IGNORECASE)
 
@@ -313,6 +314,9 @@ def _parse(path: Path) -> PtsFile:
                                               f"{f' ({labels[-1]})' if labels[-1] else ''} declares "
                                               f"{len(blocks[-1][1])} points, but more point lines follow")
         width, height = parser.ints(size_rec, 2, f"{name}: image size WIDTH HEIGHT")
+        if not (0 < width <= MAX_IMAGE_SIDE and 0 < height <= MAX_IMAGE_SIDE):
+            raise parser.error(size_rec.line, f"{name}: image size {width}x{height}: both must be in "
+                                              f"1..{MAX_IMAGE_SIDE} pixels")
         count_rec = parser.take(f"the number of points of {name}")
         (n,) = parser.ints(count_rec, 1, f"{name}: number of points")
         pts = parser.points(n, count_rec.line, name)

@@ -127,8 +127,16 @@ def stations_text(cal: Calibration, limit: int = 24) -> Text:
     return Text(f"Stations ({len(names)}): {shown}")
 
 
+def refused_text(cal: Calibration) -> Text | None:
+    """The points dropped before the solve as impossible (rigcal.calib.sanity), a line per view."""
+    lines = cal.settings.get("refused_points") or []
+    if not lines:
+        return None
+    return Text("\n".join(f"WARNING: {ln}" for ln in lines), style="bold yellow")
+
+
 def calibration_summary(cal: Calibration) -> RenderableType:
     """Everything above as one group, ready for ``rich.console.Console.print``."""
-    parts: Iterable = [stations_text(cal), camera_table(cal), rig_table(cal), dropped_table(cal),
+    parts: Iterable = [refused_text(cal), stations_text(cal), camera_table(cal), rig_table(cal), dropped_table(cal),
                        termination_text(cal), gross_residual_text(cal)]
     return Group(*[p for p in parts if p is not None])

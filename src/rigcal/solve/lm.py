@@ -37,6 +37,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.errors import ConvergenceError
 from rigcal.solve.covariance import Covariance, covariance_from_normal_equations
 from rigcal.solve.termination import (
     MAX_LAMBDA,
@@ -193,6 +194,12 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
     r, Jg, Jb = problem.linearize(state)
     w = None if weight_fn is None else weight_fn(r)
     ne = build_normal_equations(r, Jg, Jb, layout, w)
+    if not (np.isfinite(ne.cost) and np.all(np.isfinite(ne.e_g)) and np.all(np.isfinite(ne.e_b))):
+        # never "converged" on NaN: a non-finite residual or Jacobian at the start (an absurd value in
+        # the data or in the initial guess) has no least-squares answer
+        bad = int(np.sum(~np.isfinite(r)))
+        raise ConvergenceError(f"the cost at the start is not finite ({bad} non-finite residual value(s)): "
+                               "check the data for absurd or non-finite values")
     ctl = LMControl(ne.cost, max_iterations=max_iterations, cost_tol=cost_tol, step_tol=step_tol,
                     gradient_tol=gradient_tol, initial_lambda=initial_lambda, n_residuals=r.size)
     n_params = problem.n_global + problem.n_blocks * problem.block_size

@@ -1,0 +1,55 @@
+"""Data sanity before a solve: image points that no camera can have seen are dropped and said.
+
+A point of a view is *impossible* when its image coordinates are not finite or lie more than
+``MARGIN_FRACTION`` of the image's larger side outside the declared image
+(``-m <= u <= width - 1 + m``, the same for v, pixel centres at integers): a typo (``u = 6e9``),
+a wrong image size, or points of another camera. Left in, one such point ruins the least-squares
+solution while the solver reports convergence (issue 11: fx 137 instead of 1410 from one absurd
+pixel). The margin is generous (points a detector returns are inside the image; hand-made or
+simulated points may be a little outside) so that only impossible points go.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from rigcal.dataset import Dataset, Station, View
+
+MARGIN_FRACTION = 0.05
+
+
+def impossible_points(view: View) -> np.ndarray:
+    """(n,) True for the points of ``view`` no camera of its image size can have seen (module docstring)."""
+    uv = view.image_points
+    w, h = view.image_size
+    m = MARGIN_FRACTION * max(w, h)
+    with np.errstate(invalid="ignore"):
+        inside = np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= -m) & (uv[:, 0] <= w - 1 + m) & \
+            (uv[:, 1] >= -m) & (uv[:, 1] <= h - 1 + m)
+    return ~inside | ~np.all(np.isfinite(view.object_points), axis=1)
+
+
+def drop_impossible_points(dataset: Dataset) -> tuple[Dataset, list[str]]:
+    """The dataset without its impossible points, and one line per view that lost some
+    (``"station shot1, camera left: 1 of 70 points outside the 1280x960 image dropped"``)."""
+    lines: list[str] = []
+    stations = []
+    changed = False
+    for s, st in enumerate(dataset.stations):
+        views = []
+        for c, v in enumerate(st.views):
+            bad = impossible_points(v)
+            if bad.any():
+                changed = True
+                name = st.name or f"#{s}"
+                lines.append(f"station {name}, camera {dataset.camera_names[c]}: {int(bad.sum())} of {v.n_points} "
+                             f"points not finite or outside the {v.image_size[0]}x{v.image_size[1]} image: dropped")
+                v = replace(v, object_points=v.object_points[~bad], image_points=v.image_points[~bad],
+                            point_ids=v.point_ids[~bad])
+            views.append(v)
+        stations.append(Station(views, st.T_world_tcp, st.name))
+    if not changed:
+        return dataset, []
+    return Dataset(stations, list(dataset.camera_names)), lines

@@ -1,0 +1,140 @@
+"""Hostile input (issue 11): malformed and adversarial files give one line naming the file, fast,
+never a traceback, a hang or a silently wrong result."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rigcal import simulate_scene
+from rigcal.calib.stage1 import calibrate_stage1
+from rigcal.errors import FormatError, RigcalError
+from rigcal.io.importers import load_models
+from rigcal.result import Calibration
+from rigcal.simulate import write_scene
+
+
+def _alias_bomb(levels: int = 9, fan: int = 10) -> str:
+    lines = ["a0: &a0 [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    for i in range(1, levels + 1):
+        lines.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * fan) + "]")
+    return "\n".join(lines) + "\n"
+
+
+YAML_CASES = {
+    "alias bomb (OpenCV)": ("bomb.yml", "%YAML:1.0\n---\n" + _alias_bomb() + "camera_matrix: *a9\n", "is not a number"),
+    "alias bomb (Kalibr)": ("kbomb.yaml", "cam0:\n  camera_model: pinhole\n  intrinsics: [500, 500, 320, 240]\n"
+                            + "".join("  " + ln + "\n" for ln in _alias_bomb().splitlines())
+                            + "  resolution: *a9\n  distortion_model: radtan\n  distortion_coeffs: [0, 0, 0, 0]\n",
+                            "resolution"),
+    "control character 0x02": ("ctrl.yml", "%YAML:1.0\n---\ncamera_matrix: \x02\n", "control character 0x02"),
+    "form feed": ("ff.yml", "%YAML:1.0\n---\n\x0c\ncamera_matrix: 1\n", "control character 0x0c"),
+    "100 000-deep list (YAML)": ("deep.yml", "%YAML:1.0\n---\nx: " + "[" * 100_000 + "]" * 100_000 + "\n", "nested"),
+    "400-digit integer": ("big.yml", "%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n"
+                          "  data: [" + "9" * 400 + ", 0, 0, 0, 1, 0, 0, 0, 1]\n", "too large"),
+    "100 000-deep list (JSON)": ("deep.json", '{"camera_matrix": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested"),
+}
+
+
+@pytest.mark.parametrize("case", list(YAML_CASES), ids=list(YAML_CASES))
+def test_hostile_model_files_give_one_line_fast(case, tmp_path):
+    name, text, expected = YAML_CASES[case]
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    t0 = time.perf_counter()
+    with pytest.raises(RigcalError) as info:
+        load_models(path)
+    assert time.perf_counter() - t0 < 5.0
+    message = str(info.value)
+    assert "\n" not in message and name in message and expected in message and len(message) < 400
+
+
+@pytest.fixture(scope="module")
+def result_dict():
+    data, _ = simulate_scene(n_stations=5, seed=2)
+    return calibrate_stage1(data).to_dict()
+
+
+def _broken(d: dict, how: str) -> dict:
+    d = json.loads(json.dumps(d))
+    if how == "no cameras":
+        d["cameras"] = []
+    elif how == "camera_names longer":
+        d["camera_names"] = d["camera_names"] + ["extra"]
+    elif how == "camera index out of range":
+        d["observations"]["camera"][3] = 7
+    elif how == "observation arrays of different lengths":
+        d["observations"]["camera"] = d["observations"]["camera"][:-1]
+    elif how == "handeye a string":
+        d["handeye"] = "xyz"
+    elif how == "version 1e400":
+        d["version"] = "__INF__"
+    return d
+
+
+BROKEN = {"no cameras": "cameras is empty", "camera_names longer": "camera_names",
+          "camera index out of range": "observations.camera[3] = 7", "handeye a string": "hand-eye",
+          "observation arrays of different lengths": "observations.camera has", "version 1e400": "version"}
+
+
+@pytest.mark.parametrize("how", list(BROKEN), ids=list(BROKEN))
+def test_inconsistent_result_json_is_refused_naming_the_file_and_field(how, result_dict, tmp_path):
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(_broken(result_dict, how)).replace('"__INF__"', "1e400"), encoding="utf-8")
+    for read in (Calibration.load_json, load_models):
+        with pytest.raises(FormatError) as info:
+            read(path)
+        assert "r.json" in str(info.value) and BROKEN[how] in str(info.value), str(info.value)
+
+
+def test_the_intact_result_json_still_reads(result_dict, tmp_path):
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(result_dict), encoding="utf-8")
+    assert len(Calibration.load_json(path).cameras) == 1
+
+
+@pytest.mark.slow
+def test_user_text_that_looks_like_markup_is_printed_literally(tmp_path):
+    """A camera labelled ``[/b] CAMERA`` (a rich closing tag) and an output path ``[/x].json``."""
+    data, truth = simulate_scene(n_stations=6, seed=1)
+    write_scene(tmp_path / "sim", data, truth)
+    for pts in (tmp_path / "sim").glob("*.pts"):
+        pts.write_text(pts.read_text(encoding="utf-8").replace("# LEFT CAMERA", "# [/b] CAMERA"), encoding="utf-8")
+    (tmp_path / "[").mkdir()
+    out = tmp_path / "[" / "x].json"
+    r = subprocess.run([sys.executable, "-m", "rigcal.cli", "calibrate", str(tmp_path / "sim"), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr and out.exists() and str(out) in r.stdout
+    assert "[/b]" in r.stdout                        # the label, as it is, in the intrinsics table
+
+
+def _with_points(data, station, how):
+    from dataclasses import replace
+
+    from rigcal.dataset import Dataset, Station
+    st = data.stations[station]
+    v = st.views[0]
+    uv = v.image_points.copy()
+    if how == "one absurd pixel":
+        uv[5, 0] = 6e9
+    else:                                            # the whole view beyond the image's right border
+        uv[:, 0] += 2 * v.image_size[0]
+    stations = list(data.stations)
+    stations[station] = Station([replace(v, image_points=uv)], st.T_world_tcp, st.name)
+    return Dataset(stations, data.camera_names)
+
+
+@pytest.mark.parametrize("how", ["one absurd pixel", "a station outside the image"])
+def test_impossible_points_are_dropped_before_the_solve_and_said(how):
+    data, truth = simulate_scene(n_stations=8, pixel_sigma=0.2, seed=4)
+    cal = calibrate_stage1(_with_points(data, 3, how))
+    lines = cal.settings["refused_points"]
+    assert len(lines) == 1 and "station shot3, camera" in lines[0] and "outside the 1280x960 image" in lines[0]
+    fx_true = truth.cameras[0].fx
+    assert abs(cal.cameras[0].fx - fx_true) < 5 * cal.camera_std(0)["fx"]
+    assert calibrate_stage1(data).settings["refused_points"] == []
