@@ -138,3 +138,46 @@ def test_impossible_points_are_dropped_before_the_solve_and_said(how):
     fx_true = truth.cameras[0].fx
     assert abs(cal.cameras[0].fx - fx_true) < 5 * cal.camera_std(0)["fx"]
     assert calibrate_stage1(data).settings["refused_points"] == []
+
+
+@pytest.mark.parametrize("args,expected", [
+    (["--out", "{d}/o.json", "--par", "{d}/o.json", "--overwrite"], "--out and --par name the same file"),
+    (["--out", "{d}/sim/shot0.pts", "--overwrite"], "is one of the inputs"),
+    (["--reject-k", "nan"], "reject_k must be a finite number"),
+    (["--reject-k", "0"], "reject_k must be a finite number >= 1"),
+    (["--max-iterations", "0"], "max_iterations must be a whole number >= 1"),
+], ids=["two outputs on one file", "output on an input", "reject-k nan", "reject-k 0", "max-iterations 0"])
+def test_calibrate_refuses_bad_outputs_and_options_before_any_work(args, expected, tmp_path):
+    from typer.testing import CliRunner
+
+    from rigcal.cli.app import app
+    data, truth = simulate_scene(n_stations=4, seed=1)
+    write_scene(tmp_path / "sim", data, truth)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    r = CliRunner().invoke(app, ["calibrate", str(tmp_path / "sim")] + [a.format(d=tmp_path) for a in args])
+    assert r.exit_code == 2 and expected in r.output and "Traceback" not in r.output, r.output
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before          # nothing written, nothing replaced
+
+
+@pytest.mark.parametrize("args,expected", [(["--pitch", "inf"], "pitch must be a finite number"),
+                                           (["--skew", "nan"], "skew must be a finite number"),
+                                           (["--pitch", "0"], "pitch must be positive")])
+def test_simulate_refuses_non_finite_options(args, expected, tmp_path):
+    from typer.testing import CliRunner
+
+    from rigcal.cli.app import app
+    r = CliRunner().invoke(app, ["simulate", str(tmp_path / "s")] + args)
+    assert r.exit_code == 2 and expected in r.output, r.output
+    assert not (tmp_path / "s").exists()
+
+
+def test_symlink_loop_as_output_is_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from rigcal.cli.app import app
+    data, truth = simulate_scene(n_stations=4, seed=1)
+    write_scene(tmp_path / "sim", data, truth)
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    r = CliRunner().invoke(app, ["calibrate", str(tmp_path / "sim"), "--out", str(tmp_path / "a")])
+    assert r.exit_code == 2 and "symbolic link loop" in r.output, r.output

@@ -10,6 +10,7 @@ rejection uses a Cauchy loss so that gross errors hardly pull the fit at all.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -21,7 +22,7 @@ from rigcal.calib.init import InitialGuess, initialise
 from rigcal.calib.sanity import drop_impossible_points
 from rigcal.camera import DEFAULT_TERMS, CameraModel, check_terms
 from rigcal.dataset import Dataset, Observations
-from rigcal.errors import ConvergenceError
+from rigcal.errors import ConvergenceError, InputError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
 from rigcal.solve import cauchy_weights, covariance_after_solve, levenberg_marquardt, robust_rms_norm
 
@@ -44,6 +45,17 @@ class Stage1Options:
     reject_k: float = 3.0
     max_reject_rounds: int = 10
     max_iterations: int = 100
+
+    def __post_init__(self) -> None:
+        k = self.reject_k
+        if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k < 1.0:
+            raise InputError(f"reject_k must be a finite number >= 1 (a multiple of the RMS residual), got {k!r}",
+                             option="reject_k")
+        for name in ("max_iterations", "max_reject_rounds"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "max_iterations" else 0):
+                raise InputError(f"{name} must be a whole number >= {1 if name == 'max_iterations' else 0}, "
+                                 f"got {v!r}", option=name)
 
 
 def build_problem(obs: Observations, n_stations: int, cameras: list[CameraModel], station_ids: list[int],

@@ -88,6 +88,11 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "image_size": "give it with --image-size WxH",
     "extrinsics": "give it with --extrinsics FILE",
     "camera": "choose one with --camera",
+    "reject_k": "--reject-k",
+    "pitch": "--pitch",
+    "pixel_sigma": "--sigma",
+    "skew": "--skew",
+    "max_iterations": "--max-iterations",
 }
 
 

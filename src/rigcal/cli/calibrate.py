@@ -134,6 +134,9 @@ def calibrate(
 ) -> None:
     """Stage 1: calibrate the intrinsics of every camera and the rig extrinsics (with --handeye: Stages 2, 3)."""
     outputs = OutputPaths(out, par, matlab)
+    clash = outputs.clashes(list(paths) + ([poses] if poses is not None else []))
+    if clash:
+        raise fail(clash)
     if not overwrite and outputs.existing():
         raise fail(f"{outputs.existing()[0]} exists (use --overwrite to replace it)")
     if report is not None and report.exists() and not overwrite:

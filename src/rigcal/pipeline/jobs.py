@@ -179,6 +179,30 @@ class OutputPaths:
     def existing(self) -> list[Path]:
         return [Path(p) for p in (self.json, self.par, self.matlab) if p is not None and Path(p).exists()]
 
+    def clashes(self, inputs: Sequence[PathArg] = ()) -> str | None:
+        """Why these outputs cannot be written as asked: two outputs on one file, or an output on an
+        input (which it would replace); None when they are distinct. Compared after resolving links."""
+        seen: dict[Path, str] = {}
+        for flag, p in (("--out", self.json), ("--par", self.par), ("--matlab", self.matlab)):
+            if p is None:
+                continue
+            try:
+                key = Path(p).resolve()
+            except (OSError, RuntimeError):             # a symlink loop
+                return f"{p}: the path cannot be resolved (a symbolic link loop?)"
+            if key in seen:
+                return f"{seen[key]} and {flag} name the same file {p}: each output needs its own"
+            seen[key] = flag
+        for q in inputs:
+            try:
+                ins = [Path(q).resolve()] if not Path(q).is_dir() else [x.resolve() for x in Path(q).iterdir()]
+            except (OSError, RuntimeError):
+                continue
+            for key in ins:
+                if key in seen:
+                    return f"{seen[key]} {key} is one of the inputs: writing it would replace the data"
+        return None
+
     def missing_folders(self) -> list[Path]:
         """Folders of the requested outputs that do not exist (nothing is created silently)."""
         return [Path(p).parent for p in (self.json, self.par, self.matlab)
@@ -190,6 +214,9 @@ def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = Fals
 
     Nothing is replaced unless ``overwrite``: all targets are checked before the first is written.
     """
+    why = outputs.clashes()
+    if why:
+        raise InputError(why)
     if not overwrite:
         clash = outputs.existing()
         if clash:

@@ -519,8 +519,16 @@ def simulate_scene(
     lo, hi = float(outlier_range[0]), float(outlier_range[1])
     if not 0.0 <= lo <= hi:
         raise InputError(f"outlier_range must be 0 <= low <= high, got {outlier_range}")
+    for name, value, low in (("pitch", pitch, None), ("pixel_sigma", pixel_sigma, 0.0), ("skew", skew, None)):
+        if not math.isfinite(float(value)):
+            raise InputError(f"{name} must be a finite number, got {value!r}", option=name)
+    if not pitch > 0:
+        raise InputError(f"pitch must be positive, got {pitch!r}", option="pitch")
     if pixel_sigma < 0:
         raise InputError("noise levels must be non-negative")
+    w, h = (int(x) for x in image_size)
+    if not (0 < w <= 100_000 and 0 < h <= 100_000):
+        raise InputError(f"image_size must be 1..100000 px each, got {image_size!r}", option="image_size")
     sig_t = _noise_sigma(tcp_sigma_mm, "tcp_sigma_mm")
     sig_deg = _noise_sigma(tcp_sigma_deg, "tcp_sigma_deg")
     if eye_to_hand and not robot:
