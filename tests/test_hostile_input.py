@@ -181,3 +181,34 @@ def test_symlink_loop_as_output_is_one_line(tmp_path):
     (tmp_path / "b").symlink_to(tmp_path / "a")
     r = CliRunner().invoke(app, ["calibrate", str(tmp_path / "sim"), "--out", str(tmp_path / "a")])
     assert r.exit_code == 2 and "symbolic link loop" in r.output, r.output
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig,code,word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_signal_during_calibrate_leaves_no_temp_and_all_or_no_outputs(sig, code, word, tmp_path):
+    import signal
+
+    data, truth = simulate_scene(n_stations=800, seed=3)
+    write_scene(tmp_path / "big", data, truth)
+    outs = [tmp_path / "r.json", tmp_path / "r.par", tmp_path / "r.m"]
+    p = subprocess.Popen([sys.executable, "-m", "rigcal.cli", "calibrate", str(tmp_path / "big"), "--out", str(outs[0]),
+                          "--par", str(outs[1]), "--matlab", str(outs[2])], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert err.strip().splitlines()[-1].startswith(word) and "Traceback" not in err
+    assert not list(tmp_path.glob(".*tmp")) and not list(tmp_path.glob(".r.*"))
+    present = [o.exists() for o in outs]
+    assert all(present) or not any(present)
+
+
+def test_result_json_gets_the_usual_permissions(tmp_path, result_dict):
+    import os
+
+    from rigcal.result import write_json_atomic
+    path = write_json_atomic(tmp_path / "r.json", result_dict)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert (path.stat().st_mode & 0o777) == (0o666 & ~mask)

@@ -606,6 +606,17 @@ class ModelSet:
         raise InputError(f"no camera {name_or_index!r}; the cameras are {', '.join(self.camera_names)}")
 
 
+def calibration_json_text(cal: "Calibration") -> str:
+    """The canonical JSON text of ``cal``: what :meth:`Calibration.save_json` writes."""
+    return json.dumps(cal.to_dict(), indent=1, allow_nan=False) + "\n"
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = False) -> Path:
     """Write ``data`` as JSON to ``path`` via a temporary file and a rename (no half-written file)."""
     path = Path(path)
@@ -614,6 +625,7 @@ def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = Fals
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~_umask())          # mkstemp makes 0600; give the usual umask permissions
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             json.dump(data, f, indent=1, allow_nan=False)
             f.write("\n")

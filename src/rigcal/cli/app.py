@@ -8,6 +8,7 @@ shared consoles, error lines and exit codes are :mod:`._common`.  Nothing import
 
 from __future__ import annotations
 
+import signal
 import sys
 from typing import List
 
@@ -50,10 +51,28 @@ def expand_multi_value_options(argv: List[str]) -> List[str]:
     return out
 
 
+class Terminated(BaseException):
+    """SIGINT or SIGTERM, raised in the main thread so that every ``finally`` and temp-file cleanup
+    runs (not KeyboardInterrupt: click turns that into a silent exit before it reaches us)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    raise Terminated(signum)
+
+
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: SIGINT exits 130 and SIGTERM 143, each with one line on stderr,
+    after the writers have removed their temporary files (they clean up on any exception)."""
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
     try:
         app(args=expand_multi_value_options(sys.argv[1:]), prog_name="rigcal")
-    except KeyboardInterrupt:  # pragma: no cover - interactive
-        err_console.print("interrupted")
-        sys.exit(130)
+    except (Terminated, KeyboardInterrupt) as e:
+        sigint = not isinstance(e, Terminated) or e.signum == signal.SIGINT
+        err_console.print(f"{'interrupted' if sigint else 'terminated'}; files already reported as written "
+                          "stay, nothing else was written", highlight=False, soft_wrap=True)
+        sys.exit(130 if sigint else 143)

@@ -26,13 +26,14 @@ from rigcal.camera import check_terms
 from rigcal.dataset import Dataset
 from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye
-from rigcal.io.bouguet import calibration_stds, station_observations, write_bouguet_m
-from rigcal.io.par import write_par
+from rigcal.io.bouguet import calibration_stds, format_bouguet_m, station_observations
+from rigcal.io.par import format_par
 from rigcal.io.poses import read_poses
 from rigcal.io.pts import find_pts_files, read_pts_folder
+from rigcal.io.textfile import write_texts_atomic
 from rigcal.pipeline.detection import DetectReport, detect_images, write_detections
 from rigcal.pipeline.refinement import RefineReport, refine_pts
-from rigcal.result import Calibration, HandEyeResult
+from rigcal.result import Calibration, HandEyeResult, calibration_json_text
 
 __all__ = ["read_dataset", "calibrate_pts", "calibrate_images", "detect_images", "write_detections", "refine_pts",
            "run_handeye", "robot_poses_for", "OutputPaths", "write_outputs", "stage1_options", "parse_terms",
@@ -212,7 +213,8 @@ class OutputPaths:
 def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = False) -> list[Path]:
     """Write the requested files: rigcal JSON, HH ``.par``, Bouguet ``.m``.
 
-    Nothing is replaced unless ``overwrite``: all targets are checked before the first is written.
+    Nothing is replaced unless ``overwrite``: all targets are checked before the first is written, and
+    the files are written all or nothing (temporary files, then moved into place together).
     """
     why = outputs.clashes()
     if why:
@@ -224,9 +226,9 @@ def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = Fals
     missing = outputs.missing_folders()
     if missing:
         raise InputError(f"{missing[0]}: no such folder")
-    written = []
+    files: list[tuple[PathArg, str]] = []
     if outputs.json is not None:
-        written.append(cal.save_json(outputs.json, overwrite=overwrite))
+        files.append((outputs.json, calibration_json_text(cal)))
     if outputs.par is not None:
         T_cam1_cam0 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
         comment = f"rms {cal.rms:.4f} px, {len(cal.station_names)} stations"
@@ -235,16 +237,16 @@ def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = Fals
             # CalLab's Rc, Tc are camleft->TCP, which a fixed camera does not have: say what was found
             comment += (f"; eye-to-hand: T_world_cam0 = {he.Z.round(9).tolist()}, "
                         f"T_tcp_object = {he.X.round(9).tolist()}")
-        written.append(write_par(outputs.par, cal.cameras, T_cam1_cam0, T_cam0_tcp_of(cal), comment=comment,
-                                 overwrite=overwrite))
+        files.append((outputs.par, format_par(cal.cameras, T_cam1_cam0, T_cam0_tcp_of(cal), comment)))
     if outputs.matlab is not None:
         T_cam1_cam0 = cal.T_cam_cam0[1] if len(cal.cameras) > 1 else None
         stds, rig_std = calibration_stds(cal)
-        written.append(write_bouguet_m(outputs.matlab, cal.cameras, T_cam_object_per_station(cal), T_cam1_cam0,
-                                       overwrite=overwrite, station_names=cal.station_names, stds=stds,
-                                       rig_std=rig_std if T_cam1_cam0 is not None else None,
-                                       observations=station_observations(cal)))
-    return written
+        files.append((outputs.matlab, format_bouguet_m(cal.cameras, T_cam_object_per_station(cal), T_cam1_cam0,
+                                                       cal.station_names, stds=stds,
+                                                       rig_std=rig_std if T_cam1_cam0 is not None else None,
+                                                       observations=station_observations(cal))))
+    # all or nothing: every file goes to a temporary first, then all are moved into place
+    return write_texts_atomic(files, overwrite)
 
 
 def stage1_options(distortion: str = "radial3,radial5", skew: bool = False, reject: bool = True,
