@@ -212,3 +212,38 @@ def test_result_json_gets_the_usual_permissions(tmp_path, result_dict):
     mask = os.umask(0o022)
     os.umask(mask)
     assert (path.stat().st_mode & 0o777) == (0o666 & ~mask)
+
+
+def _pts_text() -> str:
+    import tempfile
+    from pathlib import Path
+    data, truth = simulate_scene(n_stations=1, seed=1)
+    with tempfile.TemporaryDirectory() as d:
+        files = write_scene(Path(d) / "s", data, truth)
+        return Path(files[0]).read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("kind,expected", [("utf-16", "UTF-16"), ("binary", "NUL byte")])
+def test_a_pts_file_that_is_not_utf8_says_so(kind, expected, tmp_path):
+    from rigcal.io.pts import read_pts
+
+    path = tmp_path / "shot0.pts"
+    if kind == "utf-16":
+        path.write_bytes(_pts_text().encode("utf-16"))
+    else:
+        path.write_bytes(bytes(range(256)) * 8)
+    with pytest.raises(FormatError) as info:
+        read_pts(path)
+    assert "not UTF-8 text" in str(info.value) and expected in str(info.value)
+
+
+def test_par_is_a_model_source_with_or_without_a_bom(tmp_path, result_dict):
+    from rigcal.io.par import write_par
+
+    cal = Calibration.from_dict(json.loads(json.dumps(result_dict)))
+    path = write_par(tmp_path / "a.par", cal.cameras)
+    bom = tmp_path / "b.par"
+    bom.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    for p in (path, bom):
+        models = load_models(p)
+        assert models.format == "par" and abs(models.cameras[0].fx - cal.cameras[0].fx) < 1e-6

@@ -307,7 +307,7 @@ def test_malformed_raises_format_error_with_line(tmp_path, edit, line, words):
 
 @pytest.mark.parametrize("content, words", [
     (b"", "empty"), (b"  \n\t\r\n", "empty"), (b"# only\n# comments\n", "only comments"),
-    (b"\xff\xfe\x00binary", "world->TCP"), (b"12 13\n", "magic word")])
+    (b"\xff\xfe\x00binary", "not UTF-8 text"), (b"12 13\n", "magic word")])
 def test_empty_or_junk_file(tmp_path, content, words):
     path = tmp_path / "e.pts"
     path.write_bytes(content)

@@ -572,7 +572,7 @@ class ModelSet:
     #: per camera the (P, P) covariance of ``CameraModel.params`` (``param_names`` order), or None
     covariances: list[Array | None] = field(default_factory=list)
     source: str = ""
-    format: str = "rigcal"              # "rigcal", "opencv", "mrcal", "ros", "kalibr"
+    format: str = "rigcal"              # "rigcal", "opencv", "mrcal", "ros", "kalibr", "bouguet", "par"
     calibration: "Calibration | None" = None
 
     def __post_init__(self) -> None:

@@ -16,6 +16,7 @@ or ``K``/``D`` + ``width``/``height``   ROS camera_info (:func:`rigcal.io.ros_ca
 a ``.m`` file, or ``fc = [`` /          Bouguet toolbox script, rigcal's or ``Calib_Results.m``
 ``fc_left = [`` assignments             (:func:`rigcal.io.bouguet.read_bouguet_m`; no code runs)
 a ``.mat`` file                         Bouguet toolbox ``Calib_Results.mat`` (:func:`rigcal.io.bouguet.read_bouguet_mat`)
+a ``.par`` file                         HH / CalLab camera parameters (:func:`rigcal.io.par.read_par`)
 =====================================  ==============================================================
 
 Imported models carry intrinsics and rig extrinsics only (no covariance, except a Bouguet file's
@@ -30,12 +31,15 @@ import re
 from os import PathLike
 from pathlib import Path
 
+import numpy as np
+
 from rigcal.errors import FormatError
 from rigcal.io._yaml import YamlMap, load_yaml
 from rigcal.io.bouguet import read_bouguet_m, read_bouguet_mat
 from rigcal.io.kalibr import read_camchain
 from rigcal.io.mrcal_model import read_cameramodel
 from rigcal.io.opencv_yaml import read_opencv
+from rigcal.io.par import read_par
 from rigcal.io.ros_camera_info import read_camera_info
 from rigcal.io.textfile import read_text
 from rigcal.result import Calibration, ModelSet
@@ -115,6 +119,11 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
             raise FormatError(p, None, "an extrinsics file only completes an OpenCV intrinsics file; this is a "
                                        "Bouguet .mat file")
         return read_bouguet_mat(p)
+    if p.suffix.lower() == ".par":              # HH / CalLab camera parameters
+        if extrinsics is not None:
+            raise FormatError(p, None, "an extrinsics file only completes an OpenCV intrinsics file; this is a "
+                                       ".par file")
+        return _models_of_par(p)
     text = read_text(p)
     fmt, obj = _sniff(p, text)
     if extrinsics is not None and fmt != "opencv":
@@ -137,6 +146,19 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     if fmt == "bouguet":
         return read_bouguet_m(p, text)
     return read_camera_info(p, text)
+
+
+def _models_of_par(path: Path) -> ModelSet:
+    """The cameras of an HH ``.par`` file (:func:`rigcal.io.par.read_par`): ``left`` and, for a stereo
+    file, ``right`` with ``T_cam1_cam0`` from its R, T; no covariances (the format has none)."""
+    par = read_par(path)
+    rig = [np.eye(4)]
+    if len(par.cameras) > 1:
+        if par.T_cam1_cam0 is None:
+            raise FormatError(path, None, "two cameras but no R, T between them")
+        rig.append(np.asarray(par.T_cam1_cam0, dtype=float))
+    return ModelSet(cameras=list(par.cameras), camera_names=[c.name for c in par.cameras], T_cam_cam0=rig,
+                    source=str(path), format="par")
 
 
 def load(path: PathArg) -> "Calibration | ModelSet":

@@ -24,11 +24,22 @@ PathArg = str | PathLike[str]
 def read_lines(path: PathArg) -> list[str]:
     """Lines of a text file without their line ends.
 
-    Bytes that are not UTF-8 are replaced (they can only matter inside comments; a number that
-    contains one is then reported as not a number).  A missing, unreadable or empty file raises
+    A few bytes that are not UTF-8 are replaced (they can only matter inside comments; a number that
+    contains one is then reported as not a number); a UTF-8 byte-order mark is dropped.  A missing,
+    unreadable or empty file, a UTF-16 file, one with NUL bytes or mostly not UTF-8 raises
     :class:`FormatError`.
     """
-    return read_bytes(path).decode("utf-8", errors="replace").splitlines()
+    data = read_bytes(path)
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise FormatError(Path(path), None, "not UTF-8 text (UTF-16: save it as UTF-8)")
+    if b"\x00" in data:
+        line = data[:data.index(b"\x00")].count(b"\n") + 1
+        raise FormatError(Path(path), line, "not UTF-8 text (a NUL byte: a binary file?)")
+    text = data.decode("utf-8", errors="replace")
+    if text.count("\ufffd") > max(16, len(text) // 20):       # mostly not UTF-8: binary, or another encoding
+        line = text[:text.index("\ufffd")].count("\n") + 1
+        raise FormatError(Path(path), line, "not UTF-8 text")
+    return text.removeprefix("\ufeff").splitlines()            # a UTF-8 byte-order mark is no content
 
 
 def read_bytes(path: PathArg) -> bytes:
