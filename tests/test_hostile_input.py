@@ -73,12 +73,31 @@ def _broken(d: dict, how: str) -> dict:
         d["handeye"] = "xyz"
     elif how == "version 1e400":
         d["version"] = "__INF__"
+    elif how == "fx negative":
+        d["cameras"][0]["fx"] = -5.0
+    elif how == "fx true":
+        d["cameras"][0]["fx"] = True
+    elif how == "fx the string nan":
+        d["cameras"][0]["fx"] = "nan"
+    elif how == "fractional width":
+        d["cameras"][0]["width"] = 640.5
+    elif how == "zero width":
+        d["cameras"][0]["width"] = 0
+    elif how == "negative covariance diagonal":
+        d["covariance"]["matrix"][0][0] = -1.0
+    elif how == "non-rigid station transform":
+        d["stations"][0]["T_cam0_object"][0][0] *= 2.0
     return d
 
 
 BROKEN = {"no cameras": "cameras is empty", "camera_names longer": "camera_names",
           "camera index out of range": "observations.camera[3] = 7", "handeye a string": "hand-eye",
-          "observation arrays of different lengths": "observations.camera has", "version 1e400": "version"}
+          "observation arrays of different lengths": "observations.camera has", "version 1e400": "version",
+          "fx negative": "fx must be a finite positive number", "fx true": "fx must be a number",
+          "fx the string nan": "fx must be a number", "fractional width": "width must be a whole number",
+          "zero width": "width must be a whole number of pixels in 1..100000",
+          "negative covariance diagonal": "a variance cannot be negative",
+          "non-rigid station transform": "T_cam0_object of station shot0: not a proper rotation"}
 
 
 @pytest.mark.parametrize("how", list(BROKEN), ids=list(BROKEN))

@@ -45,6 +45,7 @@ True
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping
 
@@ -330,6 +331,37 @@ def undistort(xy_d: ArrayLike, coeffs: Mapping[str, float], max_iterations: int 
 # the camera model object
 # --------------------------------------------------------------------------------------------
 
+MAX_IMAGE_SIDE = 100_000   # px: larger than any sensor; a bigger value is a typo or a hostile file
+
+
+def check_camera(camera: "CameraModel", where: str = "camera") -> "CameraModel":
+    """Return ``camera`` after checking it can be a camera: image size whole numbers in
+    1..100000 px, focal lengths finite and positive, principal point, skew and every distortion
+    coefficient finite.  The one validator every reader uses (rigcal JSON, OpenCV, mrcal, Kalibr,
+    ROS, .par, Bouguet); ``where`` starts the message (``"camera left"``).
+
+    >>> check_camera(CameraModel(width=640, height=480, fx=-5.0, fy=500.0, cx=320.0, cy=240.0))
+    Traceback (most recent call last):
+    ...
+    rigcal.errors.InputError: camera: fx must be a finite positive number of pixels, got -5.0
+    """
+    for key in ("width", "height"):
+        v = getattr(camera, key)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 < v <= MAX_IMAGE_SIDE:
+            raise InputError(f"{where}: {key} must be a whole number of pixels in 1..{MAX_IMAGE_SIDE}, got {v!r}")
+    for key in ("fx", "fy"):
+        v = getattr(camera, key)
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"{where}: {key} must be a finite positive number of pixels, got {v!r}")
+    for key in ("cx", "cy", "skew"):
+        if not math.isfinite(getattr(camera, key)):
+            raise InputError(f"{where}: {key} must be finite, got {getattr(camera, key)!r}")
+    bad = [k for k, v in camera.distortion.items() if not math.isfinite(v)]
+    if bad:
+        raise InputError(f"{where}: distortion coefficient {bad[0]} must be finite, got {camera.distortion[bad[0]]!r}")
+    return camera
+
+
 @dataclass
 class CameraModel:
     """Intrinsics of one camera: pinhole ``fx, fy, cx, cy, skew`` and the distortion ``terms``.
@@ -524,6 +556,13 @@ class CameraModel:
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "CameraModel":
+        for key in ("width", "height"):         # a fractional or boolean size is no image size
+            v = d[key]
+            if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
+                raise InputError(f"camera {d.get('name', '')!s}: {key} must be a whole number of pixels, got {v!r}")
+        for key in ("fx", "fy", "cx", "cy"):
+            if isinstance(d[key], bool) or not isinstance(d[key], (int, float)):
+                raise InputError(f"camera {d.get('name', '')!s}: {key} must be a number, got {d[key]!r}")
         return cls(width=int(d["width"]), height=int(d["height"]), fx=float(d["fx"]), fy=float(d["fy"]),
                    cx=float(d["cx"]), cy=float(d["cy"]), skew=float(d.get("skew", 0.0)),
                    terms=tuple(d.get("terms", DEFAULT_TERMS)),

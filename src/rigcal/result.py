@@ -29,10 +29,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal._version import __version__
-from rigcal.camera import CameraModel
+from rigcal.camera import CameraModel, check_camera
 from rigcal.dataset import Observations
 from rigcal.errors import FormatError, InputError, OutputExistsError, RigcalError
-from rigcal.geometry import invert_transform, matrix_from_rotvec
+from rigcal.geometry import check_transform, invert_transform, matrix_from_rotvec
+from rigcal.solve.covariance import check_covariance
 from rigcal.solve.lm import SolverReport
 
 Array = NDArray[np.float64]
@@ -510,7 +511,7 @@ class Calibration:
                                  f"{n} {key}s")
         s = d["solver"]
         st = d["stations"]
-        return cls(
+        cal = cls(
             cameras=[CameraModel.from_dict(c) for c in d["cameras"]],
             camera_names=list(d["camera_names"]),
             T_cam_cam0=[_arr(r["T_cam_cam0"]) for r in d["rig"]],
@@ -536,6 +537,14 @@ class Calibration:
             provenance=dict(d.get("provenance", {})),
             handeye=None if d.get("handeye") is None else HandEyeResult.from_dict(d["handeye"]),
         )
+        for cam, name, T in zip(cal.cameras, cal.camera_names, cal.T_cam_cam0):
+            check_camera(cam, f"camera {name}")
+            check_transform(T, LOADED_RIGID_TOL, f"T_cam_cam0 of camera {name}", leading=0)
+        for name, T in zip(cal.station_names, cal.T_cam0_object):
+            if T is not None:
+                check_transform(T, LOADED_RIGID_TOL, f"T_cam0_object of station {name}", leading=0)
+        check_covariance(cal.covariance.matrix, "covariance.matrix")
+        return cal
 
     def save_json(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
         """Write the canonical JSON atomically; refuses to replace an existing file unless ``overwrite``."""
@@ -580,6 +589,17 @@ class ModelSet:
             self.covariances = [None] * len(self.cameras)
         if not (len(self.cameras) == len(self.camera_names) == len(self.T_cam_cam0) == len(self.covariances)):
             raise InputError("cameras, camera_names, T_cam_cam0 and covariances differ in length")
+        if not self.cameras:
+            raise InputError("no camera")
+        # what every reader produces is checked here, once: a camera, a rigid rig, a covariance
+        for cam, name, T, C in zip(self.cameras, self.camera_names, self.T_cam_cam0, self.covariances):
+            check_camera(cam, f"camera {name}")
+            check_transform(T, LOADED_RIGID_TOL, f"T_cam_cam0 of camera {name}", leading=0)
+            if C is not None:
+                check_covariance(C, f"covariance of camera {name}")
+                if C.shape[0] != len(cam.params):
+                    raise InputError(f"covariance of camera {name}: {C.shape[0]}x{C.shape[0]} for "
+                                     f"{len(cam.params)} parameters")
 
     @classmethod
     def from_calibration(cls, cal: "Calibration", source: str = "") -> "ModelSet":
@@ -636,6 +656,9 @@ def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = Fals
         raise
     return path
 
+
+#: rotation matrices read from files carry their writer's rounding (8-10 significant digits)
+LOADED_RIGID_TOL = 1e-5
 
 _REPR = reprlib.Repr()
 _REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 1, 3, 3, 40, 40, 24

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rigcal.errors import FormatError
+from rigcal.errors import FormatError, InputError
 from rigcal.io._yaml import YamlMap, load_yaml
 from rigcal.io.bouguet import read_bouguet_m, read_bouguet_mat
 from rigcal.io.kalibr import read_camchain
@@ -111,9 +111,19 @@ def load_models(path: PathArg, image_size: tuple[int, int] | None = None, extrin
     """The camera models of a file (module docstring for the formats).
 
     ``image_size`` (w, h) serves OpenCV files without one (the stereo_calib sample's
-    ``intrinsics.yml``), ``extrinsics`` the R, T file that goes with such a file.
+    ``intrinsics.yml``), ``extrinsics`` the R, T file that goes with such a file.  Every model is
+    validated (:func:`rigcal.camera.check_camera`, rigid rig transforms, positive semi-definite
+    covariances: :class:`~rigcal.result.ModelSet`); a failure is one :class:`FormatError` naming the file.
     """
-    p = Path(path)
+    try:
+        return _load_models(Path(path), image_size, extrinsics)
+    except FormatError:
+        raise
+    except InputError as e:
+        raise FormatError(Path(path), None, str(e)) from None
+
+
+def _load_models(p: Path, image_size: tuple[int, int] | None, extrinsics: PathArg | None):
     if p.suffix.lower() == ".mat":              # binary: Bouguet's Calib_Results.mat
         if extrinsics is not None:
             raise FormatError(p, None, "an extrinsics file only completes an OpenCV intrinsics file; this is a "

@@ -32,6 +32,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.errors import InputError
+
 Array = NDArray[np.float64]
 
 __all__ = ["COND_LIMIT", "SingularNormalMatrix", "Covariance", "residual_variance", "scaled_inverse",
@@ -162,3 +164,33 @@ def covariance_after_solve(system: Array | ArrowSystem, residuals: Array | None 
     cov = covariance_from_normal_equations(ne, float(sigma2))
     cov.dof = dof
     return cov
+
+
+def check_covariance(C: np.ndarray, name: str = "covariance", rel_tol: float = 1e-8) -> np.ndarray:
+    """Return ``C`` (P, P) as a float array after checking it can be a covariance: square, finite,
+    symmetric and positive semi-definite (eigenvalues >= -``rel_tol`` times the largest, which
+    leaves room for the rounding of a file). ``name`` starts the message.
+
+    >>> check_covariance(np.diag([1.0, -0.5]))
+    Traceback (most recent call last):
+    ...
+    rigcal.errors.InputError: covariance: diagonal entry 1 is -0.5: a variance cannot be negative
+    """
+    C = np.asarray(C, dtype=float)
+    if C.ndim != 2 or C.shape[0] != C.shape[1]:
+        raise InputError(f"{name}: must be a square matrix, got shape {C.shape}")
+    if not np.all(np.isfinite(C)):
+        raise InputError(f"{name}: has non-finite values")
+    d = np.diag(C)
+    if np.any(d < 0):
+        i = int(np.flatnonzero(d < 0)[0])
+        raise InputError(f"{name}: diagonal entry {i} is {d[i]:.3g}: a variance cannot be negative")
+    scale = float(np.max(np.abs(C), initial=0.0))
+    if scale == 0.0:
+        return C
+    if np.max(np.abs(C - C.T)) > 1e-6 * scale:
+        raise InputError(f"{name}: is not symmetric")
+    low = float(np.linalg.eigvalsh(0.5 * (C + C.T))[0])
+    if low < -rel_tol * scale:
+        raise InputError(f"{name}: is not positive semi-definite (smallest eigenvalue {low:.3g})")
+    return C
