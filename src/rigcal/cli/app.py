@@ -8,10 +8,13 @@ shared consoles, error lines and exit codes are :mod:`._common`.  Nothing import
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
+import warnings
 from typing import List
 
+import numpy as np
 import typer
 
 from rigcal.cli import analysis, calibrate, export, images, report, simulate
@@ -51,6 +54,15 @@ def expand_multi_value_options(argv: List[str]) -> List[str]:
     return out
 
 
+def quiet_libraries() -> None:
+    """Keep the libraries' own chatter off the user's stderr, where rigcal promises one line per
+    problem: numpy's RuntimeWarnings (rigcal checks for non-finite results itself and says so) and
+    OpenCV's log (errors only; OPENCV_LOG_LEVEL set by the user wins)."""
+    warnings.simplefilter("ignore", RuntimeWarning)
+    np.seterr(all="ignore")
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
+
+
 class Terminated(BaseException):
     """SIGINT or SIGTERM, raised in the main thread so that every ``finally`` and temp-file cleanup
     runs (not KeyboardInterrupt: click turns that into a silent exit before it reaches us)."""
@@ -69,6 +81,7 @@ def main() -> None:
     after the writers have removed their temporary files (they clean up on any exception)."""
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
+    quiet_libraries()
     try:
         app(args=expand_multi_value_options(sys.argv[1:]), prog_name="rigcal")
     except (Terminated, KeyboardInterrupt) as e:
