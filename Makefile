@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.rigcal-installed
 
-.PHONY: demo test test-fast bench clean
+.PHONY: demo test test-fast fuzz bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ test: $(STAMP)
 # the edit loop: everything but the tests marked slow (statistics over many seeds, subprocesses, real data)
 test-fast: $(STAMP)
 	$(VENV)/bin/python -m pytest -q -m "not slow"
+
+# every reader fed mutated files for about five minutes (make test runs 40 examples per reader)
+fuzz: $(STAMP)
+	RIGCAL_FUZZ_EXAMPLES=$${RIGCAL_FUZZ_EXAMPLES:-10000} $(VENV)/bin/python -m pytest -q tests/test_fuzz_readers.py
 
 bench: $(STAMP)
 	$(VENV)/bin/python benchmarks/bench_stage1.py

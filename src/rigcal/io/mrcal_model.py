@@ -31,6 +31,7 @@ The text is parsed with ``ast.literal_eval`` (no code is run).
 from __future__ import annotations
 
 import ast
+import warnings
 from os import PathLike
 from pathlib import Path
 from typing import Sequence
@@ -105,7 +106,9 @@ def format_cameramodel(camera: CameraModel, T_cam_ref: Array | None = None, comm
 
 def _parse(path: Path, text: str) -> dict:
     try:
-        d = ast.literal_eval(text.lstrip("\ufeff"))
+        with warnings.catch_warnings():          # the parser's SyntaxWarnings on a broken file: the error says it
+            warnings.simplefilter("ignore")
+            d = ast.literal_eval(text.lstrip("\ufeff"))
     except SyntaxError as e:
         raise FormatError(path, e.lineno, f"not a mrcal camera model (a Python literal dict): {e.msg}") from None
     except (ValueError, TypeError, MemoryError, RecursionError) as e:
