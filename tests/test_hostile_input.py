@@ -4,6 +4,7 @@ never a traceback, a hang or a silently wrong result."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -266,3 +267,20 @@ def test_par_is_a_model_source_with_or_without_a_bom(tmp_path, result_dict):
     for p in (path, bom):
         models = load_models(p)
         assert models.format == "par" and abs(models.cameras[0].fx - cal.cameras[0].fx) < 1e-6
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root may write anywhere: no unwritable folder")
+def test_unwritable_output_folder_is_refused_before_the_work(tmp_path):
+    from typer.testing import CliRunner
+
+    from rigcal.cli.app import app
+    data, truth = simulate_scene(n_stations=4, seed=1)
+    write_scene(tmp_path / "sim", data, truth)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        r = CliRunner().invoke(app, ["calibrate", str(tmp_path / "sim"), "--out", str(locked / "r.json")])
+    finally:
+        locked.chmod(0o700)
+    assert r.exit_code == 2 and "locked: this folder is not writable" in r.output and ".tmp" not in r.output

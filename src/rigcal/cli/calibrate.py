@@ -149,6 +149,8 @@ def calibrate(
                                angle_units, poses)
     if outputs.missing_folders():
         raise fail(f"{outputs.missing_folders()[0]}: no such folder")
+    if outputs.unwritable_folders():
+        raise fail(f"{outputs.unwritable_folders()[0]}: this folder is not writable")
     if report is not None and not report.resolve().parent.is_dir():
         raise fail(f"{report.parent}: no such folder")
     if pattern is None and (camera or detections is not None or scheduler is not None or workers is not None
@@ -212,6 +214,8 @@ def handeye_command(
         raise fail(f"{outputs.existing()[0]} exists (use --overwrite to replace it)")
     if outputs.missing_folders():
         raise fail(f"{outputs.missing_folders()[0]}: no such folder")
+    if outputs.unwritable_folders():
+        raise fail(f"{outputs.unwritable_folders()[0]}: this folder is not writable")
     if result.is_dir():
         raise fail(f"{result}: is a folder, not a rigcal JSON calibration")
     _check_handeye_options(method, eye_to_hand, solver, estimate_pattern_scale, joint, pose_units, length_unit,
