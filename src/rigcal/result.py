@@ -544,6 +544,16 @@ class Calibration:
             if T is not None:
                 check_transform(T, LOADED_RIGID_TOL, f"T_cam0_object of station {name}", leading=0)
         check_covariance(cal.covariance.matrix, "covariance.matrix")
+        if len(cal.covariance.matrix) != len(cal.covariance.names):
+            raise InputError(f"covariance.matrix is {len(cal.covariance.matrix)}x{len(cal.covariance.matrix)} for "
+                             f"{len(cal.covariance.names)} names")
+        if len(cal.free_maps) != len(cal.cameras):
+            raise InputError(f"{len(cal.free_maps)} free_maps for {len(cal.cameras)} cameras")
+        for c, (cam, name, M) in enumerate(zip(cal.cameras, cal.camera_names, cal.free_maps)):
+            n_free = sum(1 for n in cal.covariance.names if n.startswith(f"{name}.") and ".rig." not in n)
+            if M.ndim != 2 or M.shape != (len(cam.params), n_free):
+                raise InputError(f"free_maps[{c}] has shape {M.shape}, camera {name} needs "
+                                 f"({len(cam.params)}, {n_free})")
         return cal
 
     def save_json(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
