@@ -284,3 +284,17 @@ def test_unwritable_output_folder_is_refused_before_the_work(tmp_path):
     finally:
         locked.chmod(0o700)
     assert r.exit_code == 2 and "locked: this folder is not writable" in r.output and ".tmp" not in r.output
+
+
+def test_a_huge_point_id_is_refused_with_its_line(tmp_path):
+    from rigcal.io.pts import read_pts
+
+    text = _pts_text()
+    lines = text.splitlines()
+    k = next(i for i, ln in enumerate(lines) if "# id " in ln)
+    lines[k] = lines[k].split("# id ")[0] + "# id " + "1" + "0" * 30
+    path = tmp_path / "shot0.pts"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(FormatError) as info:
+        read_pts(path)
+    assert f"shot0.pts:{k + 1}:" in str(info.value) and "outside 0.." in str(info.value)

@@ -89,6 +89,7 @@ NO_TCP_COMMENT = "rigcal: no world->TCP reading"
 _ID_COMMENT = re.compile(r"\s*id\b(.*)", re.IGNORECASE)
 
 #: comment texts that are the manual's column headers, not camera labels
+MAX_POINT_ID = 2**31 - 1   # ids index a target's points; a larger one is a typo or hostile (and no int64 fits 10^30)
 MAX_IMAGE_SIDE = 100_000   # px: larger than any sensor; a bigger number is a typo or hostile
 _HEADER_COMMENT = re.compile(r"(world\s+to\s+tcp|width\b|height\b|number\s+of\s+points|grid\s+coord|x\s+y\s+z\b)",
                              re.IGNORECASE)
@@ -256,6 +257,9 @@ class _Parser:
                                            f"lines of the block have one (give ids on every line or on none)")
         seen: dict[int, int] = {}
         for line, v in zip(pts.lines, ids):
+            if not 0 <= v <= MAX_POINT_ID:
+                raise self.error(line, f"{name}: point id {str(v)[:24]}{'...' if len(str(v)) > 24 else ''} is "
+                                       f"outside 0..{MAX_POINT_ID}")
             if v in seen:
                 raise self.error(line, f"{name}: point id {v} repeats the id of line {seen[v]}")
             seen[v] = line
