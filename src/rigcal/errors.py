@@ -26,6 +26,7 @@ do (e.g. ``{"left": "left*", "right": "right*"}`` for ``camera_globs``).  Neithe
 from __future__ import annotations
 
 import re
+import reprlib
 from os import PathLike
 from typing import Any
 
@@ -126,3 +127,13 @@ class FormatError(InputError):
 
     def __reduce__(self):  # keep pickling (e.g. across dask workers) working with our signature
         return (type(self), (self.path, self.line, self.message), self.__dict__)
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 1, 3, 3, 40, 40, 24
+
+
+def shown(value: object) -> str:
+    """A short ``repr`` of a value read from a file, for a message: a few items of one level, a few
+    dozen characters (an aliased YAML structure can be huge, a string or integer thousands long)."""
+    return _REPR.repr(value)

@@ -18,7 +18,6 @@ import datetime as _dt
 import json
 import math
 import os
-import reprlib
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -31,7 +30,7 @@ from numpy.typing import NDArray
 from rigcal._version import __version__
 from rigcal.camera import CameraModel, check_camera
 from rigcal.dataset import Observations
-from rigcal.errors import FormatError, InputError, OutputExistsError, RigcalError
+from rigcal.errors import FormatError, InputError, OutputExistsError, RigcalError, shown
 from rigcal.geometry import check_transform, invert_transform, matrix_from_rotvec
 from rigcal.solve.covariance import check_covariance
 from rigcal.solve.lm import SolverReport
@@ -490,7 +489,7 @@ class Calibration:
             raise InputError(f"not a rigcal calibration (format {d.get('format')!r})")
         version = d.get("version", 0)
         if isinstance(version, bool) or not isinstance(version, (int, float)) or not math.isfinite(version):
-            raise InputError(f"version must be a number, found {_short(version)}")
+            raise InputError(f"version must be a number, found {shown(version)}")
         if version > FORMAT_VERSION:
             raise InputError(f"calibration format version {d['version']} is newer than this rigcal "
                              f"understands ({FORMAT_VERSION})")
@@ -670,10 +669,6 @@ def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = Fals
 #: rotation matrices read from files carry their writer's rounding (8-10 significant digits)
 LOADED_RIGID_TOL = 1e-5
 
-_REPR = reprlib.Repr()
-_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 1, 3, 3, 40, 40, 24
-
-
 def _check_lengths(d: dict[str, Any]) -> tuple[int, int]:
     """(cameras, stations) of a result JSON object, after checking that the per-camera and
     per-station lists agree."""
@@ -687,11 +682,6 @@ def _check_lengths(d: dict[str, Any]) -> tuple[int, int]:
         raise InputError(f"{len(cams)} cameras, {len(names)} camera_names and {len(rig)} rig entries: "
                          "one of each per camera")
     return len(cams), len(stations)
-
-
-def _short(value: Any) -> str:
-    """A short repr of a value read from a file (a few items, a few levels, a few dozen characters)."""
-    return _REPR.repr(value)
 
 
 def _short_message(e: BaseException) -> str:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import reprlib
 from os import PathLike
 from typing import Any, Sequence
 
@@ -26,7 +25,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from rigcal.errors import FormatError, InputError
+from rigcal.errors import FormatError, InputError, shown
 from rigcal.io.numbers import NumberError, parse_floats
 
 PathArg = str | PathLike[str]
@@ -206,16 +205,6 @@ def where(tree: Any, key: Any, text: str) -> int | None:
     if isinstance(tree, YamlMap):
         return tree.line_of(key)
     return key_line(text, str(key))
-
-
-_REPR = reprlib.Repr()
-_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 1, 3, 3, 40, 40, 24
-
-
-def shown(value: Any) -> str:
-    """A short ``repr`` of a value read from a file, for a message: a few items of a few levels
-    (an aliased YAML structure can be huge, a string or integer thousands of characters)."""
-    return _REPR.repr(value)
 
 
 def as_floats(value: Any, path: PathArg, line: int | None, what: str) -> Array:
