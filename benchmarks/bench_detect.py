@@ -221,7 +221,7 @@ def run(quick: bool) -> str:
     repeats = 1 if quick else 7
     cpus = available_cpus()
     rows_single, rows_scale = [], []
-    for case in cases():
+    for k, case in enumerate(cases()):
         images = case.images[:4] if quick else case.images
         spec = parse_pattern(case.pattern)
         t_rig, dets = median_per_image(lambda p: detect_file(p, spec), images, repeats)
@@ -232,6 +232,8 @@ def run(quick: bool) -> str:
         # batch (the first task's latency, the last chunk's imbalance) stay a few per cent of it
         reps = max(int(np.ceil(240 / len(images))), int(np.ceil(4.0 / (t_rig * len(images)))))
         batch = list(images) * (1 if quick else reps)
+        if quick and k > 0:
+            continue                       # a smoke run starts the clusters for the first image set only
         r1, rn, cold_rate, start = scaling(case.pattern, batch, cpus, repeats)
         ceiling = process_ceiling(case.pattern, batch, cpus, repeats)
         rows_scale.append([case.name, str(len(batch)), fmt(r1), fmt(rn), fmt(rn / r1), fmt(ceiling),
@@ -310,7 +312,7 @@ def accuracy_views(blur: float, n_views: int, seed: int = 0) -> list[tuple[np.nd
 
 
 def run_accuracy(quick: bool) -> str:
-    n_views = 2 if quick else 8
+    n_views = 1 if quick else 8
     rows = []
     for blur in ACC_BLURS:
         errs = corner_errors(accuracy_views(blur, n_views))
