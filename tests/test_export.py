@@ -577,7 +577,7 @@ def test_import_ros_message_style(tmp_path):
      r"rational.yml:10: distortion_coefficients: the rational model \(k4 0.5, .*\) has no rigcal equivalent"),
     ("nan.json", '{ "image_width": 4, "image_height": 4, "camera_matrix": { "type_id": "opencv-matrix", "rows": 3,'
                  ' "cols": 3, "dt": "d", "data": [ 1, 0, 2, 0, 1, 2, 0, 0, NaN ] } }',
-     r"nan.json: not valid JSON: non-finite number NaN"),
+     r"nan.json: camera_matrix.data\[8\]: NaN is not a finite number"),
     ("spline.cameramodel", "{ 'lensmodel': 'LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=30_Ny=18_fov_x_deg=100',\n"
                            "  'intrinsics': [1, 2], 'extrinsics': [0, 0, 0, 0, 0, 0], 'imagersize': [4, 4] }\n",
      r"spline.cameramodel:1: lens model LENSMODEL_SPLINED_STEREOGRAPHIC.* has no rigcal equivalent"),

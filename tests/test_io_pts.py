@@ -129,12 +129,15 @@ def test_block_without_label_and_zero_points(tmp_path):
 # round trips
 # ------------------------------------------------------------------------------------------
 
-def _random_station(rng: np.random.Generator, counts=(7, 0, 13), name="s", tcp=True) -> Station:
+def _random_station(rng: np.random.Generator, counts=(7, 0, 13), name="s", tcp=True, sizes=None) -> Station:
+    """Random numbers of every magnitude; ``sizes`` the image size per camera (default random: a folder
+    of stations needs one size per camera)."""
     views = []
-    for n in counts:
+    for c, n in enumerate(counts):
         mag = 10.0 ** rng.uniform(-6, 6, size=(n, 5))
         data = rng.choice([-1.0, 1.0], size=(n, 5)) * mag * rng.random((n, 5))
-        views.append(View(data[:, :3], data[:, 3:], (int(rng.integers(1, 5000)), int(rng.integers(1, 5000)))))
+        size = sizes[c] if sizes is not None else (int(rng.integers(1, 5000)), int(rng.integers(1, 5000)))
+        views.append(View(data[:, :3], data[:, 3:], size))
     T = None
     if tcp:
         rx, rz = rng.uniform(-180, 180, 2)
@@ -196,7 +199,7 @@ def test_station_without_tcp_is_written_as_a_marked_identity_and_read_back_as_no
 
 def test_folder_round_trip_natural_order(tmp_path):
     rng = np.random.default_rng(1)
-    stations = [_random_station(rng, counts=(4, 5), name=f"st{i}") for i in range(12)]
+    stations = [_random_station(rng, counts=(4, 5), name=f"st{i}", sizes=[(720, 576), (640, 480)]) for i in range(12)]
     ds = Dataset(stations, camera_names=["left", "right"])
     paths = write_pts_folder(ds, tmp_path / "new", project="shot")
     assert [p.name for p in paths] == [f"shot{i}.pts" for i in range(12)]
@@ -350,11 +353,22 @@ def test_folder_without_pts_files(tmp_path):
     assert "no .pts files" in str(exc.value) and "\n" not in str(exc.value)
 
 
+def test_a_camera_with_two_image_sizes_in_a_folder_is_refused(tmp_path):
+    rng = np.random.default_rng(4)
+    write_pts(tmp_path / "shot0.pts", _random_station(rng, counts=(3, 3), sizes=[(640, 480), (800, 600)]))
+    write_pts(tmp_path / "shot1.pts", _random_station(rng, counts=(3, 3), sizes=[(640, 480), (600, 800)]))
+    with pytest.raises(FormatError) as exc:
+        read_pts_folder([tmp_path])
+    assert_format_error(exc, tmp_path / "shot1.pts", None)
+    assert "camera 2 (RIGHT CAMERA) has images of 600x800 pixels, but 800x600 in" in exc.value.message
+
+
 def test_folder_with_different_camera_counts(tmp_path):
     rng = np.random.default_rng(3)
-    write_pts(tmp_path / "shot0.pts", _random_station(rng, counts=(3, 3)))
-    write_pts(tmp_path / "shot1.pts", _random_station(rng, counts=(3, 3)))
-    write_pts(tmp_path / "shot2.pts", _random_station(rng, counts=(3, 3, 3)))
+    sizes = [(640, 480)] * 3
+    write_pts(tmp_path / "shot0.pts", _random_station(rng, counts=(3, 3), sizes=sizes))
+    write_pts(tmp_path / "shot1.pts", _random_station(rng, counts=(3, 3), sizes=sizes))
+    write_pts(tmp_path / "shot2.pts", _random_station(rng, counts=(3, 3, 3), sizes=sizes))
     with pytest.raises(FormatError) as exc:
         read_pts_folder([tmp_path])
     assert_format_error(exc, tmp_path / "shot2.pts", None)
@@ -559,7 +573,7 @@ def test_stations_of_two_folders_with_the_same_file_names_get_distinct_names(tmp
     rng = np.random.default_rng(5)
     for folder in ("day1", "day2"):
         (tmp_path / folder).mkdir()
-        write_pts(tmp_path / folder / "shot0.pts", _random_station(rng, counts=(3,)))
+        write_pts(tmp_path / folder / "shot0.pts", _random_station(rng, counts=(3,), sizes=[(640, 480)]))
     ds = read_pts_folder([tmp_path / "day1", tmp_path / "day2"])
     assert ds.station_names == ["day1/shot0", "day2/shot0"]
     assert read_pts_folder(tmp_path / "day1").station_names == ["shot0"]      # alone: its own name

@@ -52,7 +52,7 @@ from typing import Iterable, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rigcal.errors import InputError
+from rigcal.errors import InputError, shown
 from rigcal.geometry import check_shape
 
 Array = NDArray[np.float64]
@@ -555,16 +555,47 @@ class CameraModel:
                 "terms": list(self.terms), "distortion": dict(self.distortion)}
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "CameraModel":
+    def from_dict(cls, d: Mapping, where: str | None = None) -> "CameraModel":
+        """The camera of :meth:`to_dict`'s mapping; anything malformed raises :class:`InputError` naming the
+        entry (``where``, default ``camera NAME``): a missing or non-numeric parameter, a size that is no
+        whole number, a model other than ``callab``, an unknown term, a coefficient that is not a number
+        or belongs to no term.  Values are then checked by :func:`check_camera`."""
+        if not isinstance(d, Mapping):
+            raise InputError(f"{where or 'camera'}: a JSON {type(d).__name__}, not an object")
+        where = where or f"camera {d.get('name', '')!s}"
+        for key in ("width", "height", "fx", "fy", "cx", "cy"):
+            if key not in d:
+                raise InputError(f"{where}: {key} is missing")
         for key in ("width", "height"):         # a fractional or boolean size is no image size
             v = d[key]
             if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
-                raise InputError(f"camera {d.get('name', '')!s}: {key} must be a whole number of pixels, got {v!r}")
-        for key in ("fx", "fy", "cx", "cy"):
-            if isinstance(d[key], bool) or not isinstance(d[key], (int, float)):
-                raise InputError(f"camera {d.get('name', '')!s}: {key} must be a number, got {d[key]!r}")
+                raise InputError(f"{where}: {key} must be a whole number of pixels, got {shown(v)}")
+        for key in ("fx", "fy", "cx", "cy", "skew"):
+            if key in d and (isinstance(d[key], bool) or not isinstance(d[key], (int, float))):
+                raise InputError(f"{where}: {key} must be a number, got {shown(d[key])}")
+        model = d.get("model", "callab")
+        if model != "callab":
+            raise InputError(f"{where}: model {shown(model)} is not a camera model rigcal knows (callab)")
+        terms = d.get("terms", DEFAULT_TERMS)
+        if not isinstance(terms, (list, tuple)) or not all(isinstance(t, str) for t in terms):
+            raise InputError(f"{where}: terms must be a list of names, got {shown(terms)}")
+        unknown = [t for t in terms if t not in DISTORTION_TERMS]
+        if unknown:
+            raise InputError(f"{where}: terms: {shown(unknown[0])} is not a distortion term "
+                             f"({', '.join(DISTORTION_TERMS)})")
+        dist = d.get("distortion", {})
+        if not isinstance(dist, Mapping):
+            raise InputError(f"{where}: distortion must be an object of coefficients, got {shown(dist)}")
+        allowed = {p for t in terms for p in DISTORTION_TERMS[t]}
+        for k, v in dist.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(f"{where}: distortion {k} must be a number, got {shown(v)}")
+            if k not in allowed:
+                raise InputError(f"{where}: distortion {k} is a coefficient of none of the terms "
+                                 f"{', '.join(terms) or '(none)'}")
+        name = d.get("name", "cam0")
+        if not isinstance(name, str):
+            raise InputError(f"{where}: name must be a string, got {shown(name)}")
         return cls(width=int(d["width"]), height=int(d["height"]), fx=float(d["fx"]), fy=float(d["fy"]),
                    cx=float(d["cx"]), cy=float(d["cy"]), skew=float(d.get("skew", 0.0)),
-                   terms=tuple(d.get("terms", DEFAULT_TERMS)),
-                   distortion={k: float(v) for k, v in d.get("distortion", {}).items()},
-                   name=str(d.get("name", "cam0")))
+                   terms=tuple(terms), distortion={k: float(v) for k, v in dist.items()}, name=name)

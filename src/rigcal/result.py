@@ -32,8 +32,10 @@ from rigcal.camera import CameraModel, check_camera
 from rigcal.dataset import Observations
 from rigcal.errors import FormatError, InputError, OutputExistsError, RigcalError, shown
 from rigcal.geometry import check_transform, invert_transform, matrix_from_rotvec
+from rigcal.jsontext import parse_json
 from rigcal.solve.covariance import check_covariance
 from rigcal.solve.lm import SolverReport
+from rigcal.textread import read_text
 
 Array = NDArray[np.float64]
 
@@ -483,10 +485,12 @@ class Calibration:
 
     @classmethod
     def _from_dict(cls, d: dict[str, Any]) -> "Calibration":
+        # every entry is read through _need/_list/_array..., which name it as a path in the file
+        # (``cameras[0].fx``, ``stations[3].T_cam0_object``) when it is missing or malformed
         if not isinstance(d, dict):
             raise InputError(f"not a rigcal calibration (a JSON {type(d).__name__}, not an object)")
         if d.get("format") != FORMAT_NAME:
-            raise InputError(f"not a rigcal calibration (format {d.get('format')!r})")
+            raise InputError(f"not a rigcal calibration (format {shown(d.get('format'))}, not {FORMAT_NAME!r})")
         version = d.get("version", 0)
         if isinstance(version, bool) or not isinstance(version, (int, float)) or not math.isfinite(version):
             raise InputError(f"version must be a number, found {shown(version)}")
@@ -494,13 +498,20 @@ class Calibration:
             raise InputError(f"calibration format version {d['version']} is newer than this rigcal "
                              f"understands ({FORMAT_VERSION})")
         n_cam, n_st = _check_lengths(d)
-        o = d["observations"]
-        obs = Observations(np.array(o["station"], np.int64), np.array(o["camera"], np.int64),
-                           np.array(o["point_id"], np.int64), _arr(o["object_points"], (-1, 3)),
-                           _arr(o["image_points"], (-1, 2)))
+        o = _he_mapping(_he_need(d, "observations", "the calibration"), "observations")
+        col = {k: _he_need(o, k, "observations") for k in ("station", "camera", "point_id", "object_points",
+                                                         "image_points", "residuals", "inlier")}
+        obs = Observations(_bulk(col["station"], (-1,), "observations.station", np.int64),
+                           _bulk(col["camera"], (-1,), "observations.camera", np.int64),
+                           _bulk(col["point_id"], (-1,), "observations.point_id", np.int64),
+                           _bulk(col["object_points"], (-1, 3), "observations.object_points"),
+                           _bulk(col["image_points"], (-1, 2), "observations.image_points"))
         m = len(obs.station)
         for key, arr in (("camera", obs.camera), ("point_id", obs.point_id), ("object_points", obs.object_points),
-                         ("image_points", obs.image_points), ("residuals", o["residuals"]), ("inlier", o["inlier"])):
+                         ("image_points", obs.image_points), ("residuals", col["residuals"]),
+                         ("inlier", col["inlier"])):
+            if not isinstance(arr, (list, np.ndarray)):
+                raise InputError(f"observations.{key}: a JSON {type(arr).__name__}, not a list")
             if len(arr) != m:
                 raise InputError(f"observations.{key} has {len(arr)} entries, observations.station {m}")
         for key, idx, n in (("camera", obs.camera, n_cam), ("station", obs.station, n_st)):
@@ -508,32 +519,64 @@ class Calibration:
             if bad.size:
                 raise InputError(f"observations.{key}[{int(bad[0])}] = {int(idx[bad[0]])} is not one of the "
                                  f"{n} {key}s")
-        s = d["solver"]
-        st = d["stations"]
+        residuals = _bulk(col["residuals"], (-1, 2), "observations.residuals", allow_null=True)
+        inlier = _bulk(col["inlier"], (-1,), "observations.inlier", bool)
+        s = _he_mapping(_he_need(d, "solver", "the calibration"), "solver")
+        st = [_he_mapping(x, f"stations[{k}]") for k, x in enumerate(d["stations"])]
+        rig = [_he_mapping(x, f"rig[{k}]") for k, x in enumerate(d["rig"])]
+        cv = _he_mapping(_he_need(d, "covariance", "the calibration"), "covariance")
+        cov_names = [_he_str(x, "covariance.names") for x in _he_list(_he_need(cv, "names", "covariance"),
+                                                                      "covariance.names")]
+        sigma2 = _he_float(_he_need(cv, "sigma2", "covariance"), "covariance.sigma2")
+        if not (math.isfinite(sigma2) and sigma2 >= 0):
+            raise InputError(f"covariance.sigma2: {sigma2!r} is not a variance (a finite number >= 0)")
+
+        def pose(x: Mapping, key: str, where: str, shape: tuple[int, ...] = (4, 4)) -> Array | None:
+            v = x.get(key)
+            return None if v is None else _he_array(v, shape, f"{where}.{key}", allow_null=True)
+
+        cameras = [CameraModel.from_dict(_he_mapping(c, f"cameras[{k}]"), where=f"cameras[{k}]")
+                   for k, c in enumerate(d["cameras"])]
+        for k, c in enumerate(d["cameras"]):
+            for name, v in _he_mapping(c.get("std") or {}, f"cameras[{k}].std").items():
+                if v is not None and not (_he_float(v, f"cameras[{k}].std.{name}") >= 0):
+                    raise InputError(f"cameras[{k}].std.{name}: {v!r} is not a standard deviation (>= 0)")
+        solver_keys = ("termination", "converged", "iterations", "initial_cost", "final_cost", "n_residuals",
+                       "n_parameters")
+        sv = [_he_need(s, k, "solver") for k in solver_keys]
         cal = cls(
-            cameras=[CameraModel.from_dict(c) for c in d["cameras"]],
-            camera_names=list(d["camera_names"]),
-            T_cam_cam0=[_arr(r["T_cam_cam0"]) for r in d["rig"]],
-            T_cam0_object=[None if x["T_cam0_object"] is None else _arr(x["T_cam0_object"]) for x in st],
-            station_names=[x["name"] for x in st],
-            T_world_tcp=[None if x["T_world_tcp"] is None else _arr(x["T_world_tcp"]) for x in st],
-            covariance=ParameterCovariance(list(d["covariance"]["names"]),
-                                           _arr(d["covariance"]["matrix"], (len(d["covariance"]["names"]),) * 2),
-                                           [None if x["std"] is None else np.array(x["std"], float) for x in st],
-                                           float(d["covariance"]["sigma2"]),
-                                           [None if x.get("cov") is None else _arr(x["cov"], (6, 6)) for x in st],
-                                           [None if x.get("cross") is None else _arr(x["cross"], (-1, 6))
-                                            for x in st]),
-            free_maps=[_arr(M, None) for M in d["free_maps"]],
-            residuals=_arr(o["residuals"], (-1, 2)),
+            cameras=cameras,
+            camera_names=[_he_str(x, f"camera_names[{k}]") for k, x in enumerate(d["camera_names"])],
+            T_cam_cam0=[_he_array(_he_need(r, "T_cam_cam0", f"rig[{k}]"), (4, 4), f"rig[{k}].T_cam_cam0")
+                        for k, r in enumerate(rig)],
+            T_cam0_object=[pose(x, "T_cam0_object", f"stations[{k}]") for k, x in enumerate(st)],
+            station_names=[_he_str(_he_need(x, "name", f"stations[{k}]"), f"stations[{k}].name")
+                           for k, x in enumerate(st)],
+            T_world_tcp=[pose(x, "T_world_tcp", f"stations[{k}]") for k, x in enumerate(st)],
+            covariance=ParameterCovariance(cov_names,
+                                           _he_array(_he_need(cv, "matrix", "covariance"), (len(cov_names),) * 2,
+                                                     "covariance.matrix"),
+                                           [pose(x, "std", f"stations[{k}]", (6,)) for k, x in enumerate(st)],
+                                           sigma2,
+                                           [pose(x, "cov", f"stations[{k}]", (6, 6)) for k, x in enumerate(st)],
+                                           [pose(x, "cross", f"stations[{k}]", (len(cov_names), 6))
+                                            for k, x in enumerate(st)]),
+            free_maps=[_bulk(M, None, f"free_maps[{k}]")
+                       for k, M in enumerate(_he_list(_he_need(d, "free_maps", "the calibration"), "free_maps"))],
+            residuals=residuals,
             observations=obs,
-            inlier=np.array(o["inlier"], bool),
-            dropped=[DroppedPoint(**x) for x in d["dropped"]],
-            solver=SolverReport(s["termination"], s["converged"], s["iterations"], s["initial_cost"],
-                                s["final_cost"], s["n_residuals"], s["n_parameters"]),
-            settings=d.get("settings", {}),
-            timing=d.get("timing", {}),
-            provenance=dict(d.get("provenance", {})),
+            inlier=inlier,
+            dropped=[_dropped(x, f"dropped[{k}]") for k, x in
+                     enumerate(_he_list(d.get("dropped") or [], "dropped"))],
+            solver=SolverReport(_he_str(sv[0], "solver.termination"), _he_bool(sv[1], "solver.converged"),
+                                int(_he_float(sv[2], "solver.iterations")),
+                                _he_float(sv[3], "solver.initial_cost") if sv[3] is not None else math.nan,
+                                _he_float(sv[4], "solver.final_cost") if sv[4] is not None else math.nan,
+                                int(_he_float(sv[5], "solver.n_residuals")),
+                                int(_he_float(sv[6], "solver.n_parameters"))),
+            settings=dict(_he_mapping(d.get("settings") or {}, "settings")),
+            timing=dict(_he_mapping(d.get("timing") or {}, "timing")),
+            provenance=dict(_he_mapping(d.get("provenance") or {}, "provenance")),
             handeye=None if d.get("handeye") is None else HandEyeResult.from_dict(d["handeye"]),
         )
         for cam, name, T in zip(cal.cameras, cal.camera_names, cal.T_cam_cam0):
@@ -563,17 +606,7 @@ class Calibration:
     def load_json(cls, path: str | os.PathLike) -> "Calibration":
         """Read a result JSON; a file that is no readable calibration raises :class:`FormatError` naming it."""
         p = Path(path)
-        try:
-            with open(p, encoding="utf-8") as f:
-                d = json.load(f, parse_constant=_reject_constant)
-        except RecursionError:
-            raise FormatError(p, None, "nested deeper than a calibration file can be") from None
-        except json.JSONDecodeError as e:
-            raise FormatError(p, e.lineno, f"not valid JSON: {e.msg}") from None
-        except UnicodeDecodeError:
-            raise FormatError(p, None, "not UTF-8 text") from None
-        except InputError as e:
-            raise FormatError(p, None, str(e)) from None
+        d = parse_json(p, read_text(p), "calibration file")
         try:
             return cls.from_dict(d)
         except InputError as e:
@@ -672,7 +705,8 @@ LOADED_RIGID_TOL = 1e-5
 def _check_lengths(d: dict[str, Any]) -> tuple[int, int]:
     """(cameras, stations) of a result JSON object, after checking that the per-camera and
     per-station lists agree."""
-    cams, names, rig, stations = d["cameras"], d["camera_names"], d["rig"], d["stations"]
+    cams, names, rig, stations = (_he_need(d, k, "the calibration") for k in ("cameras", "camera_names", "rig",
+                                                                               "stations"))
     for key, v in (("cameras", cams), ("camera_names", names), ("rig", rig), ("stations", stations)):
         if not isinstance(v, list):
             raise InputError(f"{key} must be a list, found {type(v).__name__}")
@@ -687,10 +721,6 @@ def _check_lengths(d: dict[str, Any]) -> tuple[int, int]:
 def _short_message(e: BaseException) -> str:
     text = str(e)
     return text if len(text) <= 200 else text[:200] + "..."
-
-
-def _reject_constant(name: str) -> float:
-    raise InputError(f"non-finite number {name} in a calibration file")
 
 
 def _mat(a: Array) -> Any:
@@ -721,6 +751,48 @@ def _finite_rms(x: Array) -> float:
     """RMS of the finite entries of ``x`` (NaN when there are none)."""
     x = x[np.isfinite(x)]
     return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
+
+
+def _bulk(x: Any, shape: tuple[int, ...] | None, where: str, dtype: Any = float, allow_null: bool = False) -> Array:
+    """A large array of a result JSON (observations, maps) converted at once, then checked: a list of
+    numbers (``null`` as NaN with ``allow_null``) of ``shape`` (-1 for any length)."""
+    if not isinstance(x, list):
+        raise InputError(f"{where}: a JSON {type(x).__name__}, not a list")
+    if not x:
+        return np.zeros((0,) + tuple(n for n in (shape or ())[1:] if n > 0), dtype)
+    try:
+        raw = np.array(x)
+    except ValueError:                                     # ragged nesting
+        raise InputError(f"{where}: not a rectangular array") from None
+    if raw.dtype == object and allow_null:
+        try:
+            raw = np.array([[np.nan if v is None else v for v in row] if isinstance(row, list) else
+                            (np.nan if row is None else row) for row in x], dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: not an array of numbers") from None
+    if raw.dtype.kind not in "biuf":
+        raise InputError(f"{where}: not an array of numbers")
+    if dtype is bool and raw.dtype.kind != "b":
+        raise InputError(f"{where}: not an array of true/false")
+    if dtype is not bool and raw.dtype.kind == "b":
+        raise InputError(f"{where}: not an array of numbers (true/false found)")
+    if np.issubdtype(np.dtype(dtype), np.integer) and raw.dtype.kind == "f":
+        if not np.all(np.isfinite(raw)) or np.any(raw != np.round(raw)):
+            raise InputError(f"{where}: not an array of whole numbers")
+    a = raw.astype(dtype)
+    if shape is not None and (a.ndim != len(shape) or any(n >= 0 and m != n for m, n in zip(a.shape, shape))):
+        want = "x".join("N" if n < 0 else str(n) for n in shape)
+        raise InputError(f"{where}: shape {'x'.join(map(str, raw.shape))}, expected {want}")
+    if dtype is float and not allow_null and not np.all(np.isfinite(a)):
+        raise InputError(f"{where}: holds a value that is not a finite number")
+    return a
+
+
+def _dropped(x: Any, where: str) -> "DroppedPoint":
+    x = _he_mapping(x, where)
+    return DroppedPoint(*(int(_he_float(_he_need(x, k, where), f"{where}.{k}")) for k in ("station", "camera",
+                                                                                        "point_id")),
+                        _he_float(_he_need(x, "residual", where), f"{where}.residual"))
 
 
 def _he_need(d: Any, key: str, where: str) -> Any:

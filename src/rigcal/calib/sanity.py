@@ -7,6 +7,10 @@ a wrong image size, or points of another camera. Left in, one such point ruins t
 solution while the solver reports convergence (issue 11: fx 137 instead of 1410 from one absurd
 pixel). The margin is generous (points a detector returns are inside the image; hand-made or
 simulated points may be a little outside) so that only impossible points go.
+
+Two stations with exactly the same image points are refused (:func:`check_distinct_stations`): no
+two real views agree to the last bit, so it is a copied file, and it would count one view twice and
+make the calibration look better determined than it is.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from rigcal.dataset import Dataset, Station, View
+from rigcal.errors import InputError
 
 MARGIN_FRACTION = 0.05
 
@@ -53,3 +58,17 @@ def drop_impossible_points(dataset: Dataset) -> tuple[Dataset, list[str]]:
     if not changed:
         return dataset, []
     return Dataset(stations, list(dataset.camera_names)), lines
+
+
+def check_distinct_stations(dataset: Dataset) -> None:
+    """Raise :class:`InputError` when a station holds exactly the image points of an earlier one."""
+    seen: dict[bytes, str] = {}
+    for s, st in enumerate(dataset.stations):
+        if not any(v.n_points for v in st.views):
+            continue
+        key = b"|".join(np.ascontiguousarray(v.image_points, dtype=np.float64).tobytes() for v in st.views)
+        name = st.name or f"#{s}"
+        if key in seen:
+            raise InputError(f"station {name} holds exactly the points of station {seen[key]} (a copied file?): "
+                             "each station must be a view of its own")
+        seen[key] = name

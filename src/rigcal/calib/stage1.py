@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.calib.init import InitialGuess, initialise
-from rigcal.calib.sanity import drop_impossible_points
+from rigcal.calib.sanity import check_distinct_stations, drop_impossible_points
 from rigcal.camera import DEFAULT_TERMS, CameraModel, check_terms
 from rigcal.dataset import Dataset, Observations
 from rigcal.errors import ConvergenceError, InputError
@@ -107,6 +107,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     t0 = time.perf_counter()
     options = options or Stage1Options()
     terms = check_terms(options.terms)
+    check_distinct_stations(dataset)
     dataset, refused = drop_impossible_points(dataset)
     iopt = options.intrinsics or IntrinsicsOptions()
     init = initial or initialise(dataset, terms, estimate_skew=iopt.estimate_skew)

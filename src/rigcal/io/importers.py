@@ -26,7 +26,6 @@ diagonal one from its ``*_error`` fields).  Every failure is a
 
 from __future__ import annotations
 
-import json
 import re
 from os import PathLike
 from pathlib import Path
@@ -42,6 +41,7 @@ from rigcal.io.opencv_yaml import read_opencv
 from rigcal.io.par import read_par
 from rigcal.io.ros_camera_info import read_camera_info
 from rigcal.io.textfile import read_text
+from rigcal.jsontext import parse_json
 from rigcal.result import Calibration, ModelSet
 
 PathArg = str | PathLike[str]
@@ -56,10 +56,6 @@ def _strip_comments(text: str) -> str:
 def detect_format(path: PathArg, text: str) -> str:
     """``rigcal``, ``opencv``, ``mrcal``, ``kalibr``, ``ros`` or ``bouguet`` for the file's content."""
     return _sniff(path, text)[0]
-
-
-def _no_constant(name: str) -> float:
-    raise ValueError(f"non-finite number {name}")
 
 
 #: an assignment ``fc = [`` or ``fc_left = [`` at the start of a line: a Bouguet-toolbox script
@@ -81,14 +77,11 @@ def _sniff(path: PathArg, text: str):
                                    "(cv2.FileStorage reads XML and writes .yml)")
     if _strip_comments(body).startswith("{"):
         try:
-            d = json.loads(body, parse_constant=_no_constant)
-        except RecursionError:
-            raise FormatError(p, None, "nested deeper than a camera or calibration file can be") from None
-        except (json.JSONDecodeError, ValueError) as e:
+            d = parse_json(p, body, "camera or calibration file")
+        except FormatError:
             if "lensmodel" in body or "distortion_model" in body or "lens_model" in body:
-                return "mrcal", None
-            line = getattr(e, "lineno", None)
-            raise FormatError(p, line, f"not valid JSON: {getattr(e, 'msg', e)}") from None
+                return "mrcal", None          # a Python-literal .cameramodel under another name
+            raise
         if isinstance(d, dict) and d.get("format") == "rigcal.calibration":
             return "rigcal", d
         if isinstance(d, dict) and "lensmodel" in d:

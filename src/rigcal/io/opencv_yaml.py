@@ -54,7 +54,6 @@ private :mod:`rigcal.io._yaml`; the distortion vector (shared with mrcal, ROS an
 
 from __future__ import annotations
 
-import json
 import re
 from os import PathLike
 from pathlib import Path
@@ -69,6 +68,7 @@ from rigcal.geometry import check_rotation_matrix
 from rigcal.io._distortion import OPENCV_COEFFS, camera_from_opencv
 from rigcal.io._yaml import as_floats, as_int, flow_list, load_yaml, quoted, where
 from rigcal.io.textfile import read_text
+from rigcal.jsontext import parse_json
 from rigcal.result import ModelSet
 
 PathArg = str | PathLike[str]
@@ -179,19 +179,8 @@ def parse_opencv_text(path: PathArg, text: str) -> Any:
     """The tree of an OpenCV YAML or JSON file (JSON when the first character is ``{``)."""
     body = text.lstrip("\ufeff")
     if body.lstrip().startswith("{"):
-        try:
-            return json.loads(body, parse_constant=_no_constant)
-        except json.JSONDecodeError as e:
-            raise FormatError(path, e.lineno, f"not valid JSON: {e.msg}") from None
-        except ValueError as e:
-            raise FormatError(path, None, str(e)) from None
-        except RecursionError:
-            raise FormatError(path, None, "nested deeper than a camera file can be") from None
+        return parse_json(path, body, "camera file")
     return load_yaml(path, body, opencv_directive=True)
-
-
-def _no_constant(name: str) -> float:
-    raise ValueError(f"non-finite number {name} in the file")
 
 
 def read_matrix(tree: Any, key: str, path: PathArg, text: str, shape: tuple[int, ...] | None = None

@@ -387,7 +387,8 @@ def find_pts_files(paths: PathArg | Sequence[PathArg]) -> list[Path]:
     """The ``.pts`` files named by ``paths`` (files, or folders whose ``*.pts`` files count), in
     natural order of their names (``shot2`` before ``shot10``), duplicates removed.
 
-    A path that does not exist raises :class:`FormatError`; so does finding no file at all.
+    A path that does not exist raises :class:`FormatError`; so does finding no file at all, and an
+    entry ``*.pts`` of a folder that is not a readable file (a folder, a dangling link).
     """
     if isinstance(paths, (str, PathLike)):
         paths = [paths]
@@ -397,7 +398,11 @@ def find_pts_files(paths: PathArg | Sequence[PathArg]) -> list[Path]:
     found: dict[Path, Path] = {}
     for p in paths:
         if p.is_dir():
-            candidates = [q for q in p.iterdir() if q.suffix.lower() == ".pts" and q.is_file()]
+            candidates = [q for q in p.iterdir() if q.suffix.lower() == ".pts"]
+            for q in candidates:
+                if not q.is_file():         # a folder, a dangling link or a link loop named *.pts
+                    raise FormatError(q, None, "named like a point file but not a readable file "
+                                               "(a folder, or a link to nothing)")
         elif p.is_file():
             candidates = [p]
         else:
@@ -426,7 +431,7 @@ def read_pts_folder(paths: PathArg | Sequence[PathArg]) -> Dataset:
     Stations are ordered by the station number i of ``<project><i>.pts`` (natural sort, see
     :func:`find_pts_files`); camera names come from the labels of the first file
     (:func:`camera_names_from_labels`).  Every station must have the first file's number of
-    cameras, else :class:`FormatError` names the offending file.
+    cameras with the same image sizes, else :class:`FormatError` names the offending file.
     """
     files = find_pts_files(paths)
     stations: list[Station] = []
@@ -438,6 +443,12 @@ def read_pts_folder(paths: PathArg | Sequence[PathArg]) -> Dataset:
         elif len(station.views) != len(stations[0].views):
             raise FormatError(f, None, f"{len(station.views)} cameras, but {files[0]} has "
                                        f"{len(stations[0].views)}")
+        else:
+            for c, (view, first) in enumerate(zip(station.views, stations[0].views)):
+                if tuple(view.image_size) != tuple(first.image_size):
+                    raise FormatError(f, None, f"camera {c + 1} ({labels[c]}) has images of "
+                                               f"{view.image_size[0]}x{view.image_size[1]} pixels, but "
+                                               f"{first.image_size[0]}x{first.image_size[1]} in {files[0]}")
         stations.append(station)
     # a name that two files give (shot0.pts in two folders) is told apart by the file's folder
     count = Counter(s.name for s in stations)

@@ -1,7 +1,8 @@
 """Reading text files into :class:`FormatError`-clean lines, and writing them atomically.
 
 * :func:`read_lines` returns the lines of a text file (any of LF, CRLF, CR line ends) and turns
-  every way a file can fail to open into a :class:`~rigcal.errors.FormatError`.
+  every way a file can fail to open into a :class:`~rigcal.errors.FormatError` (it and
+  :func:`read_text`, :func:`read_bytes` live in :mod:`rigcal.textread`, re-exported here).
 * :func:`write_texts_atomic` writes one or more files so that either all of them end up complete
   or none is touched: every text goes to a temporary file beside its target first, and only when
   all are written are they moved into place.  Existing targets are never replaced unless
@@ -16,56 +17,12 @@ from os import PathLike
 from pathlib import Path
 from typing import Sequence
 
-from rigcal.errors import FormatError, InputError, OutputExistsError
+from rigcal.errors import InputError, OutputExistsError
+from rigcal.textread import read_bytes, read_lines, read_text
+
+__all__ = ["read_bytes", "read_lines", "read_text", "write_text_atomic", "write_texts_atomic"]
 
 PathArg = str | PathLike[str]
-
-
-def read_lines(path: PathArg) -> list[str]:
-    """Lines of a text file without their line ends.
-
-    A few bytes that are not UTF-8 are replaced (they can only matter inside comments; a number that
-    contains one is then reported as not a number); a UTF-8 byte-order mark is dropped.  A missing,
-    unreadable or empty file, a UTF-16 file, one with NUL bytes or mostly not UTF-8 raises
-    :class:`FormatError`.
-    """
-    data = read_bytes(path)
-    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
-        raise FormatError(Path(path), None, "not UTF-8 text (UTF-16: save it as UTF-8)")
-    if b"\x00" in data:
-        line = data[:data.index(b"\x00")].count(b"\n") + 1
-        raise FormatError(Path(path), line, "not UTF-8 text (a NUL byte: a binary file?)")
-    text = data.decode("utf-8", errors="replace")
-    if text.count("\ufffd") > max(16, len(text) // 20):       # mostly not UTF-8: binary, or another encoding
-        line = text[:text.index("\ufffd")].count("\n") + 1
-        raise FormatError(Path(path), line, "not UTF-8 text")
-    return text.removeprefix("\ufeff").splitlines()            # a UTF-8 byte-order mark is no content
-
-
-def read_bytes(path: PathArg) -> bytes:
-    """The bytes of a non-empty file; a missing, unreadable or empty file raises :class:`FormatError`."""
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise FormatError(p, None, "no such file") from None
-    except IsADirectoryError:
-        raise FormatError(p, None, "is a folder, not a file") from None
-    except OSError as e:
-        raise FormatError(p, None, f"cannot read: {e.strerror or e}") from None
-    if not data.strip():
-        raise FormatError(p, None, "the file is empty")
-    return data
-
-
-def read_text(path: PathArg) -> str:
-    """A non-empty UTF-8 text file; bytes that are not UTF-8 raise :class:`FormatError` with their line."""
-    data = read_bytes(path)
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        line = data[:e.start].count(b"\n") + 1
-        raise FormatError(Path(path), line, "not UTF-8 text") from None
 
 
 def _temp_name(target: Path) -> Path:
