@@ -201,8 +201,23 @@ def decompose_projection(P: Array) -> tuple[Array, Array]:
     return Kp / Kp[2, 2], geo.transform_from_Rt(R, t)
 
 
+#: a view whose points' second principal extent is below this fraction of the first lies on a line:
+#: it determines no homography (nor pose), and left in it would spoil Zhang's closed form for all
+COLLINEAR_TOL = 1e-3
+
+
+def _spans_a_plane(points: Array) -> bool:
+    """True when the (n, 2) or (n, 3) points are not all on one line (up to :data:`COLLINEAR_TOL`)."""
+    centred = points - points.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    return bool(sv.size >= 2 and sv[0] > 0 and sv[1] > COLLINEAR_TOL * sv[0])
+
+
 def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = False) -> InitialGuess:
-    """Initial intrinsics of every camera, per-view poses, rig extrinsics and station poses."""
+    """Initial intrinsics of every camera, per-view poses, rig extrinsics and station poses.
+
+    Views with too few points, or whose target or image points lie on one line, are left without a
+    pose (their stations are not solved unless another camera locates them)."""
     obj_all = np.concatenate([v.object_points for s in dataset.stations for v in s.views if v.n_points])
     T_plane_object, planar = target_plane_frame(obj_all)
     n_cam, n_st = dataset.n_cameras, dataset.n_stations
@@ -212,7 +227,9 @@ def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = F
         size = dataset.image_size(c)
         name = dataset.camera_names[c]
         idx = [s for s in range(n_st) if dataset.stations[s].views[c].n_points >=
-               (MIN_POINTS_HOMOGRAPHY if planar else MIN_POINTS_DLT)]
+               (MIN_POINTS_HOMOGRAPHY if planar else MIN_POINTS_DLT)
+               and _spans_a_plane(dataset.stations[s].views[c].object_points)
+               and _spans_a_plane(dataset.stations[s].views[c].image_points)]
         poses: list[Array | None] = [None] * n_st
         if planar:
             if len(idx) < 3:

@@ -14,6 +14,7 @@ import os
 import re
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import typer
@@ -91,6 +92,9 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "reject_k": "--reject-k",
     "pitch": "--pitch",
     "pixel_sigma": "--sigma",
+    "n_stations": "--stations",
+    "n_cameras": "--cameras",
+    "outlier_fraction": "--outliers",
     "skew": "--skew",
     "max_iterations": "--max-iterations",
 }
@@ -151,6 +155,80 @@ def exit_on_error(prefix: str = "", code: int | None = None,
         yield
     except kinds as e:
         raise fail(prefix + message_for(e), exit_code_for(e) if code is None else code) from None
+
+
+def _resolved(path: Path) -> Path:
+    try:
+        return path.resolve()
+    except (OSError, RuntimeError):                 # a symlink loop
+        raise fail(f"{path}: the path cannot be resolved (a symbolic link loop?)") from None
+
+
+def _input_files(paths: Sequence[Path]) -> dict[Path, Path]:
+    """resolved -> given, for the input files and the files directly inside input folders."""
+    out: dict[Path, Path] = {}
+    for p in paths:
+        try:
+            if p.is_dir():
+                out[p.resolve()] = p
+                for q in p.iterdir():
+                    out.setdefault(q.resolve(), q)
+            elif p.exists():
+                out[p.resolve()] = p
+        except (OSError, RuntimeError):
+            continue                                 # the reader says what is wrong with it
+    return out
+
+
+def check_outputs(files: Sequence[tuple[str, Path | None]], inputs: Sequence[Path | None] = (),
+                  overwrite: bool = False, folders: Sequence[tuple[str, Path | None, bool]] = ()) -> None:
+    """Check every output a command will write, before any work; exit 2 with one line otherwise.
+
+    ``files`` are ``(flag, path)`` of output files; ``folders`` ``(flag, path, beside_inputs)`` of
+    output folders (files are written inside them; ``beside_inputs`` when the files written there can
+    never replace an input, so that the folder may be an input folder); ``inputs`` the files and folders
+    the command reads.  Refused, in this order: a path that cannot be resolved (a symbolic link loop);
+    two outputs on one path; an output that is one of the inputs (an input file, a link to one, or an
+    input folder), which writing would replace; an output file that is a folder, an output folder
+    that is a file; an existing output file without ``overwrite``; an output file whose folder is
+    missing or not writable.  The messages name the user's path, never a temporary file.
+    """
+    outs = [(f, Path(p)) for f, p in files if p is not None]
+    dirs = [(f, Path(p), beside) for f, p, beside in folders if p is not None]
+    seen: dict[Path, str] = {}
+    for flag, p in outs + [(f, p) for f, p, _ in dirs]:
+        key = _resolved(p)
+        if key in seen:
+            raise fail(f"{seen[key]} and {flag} name the same file {p}: each output needs its own")
+        seen[key] = flag
+    ins = _input_files([Path(p) for p in inputs if p is not None])
+    for flag, p in outs + [(f, p) for f, p, beside in dirs if not beside]:
+        key = _resolved(p)
+        if key in ins:
+            raise fail(f"{flag} {p} is one of the inputs ({ins[key]}): writing it would replace the data")
+    for flag, p in outs:
+        if p.is_dir():
+            raise fail(f"{flag} {p} is a folder; give a file name")
+        if p.exists() and not overwrite:
+            raise fail(f"{p} exists (use --overwrite to replace it)")
+    for flag, p, _ in dirs:
+        if p.exists() and not p.is_dir():
+            raise fail(f"{flag} {p} is a file, not a folder")
+    for flag, p in outs:
+        parent = _resolved(p).parent
+        if not parent.is_dir():
+            raise fail(f"{p.parent}: no such folder")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise fail(f"{p.parent}: this folder is not writable")
+    for flag, p, _ in dirs:
+        if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
+            raise fail(f"{p}: this folder is not writable")
+
+
+def check_project(project: str) -> None:
+    """A ``--project`` prefix must be a plain file-name part (no folder, no separator)."""
+    if not project or project != Path(project).name or project in (".", "..") or "\\" in project:
+        raise fail(f"--project must be a file name prefix without folders, got {project!r}")
 
 
 def parse_pair(text: str, what: str, maximum: int = 100_000) -> tuple[int, int]:

@@ -20,7 +20,7 @@ from rigcal.analysis.crossvalidate import crossvalidate
 from rigcal.analysis.diff import diff_models
 from rigcal.analysis.uncertainty import NoCovarianceError, projection_std_map
 from rigcal.cli import options as opt
-from rigcal.cli._common import EXIT_FAILED, console, exit_on_error, fail, parse_pair, warn
+from rigcal.cli._common import EXIT_FAILED, check_outputs, console, exit_on_error, fail, parse_pair, warn
 from rigcal.io.importers import load_models
 from rigcal.io.pts import find_pts_files, read_pts_folder
 from rigcal.pipeline.jobs import stage1_options
@@ -174,8 +174,7 @@ def diff_command(
 ) -> None:
     """Difference of two models of one camera over the image (mrcal-style differencing)."""
 
-    if plot is not None and plot.exists() and not overwrite:
-        raise fail(f"{plot} exists (use --overwrite to replace it)")
+    check_outputs([("--plot", plot)], [a, b], overwrite)
     ma, mb = _models(a), _models(b)
     ca = _camera(ma, camera, "--camera")
     cb = None if camera_b is None else _camera(mb, camera_b, "--camera-b")

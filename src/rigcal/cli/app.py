@@ -16,13 +16,41 @@ from typing import List
 
 import numpy as np
 import typer
+import typer.core
+from rich.text import Text
 
 from rigcal.cli import analysis, calibrate, export, images, report, simulate
 from rigcal.cli._common import err_console
 
+try:                                   # typer >= 0.2x carries its own copy of click
+    from typer._click import exceptions as click_errors
+except ImportError:                    # pragma: no cover - older typer on the click package
+    from click import exceptions as click_errors
+
 __all__ = ["app", "main", "expand_multi_value_options"]
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+class RigcalGroup(typer.core.TyperGroup):
+    """The command group, with click's usage errors (a bad option value, an unknown option, a missing
+    argument) as one ``error:`` line on stderr, like every other rigcal error, instead of typer's
+    usage box: scripts and the corpus rely on one line per problem."""
+
+    def main(self, *args, standalone_mode: bool = True, **kwargs):  # noqa: D401 - click's signature
+        try:
+            code = super().main(*args, standalone_mode=False, **kwargs)
+        except click_errors.NoArgsIsHelpError as e:       # the help was printed already
+            sys.exit(e.exit_code)
+        except click_errors.ClickException as e:
+            ctx = getattr(e, "ctx", None)
+            hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+            err_console.print(Text.assemble(("error: ", "bold red"), e.format_message() + hint),
+                              highlight=False, soft_wrap=True)
+            sys.exit(e.exit_code)
+        if not standalone_mode:
+            return code
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, cls=RigcalGroup,
                   help="rigcal: calibrate cameras and camera rigs, then measure with them.")
 
 for _group in (calibrate, images, simulate, export, analysis, report):

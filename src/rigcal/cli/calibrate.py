@@ -18,6 +18,7 @@ from rigcal.cli import options as opt
 from rigcal.cli._common import (
     EXIT_FAILED,
     camera_globs,
+    check_outputs,
     check_workers,
     console,
     err_console,
@@ -134,25 +135,14 @@ def calibrate(
 ) -> None:
     """Stage 1: calibrate the intrinsics of every camera and the rig extrinsics (with --handeye: Stages 2, 3)."""
     outputs = OutputPaths(out, par, matlab)
-    clash = outputs.clashes(list(paths) + ([poses] if poses is not None else []))
-    if clash:
-        raise fail(clash)
-    if not overwrite and outputs.existing():
-        raise fail(f"{outputs.existing()[0]} exists (use --overwrite to replace it)")
-    if report is not None and report.exists() and not overwrite:
-        raise fail(f"{report} exists (use --overwrite to replace it)")
+    check_outputs([("--out", out), ("--par", par), ("--matlab", matlab), ("--report", report)],
+                  list(paths) + [poses], overwrite, folders=[("--detections", detections, True)])
     with exit_on_error():
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,
                                  fix_aspect_ratio, fix, max_iterations)
     if handeye or poses is not None:
         _check_handeye_options(method, eye_to_hand, solver, estimate_pattern_scale, joint, pose_units, length_unit,
                                angle_units, poses)
-    if outputs.missing_folders():
-        raise fail(f"{outputs.missing_folders()[0]}: no such folder")
-    if outputs.unwritable_folders():
-        raise fail(f"{outputs.unwritable_folders()[0]}: this folder is not writable")
-    if report is not None and not report.resolve().parent.is_dir():
-        raise fail(f"{report.parent}: no such folder")
     if pattern is None and (camera or detections is not None or scheduler is not None or workers is not None
                             or dashboard):
         raise fail("--camera, --detections, --scheduler, --workers and --dashboard need --pattern "
@@ -210,12 +200,7 @@ def handeye_command(
 ) -> None:
     """Stages 2 and 3 on an existing calibration: hand-eye transforms and positioning accuracy."""
     outputs = OutputPaths(out, par, None)
-    if not overwrite and outputs.existing():
-        raise fail(f"{outputs.existing()[0]} exists (use --overwrite to replace it)")
-    if outputs.missing_folders():
-        raise fail(f"{outputs.missing_folders()[0]}: no such folder")
-    if outputs.unwritable_folders():
-        raise fail(f"{outputs.unwritable_folders()[0]}: this folder is not writable")
+    check_outputs([("--out", out), ("--par", par)], [result, poses], overwrite)
     if result.is_dir():
         raise fail(f"{result}: is a folder, not a rigcal JSON calibration")
     _check_handeye_options(method, eye_to_hand, solver, estimate_pattern_scale, joint, pose_units, length_unit,

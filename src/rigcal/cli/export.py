@@ -12,7 +12,7 @@ from typing import Optional
 
 import typer
 
-from rigcal.cli._common import console, exit_on_error, fail, parse_pair, warn
+from rigcal.cli._common import check_outputs, console, exit_on_error, fail, parse_pair, warn
 from rigcal.io.exporters import FORMATS, export_model
 from rigcal.io.importers import load_models
 
@@ -49,10 +49,7 @@ def register(app) -> None:
         fmt = fmt.strip().lower()
         if fmt not in FORMATS:
             raise fail(f"unknown format {fmt!r}; the formats are {', '.join(FORMATS)}")
-        if out.exists() and not overwrite:
-            raise fail(f"{out} exists (use --overwrite to replace it)")
-        if not out.resolve().parent.is_dir():
-            raise fail(f"{out.parent}: no such folder")
+        check_outputs([("--out", out)], [result, extrinsics], overwrite)
         size = None if image_size is None else parse_pair(image_size, "--image-size")
         with exit_on_error():
             models = load_models(result, image_size=size, extrinsics=extrinsics)

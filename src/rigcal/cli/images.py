@@ -9,7 +9,18 @@ from typing import List, Optional
 import typer
 
 from rigcal.cli import options as opt
-from rigcal.cli._common import camera_globs, check_workers, console, exit_on_error, fail, print_detection, say, warn
+from rigcal.cli._common import (
+    camera_globs,
+    check_outputs,
+    check_project,
+    check_workers,
+    console,
+    exit_on_error,
+    fail,
+    print_detection,
+    say,
+    warn,
+)
 from rigcal.pipeline.jobs import detect_images, refine_pts
 from rigcal.report.detection import batch_line, refine_table
 
@@ -38,6 +49,9 @@ def detect(
 
     if pattern is None or out is None:
         raise fail("rigcal detect needs --pattern SPEC and --out DIR")
+    check_project(project)
+    # .pts files may go beside the images; overlays (<stem>.png) could replace a .png image
+    check_outputs([], images, overwrite, folders=[("--out", out, True), ("--overlays", overlays, False)])
     check_workers(workers)
     globs = camera_globs(camera)
     with exit_on_error():
@@ -69,6 +83,10 @@ def refine(
         raise fail("give --pattern or --kind, not both")
     if kind is not None and kind not in ("corners", "circles"):
         raise fail(f"--kind must be corners or circles, got {kind!r}")
+    if window is not None and window < 1:
+        raise fail(f"--window must be at least 1 pixel, got {window}")
+    # the refined files keep their names: an input folder as --out would replace the inputs
+    check_outputs([], list(pts_paths) + list(images), overwrite, folders=[("--out", out, False)])
     check_workers(workers)
     globs = camera_globs(camera)
     with exit_on_error():

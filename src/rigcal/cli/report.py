@@ -8,7 +8,8 @@ from typing import Optional
 
 import typer
 
-from rigcal.cli._common import exit_on_error, fail, say
+from rigcal.cli._common import check_outputs, exit_on_error, fail, say
+from rigcal.errors import RigcalError
 from rigcal.io.importers import load_models
 from rigcal.result import ModelSet
 
@@ -33,16 +34,15 @@ def report(
 
 
     out = out if out is not None else result.with_suffix(".html")
-    if out.resolve() == result.resolve():
-        raise fail(f"{out}: the report would replace its input; give -o")
-    if out.exists() and not overwrite:
-        raise fail(f"{out} exists (use --overwrite to replace it)")
+    check_outputs([("--out", out)], [result], overwrite)
     if distance is not None and not distance > 0:
         raise fail(f"--distance must be positive, got {distance}")
     if not result.exists():
         raise fail(f"{result}: no such file")
     try:
         source = load_source(result)
+    except RigcalError as e:                      # names the file and the entry already
+        raise fail(str(e)) from None
     except (ValueError, KeyError, TypeError, json.JSONDecodeError, OSError) as e:
         raise fail(f"{result}: not a readable calibration or camera model ({e})") from None
     with exit_on_error():

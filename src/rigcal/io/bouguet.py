@@ -60,8 +60,8 @@ import numpy as np
 import scipy.io
 from numpy.typing import ArrayLike, NDArray
 
-from rigcal.camera import CameraModel
-from rigcal.errors import FormatError, InputError
+from rigcal.camera import MAX_IMAGE_SIDE, CameraModel
+from rigcal.errors import FormatError, InputError, shown
 from rigcal.geometry import check_transform, matrix_from_rotvec, rotvec_from_matrix
 from rigcal.io.numbers import format_floats
 from rigcal.io.textfile import read_text, write_texts_atomic
@@ -454,7 +454,20 @@ def parse_bouguet_m(path: PathArg, text: str | None = None) -> dict[str, tuple[A
     p = Path(path)
     if text is None:
         text = read_text(p)
-    return {name: (v, n) for n, name, expr in _statements(text) if (v := _value(expr)) is not None}
+    out: dict[str, tuple[Array, int]] = {}
+    for n, name, expr in _statements(text):
+        v = _value(expr)
+        if v is not None:
+            out[name] = (v, n)
+        elif _CALIBRATION_VARIABLE.fullmatch(name):
+            # a calibration variable rigcal would read but cannot: never read around it as if absent
+            raise FormatError(p, n, f"{name} = {shown(expr.strip())}: not a numeric matrix")
+    return out
+
+
+#: the toolbox variables that hold the calibration (others, e.g. strings and cell arrays, are skipped)
+_CALIBRATION_VARIABLE = re.compile(r"(?:fc|cc|alpha_c|kc|KK|nx|ny|om|T|R|omc_\d+|Tc_\d+|Rc_\d+)"
+                                   r"(?:_left|_right)?(?:_error)?")
 
 
 def _vector(vars_: Mapping[str, tuple[Array, int | None]], name: str, sizes: tuple[int, ...], path: Path,
@@ -483,8 +496,14 @@ def _camera_from_vars(vars_, suffix: str, size_suffix: str, name: str, path: Pat
     if nx is None or ny is None:
         nx = _vector(vars_, "nx", (1,), path)
         ny = _vector(vars_, "ny", (1,), path)
-    if fc[0] == 0:
-        raise FormatError(path, vars_[f"fc{suffix}"][1], f"fc{suffix}(1) is 0")
+        size_suffix = ""
+    for key, v in ((f"nx{size_suffix}", nx), (f"ny{size_suffix}", ny)):
+        if not (float(v[0]).is_integer() and 1 <= v[0] <= MAX_IMAGE_SIDE):
+            raise FormatError(path, vars_[key][1], f"{key} must be a whole number of pixels in 1..{MAX_IMAGE_SIDE}, "
+                                                   f"got {v[0]:g}")
+    if not (fc[0] > 0 and fc[1] > 0):
+        raise FormatError(path, vars_[f"fc{suffix}"][1], f"fc{suffix}: focal lengths must be positive, got "
+                                                         f"{fc[0]:g}, {fc[1]:g}")
     a = 0.0 if alpha is None else float(alpha[0])
     k = np.zeros(5)
     if kc is not None:
@@ -510,6 +529,9 @@ def _covariance_from_errors(vars_, suffix: str, cam: CameraModel, path: Path) ->
     ke = np.zeros(5)
     kv = _vector(vars_, names[3], (1, 2, 4, 5), path)
     ke[:kv.size] = kv
+    for name, v in zip(names, (fe, ce, ae, kv)):
+        if np.any(v < 0):
+            raise FormatError(path, vars_[name][1], f"{name}: an uncertainty cannot be negative")
     std = {"fx": fe[0], "fy": fe[1], "cx": ce[0], "cy": ce[1], "skew": ae[0] * cam.fx,
            **dict(zip(KC_ORDER, ke.tolist()))}
     return np.diag([(std[n] / 3.0) ** 2 for n in cam.param_names])
@@ -530,10 +552,29 @@ def _pose_from_vars(vars_, path: Path) -> Array:
     return out
 
 
+def _check_station_poses(vars_: Mapping[str, tuple[Array, int | None]], path: Path) -> None:
+    """The per-image extrinsics ``omc_i``, ``Tc_i`` (3 numbers) and ``Rc_i`` (a rotation), when present:
+    not used for the models, but a damaged one means a damaged file.  NaN marks an image not seen."""
+    for name, (v, line) in vars_.items():
+        m = re.fullmatch(r"(omc|Tc|Rc)_\d+(?:_left|_right)?", name)
+        if m is None:
+            continue
+        a = np.asarray(v, dtype=float)
+        if m.group(1) == "Rc":
+            if a.shape != (3, 3):
+                raise FormatError(path, line, f"{name} must be a 3x3 rotation matrix, got shape {a.shape}")
+            if not np.all(np.isnan(a)) and not (np.all(np.isfinite(a)) and np.allclose(a @ a.T, np.eye(3), atol=1e-5)
+                                                and np.linalg.det(a) > 0):
+                raise FormatError(path, line, f"{name} is not a rotation matrix")
+        elif a.size != 3:
+            raise FormatError(path, line, f"{name} must hold 3 numbers, got shape {a.shape}")
+
+
 def models_from_bouguet_vars(vars_: Mapping[str, tuple[Array, int | None]], path: PathArg,
                              format_name: str = "bouguet") -> ModelSet:
     """The :class:`~rigcal.result.ModelSet` of the toolbox's variables (``fc``... or ``fc_left``/``fc_right``)."""
     p = Path(path)
+    _check_station_poses(vars_, p)
     if "fc_left" in vars_ or "fc_right" in vars_:
         left, cov_l = _camera_from_vars(vars_, "_left", "", "left", p)
         right, cov_r = _camera_from_vars(vars_, "_right", "_right", "right", p)

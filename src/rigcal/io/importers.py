@@ -75,15 +75,17 @@ def _sniff(path: PathArg, text: str):
     if body.startswith("<"):
         raise FormatError(p, None, "OpenCV XML files are not read by rigcal; convert to YAML or JSON "
                                    "(cv2.FileStorage reads XML and writes .yml)")
-    if _strip_comments(body).startswith("{"):
+    if _strip_comments(body).startswith(("{", "[")):
         try:
             d = parse_json(p, body, "camera or calibration file")
         except FormatError:
             if "lensmodel" in body or "distortion_model" in body or "lens_model" in body:
                 return "mrcal", None          # a Python-literal .cameramodel under another name
             raise
-        if isinstance(d, dict) and d.get("format") == "rigcal.calibration":
-            return "rigcal", d
+        if not isinstance(d, dict):
+            raise FormatError(p, None, f"a JSON {type(d).__name__}, not an object: no camera model or calibration")
+        if d.get("format") == "rigcal.calibration" or ("format" in d and "cameras" in d):
+            return "rigcal", d                  # a rigcal file (Calibration.from_dict checks the format)
         if isinstance(d, dict) and "lensmodel" in d:
             return "mrcal", None
         return "opencv", None

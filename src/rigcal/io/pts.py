@@ -73,6 +73,7 @@ from typing import Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.camera import MAX_IMAGE_SIDE
 from rigcal.dataset import Dataset, Station, View
 from rigcal.errors import FormatError, InputError
 from rigcal.geometry import check_transform, euler_zyx_from_matrix, matrix_from_euler_zyx
@@ -88,9 +89,8 @@ NO_TCP_COMMENT = "rigcal: no world->TCP reading"
 #: a trailing point-line comment that is meant as a point id: "id" and one more token
 _ID_COMMENT = re.compile(r"\s*id\b(.*)", re.IGNORECASE)
 
-#: comment texts that are the manual's column headers, not camera labels
 MAX_POINT_ID = 2**31 - 1   # ids index a target's points; a larger one is a typo or hostile (and no int64 fits 10^30)
-MAX_IMAGE_SIDE = 100_000   # px: larger than any sensor; a bigger number is a typo or hostile
+#: comment texts that are the manual's column headers, not camera labels
 _HEADER_COMMENT = re.compile(r"(world\s+to\s+tcp|width\b|height\b|number\s+of\s+points|grid\s+coord|x\s+y\s+z\b)",
                              re.IGNORECASE)
 

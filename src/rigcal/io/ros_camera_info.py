@@ -36,7 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.camera import CameraModel
-from rigcal.errors import FormatError, InputError
+from rigcal.errors import FormatError, InputError, shown
+from rigcal.geometry import check_rotation_matrix
 from rigcal.io._distortion import camera_from_opencv
 from rigcal.io._yaml import YamlMap, as_floats, as_int, flow_list, load_yaml, quoted
 from rigcal.io.textfile import read_text
@@ -124,7 +125,23 @@ def read_camera_info(path: PathArg, text: str | None = None):
         raise FormatError(p, line_D, f"{model} has {ROS_MODELS[model]} coefficients, found {D.size}")
     w = as_int(tree[keys["w"]], p, tree.line_of(keys["w"]), keys["w"])
     h = as_int(tree[keys["h"]], p, tree.line_of(keys["h"]), keys["h"])
+    # the rectification and projection are not used (a monocular calibration), but a file whose R is
+    # no rotation or whose P holds no finite numbers is damaged: say so rather than read around it
+    up = "camera_matrix" not in tree
+    for key, n in ((("R" if "R" in tree else "r") if up else "rectification_matrix", 9),
+                   (("P" if "P" in tree else "p") if up else "projection_matrix", 12)):
+        if key in tree:
+            values, line = _matrix(tree, key, p, n)
+            if not np.all(np.isfinite(values)):
+                raise FormatError(p, line, f"{key}: holds a value that is not a finite number")
+            if n == 9:
+                try:
+                    check_rotation_matrix(values.reshape(3, 3), 1e-5, key)
+                except InputError as e:
+                    raise FormatError(p, line, str(e)) from None
     name = tree.get("camera_name")
+    if isinstance(name, (dict, list)):
+        raise FormatError(p, tree.line_of("camera_name"), f"camera_name must be a name, found {shown(name)}")
     name = "cam0" if name in (None, "") else str(name)
     cam = camera_from_opencv(K.reshape(3, 3), D, w, h, name, p, line_K, line_D, keys["D"])
     return ModelSet(cameras=[cam], camera_names=[name], T_cam_cam0=[np.eye(4)], source=str(p), format="ros")

@@ -160,6 +160,10 @@ def run_handeye(cal: Calibration, options: HandEyeOptions | None = None, poses_p
     if poses_path is not None:
         poses = read_poses(poses_path, length_unit=length_unit, file_unit=pose_units, angle_unit=angle_units)
         readings = robot_poses_for(cal, poses)
+        usable = sum(T is not None and P is not None for T, P in zip(readings, cal.T_cam0_object))
+        if usable < 3:
+            raise HandEyeError(f"{poses_path}: robot readings for {usable} of the {len(readings)} stations; hand-eye "
+                               "calibration needs at least 3 stations with a solved pose and a robot reading")
         cal.provenance["poses"] = str(poses_path)
     elif not any(T is not None for T in cal.T_world_tcp):
         raise HandEyeError("the stations have no robot poses (no #World to TCP readings in the .pts files and "

@@ -229,7 +229,7 @@ class SceneTruth:
 def camera_names_for(n_cameras: int) -> list[str]:
     """CalLab camera labels: ``["left"]``, ``["left", "right"]``, else ``["0", "1", ...]``."""
     if n_cameras < 1:
-        raise InputError("at least one camera is needed")
+        raise InputError(f"at least one camera is needed, got {n_cameras}", option="n_cameras")
     if n_cameras == 1:
         return ["left"]
     if n_cameras == 2:
@@ -513,9 +513,9 @@ def simulate_scene(
     about each axis), so the flange points up at it.
     """
     if n_stations < 1:
-        raise InputError("at least one station is needed")
+        raise InputError(f"at least one station is needed, got {n_stations}", option="n_stations")
     if not 0.0 <= outlier_fraction <= 1.0:
-        raise InputError(f"outlier_fraction must be in [0, 1], got {outlier_fraction}")
+        raise InputError(f"outlier_fraction must be in [0, 1], got {outlier_fraction}", option="outlier_fraction")
     lo, hi = float(outlier_range[0]), float(outlier_range[1])
     if not 0.0 <= lo <= hi:
         raise InputError(f"outlier_range must be 0 <= low <= high, got {outlier_range}")
@@ -525,7 +525,7 @@ def simulate_scene(
     if not pitch > 0:
         raise InputError(f"pitch must be positive, got {pitch!r}", option="pitch")
     if pixel_sigma < 0:
-        raise InputError("noise levels must be non-negative")
+        raise InputError(f"pixel_sigma must be non-negative, got {pixel_sigma!r}", option="pixel_sigma")
     w, h = (int(x) for x in image_size)
     if not (0 < w <= 100_000 and 0 < h <= 100_000):
         raise InputError(f"image_size must be 1..100000 px each, got {image_size!r}", option="image_size")
