@@ -298,3 +298,66 @@ def test_a_huge_point_id_is_refused_with_its_line(tmp_path):
     with pytest.raises(FormatError) as info:
         read_pts(path)
     assert f"shot0.pts:{k + 1}:" in str(info.value) and "outside 0.." in str(info.value)
+
+
+def _png_with_bad_text_chunk(jpg: bytes) -> bytes:
+    """A valid PNG of the image with a tEXt chunk whose CRC is wrong: libpng prints a warning, decodes."""
+    import struct
+    import zlib
+
+    import cv2
+    import numpy as np
+    ok, buf = cv2.imencode(".png", cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_GRAYSCALE))
+    png = buf.tobytes()
+    data = b"Comment\x00hello"
+    chunk = struct.pack(">I", len(data)) + b"tEXt" + data + struct.pack(">I", (zlib.crc32(b"tEXt" + data) + 1)
+                                                                      & 0xFFFFFFFF)
+    return png[:33] + chunk + png[33:]                  # after the signature and IHDR
+
+
+@pytest.mark.slow
+def test_codec_warnings_never_reach_stderr_and_damaged_images_are_said(tmp_path):
+    """libpng and libjpeg print on the process's stderr past Python; rigcal keeps them off it: a PNG
+    with a broken text chunk is read (libpng's warning is harmless), a JPEG with damaged data is refused
+    with one warning line that says so, and nothing else appears on stderr."""
+    from rigcal.data import opencv_left_right_path
+
+    src = opencv_left_right_path()
+    images = tmp_path / "images"
+    images.mkdir()
+    (images / "left01.jpg").write_bytes((src / "left01.jpg").read_bytes())
+    (images / "left02.png").write_bytes(_png_with_bad_text_chunk((src / "left02.jpg").read_bytes()))
+    damaged = bytearray((src / "left03.jpg").read_bytes())
+    damaged[2000:2100] = bytes(100)
+    (images / "left03.jpg").write_bytes(bytes(damaged))
+    r = subprocess.run([sys.executable, "-m", "rigcal.cli", "detect", str(images), "--pattern", "chessboard:9x6:30",
+                        "--out", str(tmp_path / "det")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("warning: ") for ln in lines), r.stderr
+    assert any("left03.jpg" in ln and "damaged image data (Corrupt JPEG data" in ln for ln in lines), r.stderr
+    assert not any("left02" in ln for ln in lines), r.stderr
+    assert len(list((tmp_path / "det").glob("*.pts"))) == 2
+
+
+def test_unwritable_output_folders_are_named_before_the_work(tmp_path, monkeypatch):
+    """The unwritable-folder check without needing a user who cannot write (tests often run as root):
+    os.access says no for one folder; the command refuses before any work, naming the user's folder."""
+    from typer.testing import CliRunner
+
+    from rigcal.cli.app import app
+    data, truth = simulate_scene(n_stations=4, seed=1)
+    write_scene(tmp_path / "sim", data, truth)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **kw: False if (mode & os.W_OK and os.path.realpath(p) ==
+                                                                     str(locked.resolve()))
+                        else real_access(p, mode, **kw))
+    for args in (["calibrate", str(tmp_path / "sim"), "--out", str(locked / "r.json")],
+                 ["calibrate", str(tmp_path / "sim"), "--out", str(tmp_path / "ok.json"), "--par", str(locked / "r.par")],
+                 ["detect", str(tmp_path / "sim"), "--pattern", "chessboard:9x6:30", "--out", str(locked)]):
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 2 and f"{locked}: this folder is not writable" in r.output and ".tmp" not in r.output, \
+            r.output
+    assert not (tmp_path / "ok.json").exists() and list(locked.iterdir()) == []

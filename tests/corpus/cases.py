@@ -236,6 +236,9 @@ add("pts", "a station outside the image is dropped and said", CAL,
     replace(PTS, r"(?m)^(\s*[-0-9.]+\s+[-0-9.]+\s+[-0-9.]+\s+)([0-9])", r"\g<1>5000\2", regex=True, count=0),
     code=0, writes=("out.json",), warns=("shot2", "outside the 1280x960 image"))
 
+# the example: a zero image size in the *first* file (a division by zero before)
+add("pts", "image size 0x0 in the first file", CAL, set_line("sim/shot0.pts", 8, "0 0"), says=("1..100000",))
+
 # ---- rigcal result JSON, through every command that reads one --------------------------------
 
 JSON_COMMANDS = [
@@ -307,6 +310,7 @@ JSON_CASES: list[tuple[str, Callable[[dict], object] | str | bytes, str]] = [
     ("distortion for a term not in terms", _set("cameras.0.distortion.p1", 0.01), "p1"),
     ("std negative", _set("cameras.0.std.fx", -1.0), "std"),
     ("camera_names longer", lambda d: d["camera_names"].append("extra"), "camera_names"),
+    ("camera_names shorter", lambda d: d["camera_names"].clear(), "camera_names"),
     ("camera_names missing", _set("camera_names", _DELETE), "camera_names"),
     ("rig missing", _set("rig", _DELETE), "rig"),
     ("rig transform 3x3", lambda d: d["rig"][0].__setitem__("T_cam_cam0", [[1, 0, 0], [0, 1, 0], [0, 0, 1]]),
@@ -460,6 +464,7 @@ KALIBR = [
                                     "  T_cn_cnm1:\n  - [2, 0, 0, 0]\n  - [0, 1, 0, 0]\n  - [0, 0, 1, 0]\n"
                                     "  - [0, 0, 0, 1]\n"), "T_cn_cnm1"),
     ("control character", replace("k.yaml", "cam0:", "cam0:\x07"), "control character"),
+    ("100 000-deep list", replace("k.yaml", "  rostopic: /cam0/image_raw", "  rostopic: " + _deep(100_000)), "nested"),
 ]
 
 ROS = [
@@ -547,6 +552,20 @@ for file, edit in [("o.yml", replace("o.yml", "---\n", "---\n" + alias_bomb())),
     add("yaml", f"an unused alias bomb in {file} is read fast", ("export", f"{{d}}/{file}", "--format", "opencv-json",
                                                                 "--out", "{d}/x.json"), edit, code=0,
         writes=("x.json",))
+
+
+# accepted: an HH .par file is a model source for every command that takes one (docs/formats.md)
+for argv, writes in [(("export", "{d}/cal.par", "--format", "opencv", "--out", "{d}/x.yml"), ("x.yml",)),
+                     (("diff", "{d}/cal.json", "{d}/cal.par"), ()),
+                     (("report", "{d}/cal.par", "--out", "{d}/x.html"), ("x.html",))]:
+    add("par", f"a .par file is read by {argv[0]}", argv, code=0, writes=writes)
+
+# user text that looks like rich markup is printed as it is
+add("outputs", "a file name with brackets that is no model", ("export", "{d}/[fx, s, cx].yml", "--format", "ros",
+                                                              "--out", "{d}/x.yaml"),
+    write("[fx, s, cx].yml", "%YAML:1.0\n---\ncamera_matrix: [fx, s, cx\n"), says=("[fx, s, cx].yml",))
+add("outputs", "a missing file named like markup", ("export", "{d}/[foo]nothere.yml", "--format", "ros", "--out",
+                                                    "{d}/x.yaml"), names="[foo]nothere.yml")
 
 
 # ---- robot pose files, through handeye ---------------------------------------------------------

@@ -20,7 +20,12 @@
 from __future__ import annotations
 
 import os
+import re
+import sys
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import cv2
 import numpy as np
@@ -29,12 +34,45 @@ from numpy.typing import NDArray
 from rigcal.detect.errors import DetectionError
 from rigcal.errors import InputError
 
+#: what the JPEG decoder says when it fills damaged data with made-up pixels (the image decodes, but
+#: its points would come from invented grey): such a file is refused like an undecodable one
+_DAMAGED = re.compile(r"Corrupt JPEG data|Premature end of JPEG")
+
+
+@contextmanager
+def native_stderr_captured() -> Iterator[list[str]]:
+    """The lines the image codecs (libpng, libjpeg, libtiff) print on the process's stderr while the
+    block runs, kept off the user's terminal and returned (filled in when the block ends).
+
+    The codecs write to file descriptor 2 directly, past Python and OpenCV's log level; rigcal promises
+    one line per problem on stderr, so their warnings ("libpng warning: iCCP: known incorrect sRGB
+    profile", harmless) are collected here and the ones that matter become the reason of rigcal's own
+    message (:func:`load_image`).  Without a file descriptor 2 nothing is captured.
+    """
+    lines: list[str] = []
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield lines
+        return
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            sys.stderr.flush()
+            os.dup2(tmp.fileno(), 2)
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(ln.strip() for ln in tmp.read().decode("utf-8", "replace").splitlines() if ln.strip())
+
 
 def load_image(path: str | os.PathLike[str]) -> NDArray:
     """Read ``path`` as a 2-D grayscale array (uint8, or uint16 for 16-bit files).
 
     Raises :class:`DetectionError` ``"cannot read image <path>: <reason>"`` (one line) for a
-    missing, unreadable, empty (0-byte) or corrupt / undecodable file.
+    missing, unreadable, empty (0-byte) or corrupt / undecodable file, and for a JPEG whose decoder
+    reports damaged data.  The codecs' own messages never reach stderr (:func:`native_stderr_captured`).
     """
     p = Path(path)
 
@@ -51,9 +89,14 @@ def load_image(path: str | os.PathLike[str]) -> NDArray:
         buf = np.fromfile(str(p), dtype=np.uint8)
     except OSError as e:
         raise fail(e.strerror or type(e).__name__) from None
-    img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH | cv2.IMREAD_IGNORE_ORIENTATION)
+    with native_stderr_captured() as decoder_said:
+        img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH | cv2.IMREAD_IGNORE_ORIENTATION)
+    damaged = [ln for ln in decoder_said if _DAMAGED.search(ln)]
     if img is None or img.size == 0:
-        raise fail("not a decodable image (corrupt, truncated or unsupported format)")
+        said = f": {decoder_said[0]}" if decoder_said else ""
+        raise fail(f"not a decodable image (corrupt, truncated or unsupported format{said})")
+    if damaged:                # decoded, but with made-up pixels where the data was damaged
+        raise fail(f"damaged image data ({damaged[0]})")
     try:
         return as_gray(img)
     except ValueError as e:
