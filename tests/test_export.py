@@ -586,7 +586,7 @@ def test_import_ros_message_style(tmp_path):
      r"short.cameramodel:3: LENSMODEL_OPENCV4 has 8 intrinsics .* found 3"),
     ("syntax.cameramodel", "{ 'lensmodel': 'LENSMODEL_OPENCV4',\n  'intrinsics': [1, 2,, 3],\n}\n",
      r"syntax.cameramodel:2: not a mrcal camera model"),
-    ("code.cameramodel", "{ 'lensmodel': __import__('os').getcwd() }\n", r"code.cameramodel: not a mrcal camera model"),
+    ("code.cameramodel", "{ 'lensmodel': __import__('os').getcwd() }\n", r"code.cameramodel:1: not a mrcal camera model: only literals"),
     ("omni.yaml", "cam0:\n  camera_model: omni\n  intrinsics: [1, 2, 3, 4, 5]\n  distortion_model: radtan\n"
                   "  distortion_coeffs: [0, 0, 0, 0]\n  resolution: [4, 4]\n",
      r"omni.yaml:2: cam0: camera model 'omni' has no rigcal equivalent"),

@@ -22,6 +22,7 @@ from rigcal.io.importers import load_models
 from rigcal.io.par import read_par, write_par
 from rigcal.io.poses import read_poses
 from rigcal.io.pts import read_pts
+from rigcal.pipeline.jobs import OutputPaths, write_outputs
 from rigcal.result import Calibration, ModelSet
 from rigcal.simulate import write_scene
 
@@ -58,6 +59,9 @@ def samples() -> dict[str, bytes]:
                 out[Path(p).name] = Path(p).read_bytes()
         write_par(d / "rig.par", cal.cameras, cal.T_cam_cam0[1])
         out["rig.par"] = (d / "rig.par").read_bytes()
+        write_outputs(cal, OutputPaths(matlab=d / "cal.m"))
+        out["cal.m"] = (d / "cal.m").read_bytes()
+        out["0.yaml"] = b"x: 0.71\ny: 0.003\nz: 0.4\nqx: 0.0\nqy: 0.0\nqz: 0.0\nqw: 1.0\n"
         (d / "poses.csv").write_text("station,x,y,z,rx,ry,rz\n" + "".join(
             f"shot{i},{i},{2 * i},{3 * i},0.1,0.2,0.3\n" for i in range(4)), encoding="utf-8")
         out["poses.csv"] = (d / "poses.csv").read_bytes()
@@ -96,6 +100,8 @@ def _read(name: str, path: Path) -> None:
         load_models(path)
     elif name == "poses.csv":
         read_poses(path)
+    elif name == "0.yaml":                              # one file of a ROS-industrial pose folder
+        read_poses(path.parent)
     elif name == "r.json":
         Calibration.load_json(path)
         load_models(path)
@@ -104,7 +110,7 @@ def _read(name: str, path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", ["shot0.pts", "r.json", "cam.yml", "cam.json", "camchain.yaml", "left.yaml",
-                                  "left.cameramodel", "rig.par", "poses.csv"])
+                                  "left.cameramodel", "rig.par", "cal.m", "poses.csv", "0.yaml"])
 def test_mutated_files_give_a_result_or_a_rigcal_error(name, samples, tmp_path):
     if name not in samples:
         pytest.skip(f"no sample {name} (its exporter refused this model)")

@@ -477,20 +477,20 @@ class Calibration:
         except RigcalError:
             raise
         except KeyError as e:
-            raise InputError(f"not a readable rigcal calibration: the key {e} is missing") from None
+            raise InputError(f"the key {e} is missing") from None
         except RecursionError:
-            raise InputError("not a readable rigcal calibration: nested too deep") from None
+            raise InputError("nested too deep") from None
         except (TypeError, ValueError, IndexError, OverflowError, AttributeError) as e:
-            raise InputError(f"not a readable rigcal calibration: {_short_message(e)}") from None
+            raise InputError(_short_message(e)) from None
 
     @classmethod
     def _from_dict(cls, d: dict[str, Any]) -> "Calibration":
         # every entry is read through _need/_list/_array..., which name it as a path in the file
         # (``cameras[0].fx``, ``stations[3].T_cam0_object``) when it is missing or malformed
         if not isinstance(d, dict):
-            raise InputError(f"not a rigcal calibration (a JSON {type(d).__name__}, not an object)")
+            raise InputError(f"a JSON {type(d).__name__}, not an object")
         if d.get("format") != FORMAT_NAME:
-            raise InputError(f"not a rigcal calibration (format {shown(d.get('format'))}, not {FORMAT_NAME!r})")
+            raise InputError(f"format {shown(d.get('format'))} is not {FORMAT_NAME!r}")
         version = d.get("version", 0)
         if isinstance(version, bool) or not isinstance(version, (int, float)) or not math.isfinite(version):
             raise InputError(f"version must be a number, found {shown(version)}")
@@ -610,7 +610,7 @@ class Calibration:
         try:
             return cls.from_dict(d)
         except InputError as e:
-            raise FormatError(p, None, str(e)) from None
+            raise FormatError(p, None, unreadable_calibration(str(e))) from None
 
 
 @dataclass
@@ -702,6 +702,12 @@ def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = Fals
 #: rotation matrices read from files carry their writer's rounding (8-10 significant digits)
 LOADED_RIGID_TOL = 1e-5
 
+def unreadable_calibration(message: str) -> str:
+    """``not a readable rigcal calibration: <message>`` (the one prefix of every such error), unless the
+    message says what the file is not already."""
+    return message if message.startswith("not a") else f"not a readable rigcal calibration: {message}"
+
+
 def _check_lengths(d: dict[str, Any]) -> tuple[int, int]:
     """(cameras, stations) of a result JSON object, after checking that the per-camera and
     per-station lists agree."""
@@ -709,7 +715,7 @@ def _check_lengths(d: dict[str, Any]) -> tuple[int, int]:
                                                                                "stations"))
     for key, v in (("cameras", cams), ("camera_names", names), ("rig", rig), ("stations", stations)):
         if not isinstance(v, list):
-            raise InputError(f"{key} must be a list, found {type(v).__name__}")
+            raise InputError(f"{key}: a JSON {type(v).__name__}, not a list")
     if not cams:
         raise InputError("cameras is empty: a calibration has at least one camera")
     if not (len(cams) == len(names) == len(rig)):

@@ -415,7 +415,7 @@ MRCAL = [
     ("fx negative", replace("m.cameramodel", "'intrinsics': [ ", "'intrinsics': [ -"), "fx"),
     ("fx zero", replace("m.cameramodel", r"'intrinsics': \[ [0-9.e+-]+,", "'intrinsics': [ 0,", regex=True), "fx"),
     ("fx nan", replace("m.cameramodel", r"'intrinsics': \[ [0-9.e+-]+,", "'intrinsics': [ float('nan'),",
-                       regex=True), ""),
+                       regex=True), "only literals"),
     ("fx 1e400", replace("m.cameramodel", r"'intrinsics': \[ [0-9.e+-]+,", "'intrinsics': [ 1e400,", regex=True),
      "fx"),
     ("fx a string", replace("m.cameramodel", r"'intrinsics': \[ [0-9.e+-]+,", "'intrinsics': [ 'big',", regex=True),
@@ -642,10 +642,10 @@ add("images", "every image unreadable", DET, *[write(f"images/left0{i}.jpg", b"\
 
 for spec, says in [("chessboard:0x6:30", "chessboard"), ("chessboard:9x6:-30", "30"), ("chessboard:9x6:nan", "nan"),
                    ("chessboard:9x6:inf", "inf"), ("chessboard:9x6", ""), ("chessboard:9x6:30:7", ""),
-                   ("chessboard:axb:30", "axb"), ("chessboard:100000x100000:30", ""), ("warp:9x6:30", "warp"),
+                   ("chessboard:axb:30", "axb"), ("chessboard:100000x100000:30", "at most 1000"), ("warp:9x6:30", "warp"),
                    ("circles:4x11:20:bogus", ""), ("charuco:5x7:36:18:DICT_NOPE", "DICT_NOPE"),
                    ("charuco:5x7:18:36:DICT_6X6_250", ""), ("", ""), ("[/b]:9x6:30", "[/b]")]:
-    add("pattern", f"detect {spec!r}", ("detect", "{d}/images", "--pattern", spec, "--out", "{d}/det"),
+    add("pattern", f"detect {spec!r}", ("detect", "{d}/images", "--pattern", spec, "--out", "{d}/det2"),
         says=tuple(s for s in [says] if s), names="")
     if spec in ("chessboard:0x6:30", "chessboard:9x6:nan", "warp:9x6:30"):
         add("pattern", f"calibrate --pattern {spec!r}", ("calibrate", "{d}/images", "--pattern", spec, "--out",
@@ -667,7 +667,7 @@ add("images", "refine --kind bogus", ("refine", "{d}/det", "--images", "{d}/imag
 
 OPTIONS: list[tuple[tuple[str, ...], str]] = [
     (("calibrate", "{d}/sim", "--distortion", "radial9"), "radial9"),
-    (("calibrate", "{d}/sim", "--fix", "focal"), "focal"),
+    (("calibrate", "{d}/sim", "--fix", "focal"), "cannot fix focal: camera left has the parameters fx, fy"),
     (("calibrate", "{d}/sim", "--fix", "[/b]"), "[/b]"),
     (("calibrate", "{d}/sim", "--max-iterations", "-1"), "max_iterations"),
     (("calibrate", "{d}/sim", "--max-iterations", "0"), "max_iterations"),
@@ -795,7 +795,7 @@ OUTPUTS = [
     ("detect --overlays on the images", ("detect", "{d}/images", "--pattern", "chessboard:9x6:30", "--out", "{d}/det",
                                          "--overlays", "{d}/images", "--overwrite"), (), "input"),
     ("simulate into a folder with a scene", ("simulate", "{d}/sim"), (), "--overwrite"),
-    ("simulate onto a file", ("simulate", "{d}/cal.json"), (), ""),
+    ("simulate onto a file", ("simulate", "{d}/cal.json"), (), "is a file, not a folder"),
     ("refine --out onto its input", ("refine", "{d}/det", "--images", "{d}/images", "--pattern", "chessboard:9x6:30",
                                      "--out", "{d}/det", "--overwrite"), (), "input"),
     ("refine --out onto the images", ("refine", "{d}/det", "--images", "{d}/images", "--pattern", "chessboard:9x6:30",

@@ -44,7 +44,8 @@ class IntrinsicsOptions:
         names = camera.param_names
         unknown = [f for f in self.fixed if f not in names and f not in ("skew",)]
         if unknown:
-            raise InputError(f"cannot fix {unknown}: camera {camera.name} has parameters {list(names)}")
+            raise InputError(f"cannot fix {', '.join(map(str, unknown))}: camera {camera.name} has the parameters "
+                             f"{', '.join(names)}", option="fixed")
         cols = []
         fixed = set(self.fixed)
         if not self.estimate_skew:

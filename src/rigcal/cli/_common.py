@@ -97,6 +97,7 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "outlier_fraction": "--outliers",
     "skew": "--skew",
     "max_iterations": "--max-iterations",
+    "fixed": "--fix",
 }
 
 

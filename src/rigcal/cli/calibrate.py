@@ -28,6 +28,7 @@ from rigcal.cli._common import (
     say,
     warn,
 )
+from rigcal.errors import RigcalError
 from rigcal.handeye.calibrate import HandEyeOptions
 from rigcal.pipeline.jobs import (
     OutputPaths,
@@ -207,6 +208,8 @@ def handeye_command(
                            angle_units, poses)
     try:
         cal = Calibration.load_json(result)
+    except RigcalError as e:                      # names the file and the entry already
+        raise fail(str(e)) from None
     except FileNotFoundError:
         raise fail(f"{result}: no such file") from None
     except (ValueError, KeyError, TypeError, AttributeError, json.JSONDecodeError, UnicodeDecodeError) as e:

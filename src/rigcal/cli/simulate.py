@@ -8,7 +8,15 @@ from typing import Optional
 
 import typer
 
-from rigcal.cli._common import EXIT_FAILED, check_project, check_workers, console, exit_on_error, parse_pair
+from rigcal.cli._common import (
+    EXIT_FAILED,
+    check_outputs,
+    check_project,
+    check_workers,
+    console,
+    exit_on_error,
+    parse_pair,
+)
 from rigcal.cli.demo import run_demo, run_simulated_demo
 from rigcal.pipeline.jobs import parse_terms
 from rigcal.simulate import simulate_scene, write_scene
@@ -40,6 +48,7 @@ def simulate(
     """Write a simulated scene with ground truth: .pts files plus truth.json."""
 
     check_project(project)
+    check_outputs([], [], overwrite, folders=[("OUT_DIR", out_dir, True)])
     with exit_on_error():
         dataset, truth = simulate_scene(
             n_stations=stations, n_cameras=cameras, terms=parse_terms(distortion), planar=not target_3d,

@@ -37,6 +37,8 @@ from rigcal.errors import InputError
 #: what the JPEG decoder says when it fills damaged data with made-up pixels (the image decodes, but
 #: its points would come from invented grey): such a file is refused like an undecodable one
 _DAMAGED = re.compile(r"Corrupt JPEG data|Premature end of JPEG")
+#: OpenCV's own log lines ("[ WARN:0@16.7] global grfmt_png.cpp:792 ..."): its log level governs them
+_OPENCV_LOG = re.compile(r"\[\s*(WARN|INFO|DEBUG|ERROR|FATAL|VERBOSE)\b")
 
 
 @contextmanager
@@ -64,7 +66,8 @@ def native_stderr_captured() -> Iterator[list[str]]:
             os.dup2(saved, 2)
             os.close(saved)
             tmp.seek(0)
-            lines.extend(ln.strip() for ln in tmp.read().decode("utf-8", "replace").splitlines() if ln.strip())
+            lines.extend(ln.strip() for ln in tmp.read().decode("utf-8", "replace").splitlines()
+                         if ln.strip() and not _OPENCV_LOG.match(ln.strip()))
 
 
 def load_image(path: str | os.PathLike[str]) -> NDArray:

@@ -65,6 +65,11 @@ def _dictionary_size(name: str) -> int:
     return int(d.bytesList.shape[0])
 
 
+
+#: the largest number of corners / circles / squares a side of a target may have (real boards have tens;
+#: a typo such as 100000x100000 would otherwise build 10^10 target points)
+MAX_PATTERN_SIDE = 1000
+
 @dataclass(frozen=True)
 class PatternSpec:
     """A calibration target; see the module docstring for each kind's layout and ids."""
@@ -100,6 +105,8 @@ class PatternSpec:
                                                           else "circles")
         if self.cols < least or self.rows < least:
             return f"size {self.cols}x{self.rows}: need at least {least}x{least} {what}"
+        if self.cols > MAX_PATTERN_SIDE or self.rows > MAX_PATTERN_SIDE:
+            return f"size {self.cols}x{self.rows}: at most {MAX_PATTERN_SIDE} {what} a side"
         if not _positive(self.pitch):
             return f"pitch must be a positive number, got {self.pitch}"
         if self.kind != "charuco":

@@ -42,7 +42,7 @@ from rigcal.io.par import read_par
 from rigcal.io.ros_camera_info import read_camera_info
 from rigcal.io.textfile import read_text
 from rigcal.jsontext import parse_json
-from rigcal.result import Calibration, ModelSet
+from rigcal.result import Calibration, ModelSet, unreadable_calibration
 
 PathArg = str | PathLike[str]
 
@@ -62,6 +62,26 @@ def detect_format(path: PathArg, text: str) -> str:
 _BOUGUET_M = re.compile(r"^\s*fc(?:_left)?\s*=\s*\[", re.MULTILINE)
 
 
+def _sniff_json(p: Path, body: str):
+    """``(format, parsed object)`` of a file that looks like JSON, or None when it is YAML after all
+    (``#`` comments, then a flow mapping, which is no JSON)."""
+    try:
+        d = parse_json(p, body, "camera or calibration file")
+    except FormatError:
+        if "lensmodel" in body or "distortion_model" in body or "lens_model" in body:
+            return "mrcal", None              # a Python-literal .cameramodel under another name
+        if not body.startswith(("{", "[")):
+            return None
+        raise
+    if not isinstance(d, dict):
+        raise FormatError(p, None, f"a JSON {type(d).__name__}, not an object: no camera model or calibration")
+    if d.get("format") == "rigcal.calibration" or ("format" in d and "cameras" in d):
+        return "rigcal", d                    # a rigcal file (Calibration.from_dict checks the format)
+    if "lensmodel" in d:
+        return "mrcal", None
+    return "opencv", None
+
+
 def _sniff(path: PathArg, text: str):
     """``(format, the parsed JSON object or None)``."""
     p = Path(path)
@@ -76,19 +96,9 @@ def _sniff(path: PathArg, text: str):
         raise FormatError(p, None, "OpenCV XML files are not read by rigcal; convert to YAML or JSON "
                                    "(cv2.FileStorage reads XML and writes .yml)")
     if _strip_comments(body).startswith(("{", "[")):
-        try:
-            d = parse_json(p, body, "camera or calibration file")
-        except FormatError:
-            if "lensmodel" in body or "distortion_model" in body or "lens_model" in body:
-                return "mrcal", None          # a Python-literal .cameramodel under another name
-            raise
-        if not isinstance(d, dict):
-            raise FormatError(p, None, f"a JSON {type(d).__name__}, not an object: no camera model or calibration")
-        if d.get("format") == "rigcal.calibration" or ("format" in d and "cameras" in d):
-            return "rigcal", d                  # a rigcal file (Calibration.from_dict checks the format)
-        if isinstance(d, dict) and "lensmodel" in d:
-            return "mrcal", None
-        return "opencv", None
+        fmt = _sniff_json(p, body)
+        if fmt is not None:
+            return fmt
     tree = load_yaml(p, text)
     if not isinstance(tree, YamlMap):
         raise FormatError(p, None, "not a camera model file rigcal knows (OpenCV, mrcal, Kalibr, ROS, rigcal)")
@@ -138,6 +148,8 @@ def _load_models(p: Path, image_size: tuple[int, int] | None, extrinsics: PathAr
     if fmt == "rigcal":
         try:
             cal = Calibration.from_dict(obj)
+        except InputError as e:             # names the entry (cameras[0].fx) and what is wrong
+            raise FormatError(p, None, unreadable_calibration(str(e))) from None
         except (KeyError, TypeError, ValueError, IndexError) as e:
             what = f"missing entry {e}" if isinstance(e, KeyError) else str(e)
             raise FormatError(p, None, f"not a readable rigcal calibration: {what}") from None

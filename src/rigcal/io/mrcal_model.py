@@ -31,6 +31,7 @@ The text is parsed with ``ast.literal_eval`` (no code is run).
 from __future__ import annotations
 
 import ast
+import re
 import warnings
 from os import PathLike
 from pathlib import Path
@@ -111,8 +112,13 @@ def _parse(path: Path, text: str) -> dict:
             d = ast.literal_eval(text.lstrip("\ufeff"))
     except SyntaxError as e:
         raise FormatError(path, e.lineno, f"not a mrcal camera model (a Python literal dict): {e.msg}") from None
-    except (ValueError, TypeError, MemoryError, RecursionError) as e:
-        raise FormatError(path, None, f"not a mrcal camera model (a Python literal dict): {e}") from None
+    except ValueError as e:                      # "malformed node or string on line 7: <ast.Call ...>"
+        m = re.search(r"on line (\d+)", str(e))
+        raise FormatError(path, int(m.group(1)) if m else None,
+                          "not a mrcal camera model: only literals (numbers, strings, lists, dicts) are read, "
+                          "not names or calls such as float('nan')") from None
+    except (TypeError, MemoryError, RecursionError) as e:
+        raise FormatError(path, None, f"not a mrcal camera model (a Python literal dict): {type(e).__name__}") from None
     if not isinstance(d, dict):
         raise FormatError(path, None, f"a mrcal camera model is a dict, found {type(d).__name__}")
     out: dict = {}

@@ -33,12 +33,13 @@ class NumberError(ValueError):
 
 
 def _explain(index: int, token: str) -> NumberError:
+    shown_token = token if len(token) <= 40 else token[:20] + "..." + token[-8:]
     if _NUMBER.fullmatch(token):            # well-formed but out of range, e.g. 1e999
-        return NumberError(index, f"{token!r} is out of the range of a double")
+        return NumberError(index, f"{shown_token!r} is out of the range of a double")
     try:
         value = float(token)
     except ValueError:
-        return NumberError(index, f"{token!r} is not a number")
+        return NumberError(index, f"{shown_token!r} is not a number")
     if math.isnan(value):
         return NumberError(index, f"{token!r}: NaN values are not allowed")
     if math.isinf(value):
