@@ -361,3 +361,22 @@ def test_unwritable_output_folders_are_named_before_the_work(tmp_path, monkeypat
         assert r.exit_code == 2 and f"{locked}: this folder is not writable" in r.output and ".tmp" not in r.output, \
             r.output
     assert not (tmp_path / "ok.json").exists() and list(locked.iterdir()) == []
+
+
+def test_result_json_version_1_files_still_read(result_dict, tmp_path):
+    """A version-1 file (observations as arrays of rows) reads to the same calibration as version 2."""
+    v2 = json.loads(json.dumps(result_dict))
+    o = v2["observations"]
+    v1 = dict(v2, version=1)
+    v1["observations"] = {
+        "station": o["station"], "camera": o["camera"], "point_id": o["point_id"],
+        "object_points": [list(p) for p in zip(o["object_x"], o["object_y"], o["object_z"])],
+        "image_points": [list(p) for p in zip(o["image_u"], o["image_v"])],
+        "residuals": [list(p) for p in zip(o["residual_u"], o["residual_v"])], "inlier": o["inlier"]}
+    (tmp_path / "v1.json").write_text(json.dumps(v1), encoding="utf-8")
+    a, b = Calibration.load_json(tmp_path / "v1.json"), Calibration.from_dict(v2)
+    import numpy as np
+    for x, y in ((a.observations.object_points, b.observations.object_points),
+                 (a.observations.image_points, b.observations.image_points), (a.residuals, b.residuals)):
+        assert np.array_equal(x, y, equal_nan=True)
+    assert a.cameras[0].fx == b.cameras[0].fx and v2["version"] == 2

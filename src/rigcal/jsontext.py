@@ -6,8 +6,9 @@ infinities, yet Python's and other tools' writers emit ``NaN``, ``Infinity`` and
 
 * a non-finite number (``NaN``, ``Infinity``, ``-Infinity``, a float that overflows) is refused, and
   the message names where it is in the document, e.g. ``cameras[0].fx: NaN is not a finite number``;
-* an integer of more than :data:`MAX_INT_DIGITS` digits is refused the same way (no field of a
-  calibration needs more; the conversion to float would overflow later, far from the file);
+* an integer of more than :data:`MAX_INT_DIGITS` digits is refused the same way when the document
+  goes through the standard parser (orjson, the fast path, reads it as a float; the readers' range
+  checks then refuse it: no field of a calibration needs such a number);
 * nesting too deep for the parser and malformed JSON give one :class:`FormatError` with the file
   and, for a syntax error, the line.
 
@@ -21,6 +22,8 @@ import json
 import math
 from os import PathLike
 from typing import Any
+
+import orjson
 
 from rigcal.errors import FormatError
 
@@ -60,7 +63,14 @@ def parse_json(path: str | PathLike[str], text: str, what: str = "file") -> Any:
     """The JSON document ``text`` (read from ``path``), or :class:`FormatError` (module docstring).
 
     ``what`` names the kind of file in the nesting message ("nested deeper than a {what} can be").
+    A valid document is parsed by orjson (several times faster on the large arrays of a result file);
+    anything orjson refuses (NaN, infinities, overflow, bad syntax, deep nesting) is parsed again by the
+    standard library with the hooks below, which say what and where.
     """
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        pass
     refused: list[_Refused] = []
 
     def constant(name: str) -> _Refused:

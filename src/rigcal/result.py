@@ -15,7 +15,6 @@ in ``Calibration.handeye`` and writes it under the JSON's ``handeye`` key.
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import math
 import os
 import tempfile
@@ -25,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 from numpy.typing import NDArray
 
 from rigcal._version import __version__
@@ -40,7 +40,7 @@ from rigcal.textread import read_text
 Array = NDArray[np.float64]
 
 FORMAT_NAME = "rigcal.calibration"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2      # 2: observations as named flat columns (version 1 files are read too)
 
 
 @dataclass
@@ -436,6 +436,11 @@ class Calibration:
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict[str, Any]:
+        """The JSON form (docs/result-json.md) as plain Python: lists, numbers, ``None`` for NaN."""
+        return orjson.loads(calibration_json_bytes(self))
+
+    def json_tree(self) -> dict[str, Any]:
+        """The JSON form with numpy arrays left as arrays (what :func:`calibration_json_bytes` writes)."""
         o = self.observations
         return {
             "format": FORMAT_NAME,
@@ -444,23 +449,25 @@ class Calibration:
             "provenance": self.provenance,
             "cameras": [dict(cam.to_dict(), std=self.camera_std(i)) for i, cam in enumerate(self.cameras)],
             "camera_names": list(self.camera_names),
-            "rig": [{"camera": self.camera_names[c], "T_cam_cam0": _mat(T), "std": self.rig_std(c).tolist()}
+            "rig": [{"camera": self.camera_names[c], "T_cam_cam0": np.asarray(T, float), "std": self.rig_std(c)}
                     for c, T in enumerate(self.T_cam_cam0)],
             "stations": [{"name": self.station_names[s],
-                          "T_cam0_object": None if T is None else _mat(T),
-                          "std": None if self.covariance.station_std[s] is None
-                          else self.covariance.station_std[s].tolist(),
-                          "cov": None if self._station_cov(s) is None else _mat(self._station_cov(s)),
-                          "cross": None if self._station_cross(s) is None else _mat(self._station_cross(s)),
-                          "T_world_tcp": None if self.T_world_tcp[s] is None else _mat(self.T_world_tcp[s])}
+                          "T_cam0_object": T,
+                          "std": self.covariance.station_std[s],
+                          "cov": self._station_cov(s),
+                          "cross": self._station_cross(s),
+                          "T_world_tcp": self.T_world_tcp[s]}
                          for s, T in enumerate(self.T_cam0_object)],
-            "covariance": {"names": self.covariance.names, "matrix": _mat(self.covariance.matrix),
+            "covariance": {"names": self.covariance.names, "matrix": self.covariance.matrix,
                            "sigma2": self.covariance.sigma2},
-            "free_maps": [_mat(M) for M in self.free_maps],
-            "observations": {"station": o.station.tolist(), "camera": o.camera.tolist(),
-                             "point_id": o.point_id.tolist(), "object_points": _mat(o.object_points),
-                             "image_points": _mat(o.image_points), "residuals": _mat(self.residuals),
-                             "inlier": self.inlier.tolist()},
+            "free_maps": list(self.free_maps),
+            # named flat columns: one JSON array per coordinate reads and writes several times faster
+            # than an array of small [x, y, z] arrays (version 1)
+            "observations": {"station": o.station, "camera": o.camera, "point_id": o.point_id,
+                             "object_x": o.object_points[:, 0], "object_y": o.object_points[:, 1],
+                             "object_z": o.object_points[:, 2], "image_u": o.image_points[:, 0],
+                             "image_v": o.image_points[:, 1], "residual_u": self.residuals[:, 0],
+                             "residual_v": self.residuals[:, 1], "inlier": self.inlier},
             "dropped": [vars(d) for d in self.dropped],
             "solver": self.solver.to_dict(),
             "settings": self.settings,
@@ -499,28 +506,12 @@ class Calibration:
                              f"understands ({FORMAT_VERSION})")
         n_cam, n_st = _check_lengths(d)
         o = _he_mapping(_he_need(d, "observations", "the calibration"), "observations")
-        col = {k: _he_need(o, k, "observations") for k in ("station", "camera", "point_id", "object_points",
-                                                         "image_points", "residuals", "inlier")}
-        obs = Observations(_bulk(col["station"], (-1,), "observations.station", np.int64),
-                           _bulk(col["camera"], (-1,), "observations.camera", np.int64),
-                           _bulk(col["point_id"], (-1,), "observations.point_id", np.int64),
-                           _bulk(col["object_points"], (-1, 3), "observations.object_points"),
-                           _bulk(col["image_points"], (-1, 2), "observations.image_points"))
-        m = len(obs.station)
-        for key, arr in (("camera", obs.camera), ("point_id", obs.point_id), ("object_points", obs.object_points),
-                         ("image_points", obs.image_points), ("residuals", col["residuals"]),
-                         ("inlier", col["inlier"])):
-            if not isinstance(arr, (list, np.ndarray)):
-                raise InputError(f"observations.{key}: a JSON {type(arr).__name__}, not a list")
-            if len(arr) != m:
-                raise InputError(f"observations.{key} has {len(arr)} entries, observations.station {m}")
+        obs, residuals, inlier = (_observations_v1(o) if version < 2 else _observations_v2(o))
         for key, idx, n in (("camera", obs.camera, n_cam), ("station", obs.station, n_st)):
             bad = np.flatnonzero((idx < 0) | (idx >= n))
             if bad.size:
                 raise InputError(f"observations.{key}[{int(bad[0])}] = {int(idx[bad[0]])} is not one of the "
                                  f"{n} {key}s")
-        residuals = _bulk(col["residuals"], (-1, 2), "observations.residuals", allow_null=True)
-        inlier = _bulk(col["inlier"], (-1,), "observations.inlier", bool)
         s = _he_mapping(_he_need(d, "solver", "the calibration"), "solver")
         st = [_he_mapping(x, f"stations[{k}]") for k, x in enumerate(d["stations"])]
         rig = [_he_mapping(x, f"rig[{k}]") for k, x in enumerate(d["rig"])]
@@ -600,7 +591,7 @@ class Calibration:
 
     def save_json(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
         """Write the canonical JSON atomically; refuses to replace an existing file unless ``overwrite``."""
-        return write_json_atomic(path, self.to_dict(), overwrite)
+        return write_bytes_atomic(path, calibration_json_bytes(self), overwrite)
 
     @classmethod
     def load_json(cls, path: str | os.PathLike) -> "Calibration":
@@ -670,7 +661,37 @@ class ModelSet:
 
 def calibration_json_text(cal: "Calibration") -> str:
     """The canonical JSON text of ``cal``: what :meth:`Calibration.save_json` writes."""
-    return json.dumps(cal.to_dict(), indent=1, allow_nan=False) + "\n"
+    return calibration_json_bytes(cal).decode("utf-8")
+
+
+_NUMPY = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
+def _dumps(x: Any, indent: bool = False) -> bytes:
+    """orjson text of ``x``: numpy arrays as arrays, NaN as ``null``, floats in their shortest exact form."""
+    return orjson.dumps(x, option=_NUMPY | (orjson.OPT_INDENT_2 if indent else 0))
+
+
+def calibration_json_bytes(cal: "Calibration") -> bytes:
+    """The canonical JSON of ``cal`` as UTF-8 bytes (docs/result-json.md).
+
+    Laid out for reading and for speed: one top-level entry per line group; the small entries
+    (cameras, rig, covariance, solver, settings, hand-eye) indented; each station on one line; each
+    observation column (``station``, ..., ``image_u``, ``residual_v``, ``inlier``) one flat array on one
+    line.  Serialised by orjson (numpy arrays directly; floats in the shortest text that reads back as
+    the same double, so a round trip is exact to the bit; NaN as ``null``).
+    """
+    parts: list[bytes] = []
+    for key, value in cal.json_tree().items():
+        if key == "observations":
+            body = b"{\n" + b",\n".join(b'  "' + k.encode() + b'": ' + _dumps(np.ascontiguousarray(v))
+                                        for k, v in value.items()) + b"\n }"
+        elif key == "stations":
+            body = (b"[\n" + b",\n".join(b"  " + _dumps(st) for st in value) + b"\n ]") if value else b"[]"
+        else:
+            body = _dumps(value, indent=True).replace(b"\n", b"\n ")
+        parts.append(b' "' + key.encode() + b'": ' + body)
+    return b"{\n" + b",\n".join(parts) + b"\n}\n"
 
 
 def _umask() -> int:
@@ -681,6 +702,11 @@ def _umask() -> int:
 
 def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = False) -> Path:
     """Write ``data`` as JSON to ``path`` via a temporary file and a rename (no half-written file)."""
+    return write_bytes_atomic(path, _dumps(data, indent=True) + b"\n", overwrite)
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes, overwrite: bool = False) -> Path:
+    """Write ``data`` to ``path`` via a temporary file and a rename (no half-written file)."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
@@ -688,9 +714,8 @@ def write_json_atomic(path: str | os.PathLike, data: Any, overwrite: bool = Fals
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         os.chmod(tmp, 0o666 & ~_umask())          # mkstemp makes 0600; give the usual umask permissions
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1, allow_nan=False)
-            f.write("\n")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -759,6 +784,52 @@ def _finite_rms(x: Array) -> float:
     return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
 
 
+def _observations_v1(o: Mapping[str, Any]) -> tuple[Observations, Array, NDArray[np.bool_]]:
+    """Observations of a version-1 file: ``object_points``, ``image_points``, ``residuals`` as arrays of rows."""
+    col = {k: _he_need(o, k, "observations") for k in ("station", "camera", "point_id", "object_points",
+                                                     "image_points", "residuals", "inlier")}
+    lengths = {k: len(v) for k, v in col.items() if isinstance(v, list)}
+    _same_length(lengths, "station")
+    obs = Observations(_bulk(col["station"], (-1,), "observations.station", np.int64),
+                       _bulk(col["camera"], (-1,), "observations.camera", np.int64),
+                       _bulk(col["point_id"], (-1,), "observations.point_id", np.int64),
+                       _bulk(col["object_points"], (-1, 3), "observations.object_points"),
+                       _bulk(col["image_points"], (-1, 2), "observations.image_points"))
+    return (obs, _bulk(col["residuals"], (-1, 2), "observations.residuals", allow_null=True),
+            _bulk(col["inlier"], (-1,), "observations.inlier", bool))
+
+
+#: the columns of a version-2 ``observations`` entry, in the order they are written
+OBSERVATION_COLUMNS = ("station", "camera", "point_id", "object_x", "object_y", "object_z", "image_u", "image_v",
+                       "residual_u", "residual_v", "inlier")
+
+
+def _observations_v2(o: Mapping[str, Any]) -> tuple[Observations, Array, NDArray[np.bool_]]:
+    """Observations of a version-2 file: one flat array per column (:data:`OBSERVATION_COLUMNS`)."""
+    col = {k: _he_need(o, k, "observations") for k in OBSERVATION_COLUMNS}
+    for k, v in col.items():
+        if not isinstance(v, list):
+            raise InputError(f"observations.{k}: a JSON {type(v).__name__}, not a list")
+    _same_length({k: len(v) for k, v in col.items()}, "station")
+
+    def floats(*keys: str, allow_null: bool = False) -> Array:
+        return np.stack([_bulk(col[k], (-1,), f"observations.{k}", allow_null=allow_null) for k in keys], axis=1)
+
+    obs = Observations(_bulk(col["station"], (-1,), "observations.station", np.int64),
+                       _bulk(col["camera"], (-1,), "observations.camera", np.int64),
+                       _bulk(col["point_id"], (-1,), "observations.point_id", np.int64),
+                       floats("object_x", "object_y", "object_z"), floats("image_u", "image_v"))
+    return obs, floats("residual_u", "residual_v", allow_null=True), _bulk(col["inlier"], (-1,),
+                                                                        "observations.inlier", bool)
+
+
+def _same_length(lengths: Mapping[str, int], first: str) -> None:
+    m = lengths.get(first, 0)
+    for k, n in lengths.items():
+        if n != m:
+            raise InputError(f"observations.{k} has {n} entries, observations.{first} {m}")
+
+
 def _bulk(x: Any, shape: tuple[int, ...] | None, where: str, dtype: Any = float, allow_null: bool = False) -> Array:
     """A large array of a result JSON (observations, maps) converted at once, then checked: a list of
     numbers (``null`` as NaN with ``allow_null``) of ``shape`` (-1 for any length)."""
@@ -783,8 +854,8 @@ def _bulk(x: Any, shape: tuple[int, ...] | None, where: str, dtype: Any = float,
     if dtype is not bool and raw.dtype.kind == "b":
         raise InputError(f"{where}: not an array of numbers (true/false found)")
     if np.issubdtype(np.dtype(dtype), np.integer) and raw.dtype.kind == "f":
-        if not np.all(np.isfinite(raw)) or np.any(raw != np.round(raw)):
-            raise InputError(f"{where}: not an array of whole numbers")
+        if not np.all(np.isfinite(raw)) or np.any(raw != np.round(raw)) or np.any(np.abs(raw) > 2.0 ** 53):
+            raise InputError(f"{where}: not an array of whole numbers (of at most 2^53)")
     a = raw.astype(dtype)
     if shape is not None and (a.ndim != len(shape) or any(n >= 0 and m != n for m, n in zip(a.shape, shape))):
         want = "x".join("N" if n < 0 else str(n) for n in shape)
@@ -841,6 +912,16 @@ def _he_float(x: Any, where: str) -> float:
 
 def _he_array(x: Any, shape: tuple[int, ...], where: str, allow_null: bool = False) -> Array:
     """Nested lists of numbers (null -> NaN with ``allow_null``) as a float array of exactly ``shape``."""
+    if isinstance(x, list):
+        try:
+            raw = np.array(x)
+        except ValueError:                 # ragged nesting
+            raw = None
+        if raw is not None and raw.dtype.kind in "iuf":      # the common case, checked at C speed
+            if raw.shape != shape:
+                raise InputError(f"{where}: shape {raw.shape}, expected {shape}")
+            return raw.astype(float)
+
     def check(v: Any) -> Any:
         if isinstance(v, list):
             return [check(y) for y in v]
