@@ -31,6 +31,9 @@ Array = NDArray[np.float64]
 
 MIN_STATION_POINTS = 4   # fewer points leave a station's 6-parameter pose (nearly) undetermined
 ROBUST_ITERATIONS = 10   # LM iterations of the Cauchy-weighted pre-solve before hard rejection
+#: the Cauchy pre-solve runs only when a residual exceeds this many robust RMS: a gross error, which pulls
+#: the least-squares fit; the tail of a clean (Gaussian) set, 3-5 RMS, is rejected from the LS fit itself
+GROSS_FACTOR = 10.0
 
 
 class CalibrationError(ConvergenceError):
@@ -146,8 +149,9 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         norms = np.linalg.norm(r_all, axis=1)
         rms = robust_rms_norm(norms[np.isfinite(norms)])
         rounds = 1                               # this test of the LS solution is the first round
-        gross = np.nanmax(norms, initial=0.0) > options.reject_k * rms
-        if gross:
+        largest = np.nanmax(norms, initial=0.0)
+        gross = largest > options.reject_k * rms
+        if largest > max(GROSS_FACTOR, options.reject_k) * rms:
             # gross errors present: a few Cauchy-weighted iterations take the fit off them before
             # the hard test (the pre-solve only needs to be close; the final solve is plain LS)
             state, _, _, _, station_ids = solve(keep, cauchy_weights(max(rms, 1e-6)), ROBUST_ITERATIONS)
