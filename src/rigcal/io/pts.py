@@ -88,6 +88,7 @@ NO_TCP_COMMENT = "rigcal: no world->TCP reading"
 
 #: a trailing point-line comment that is meant as a point id: "id" and one more token
 _ID_COMMENT = re.compile(r"\s*id\b(.*)", re.IGNORECASE)
+_ID_FAST = re.compile(r"^[ \t]*id[ \t]+([0-9]{1,10})[ \t]*$", re.IGNORECASE | re.MULTILINE)
 
 MAX_POINT_ID = 2**31 - 1   # ids index a target's points; a larger one is a typo or hostile (and no int64 fits 10^30)
 #: comment texts that are the manual's column headers, not camera labels
@@ -232,6 +233,15 @@ class _Parser:
 
     def point_ids(self, pts: _Points, name: str) -> NDArray[np.int64] | None:
         """The ids of a block's ``# id N`` comments: None when no line has one; all lines or none."""
+        if all(c is None for c in pts.trailing):
+            return None
+        # fast path: every comment is exactly "id N" and the ids are distinct and in range (one regex
+        # over the block); anything else goes through the line-by-line checks below, which explain it
+        found = _ID_FAST.findall("\n".join("" if c is None else c for c in pts.trailing))
+        if len(found) == len(pts.trailing):
+            ids_fast = np.array(found, dtype=np.int64)
+            if ids_fast.max(initial=0) <= MAX_POINT_ID and np.unique(ids_fast).size == ids_fast.size:
+                return ids_fast
         ids: list[int | None] = []
         for line, comment in zip(pts.lines, pts.trailing):
             m = _ID_COMMENT.match(comment) if comment is not None else None
