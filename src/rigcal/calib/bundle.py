@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.camera import CameraModel
 from rigcal.errors import InputError
-from rigcal.solve.lm import BlockLayout
+from rigcal.solve.lm import BlockLayout, GroupedJacobian
 
 Array = NDArray[np.float64]
 
@@ -109,6 +109,15 @@ class RigProblem:
         self.intrinsic_offsets = offsets[:-1]
         self.n_intrinsics = int(offsets[-1])
         self.rig_offsets = self.n_intrinsics + 6 * np.arange(len(self.cameras) - 1)
+        # a rig: camera c's points see only its intrinsics and its rig pose (a GroupedJacobian, O(M Q))
+        self._columns = []
+        for c, Mf in enumerate(self.free_maps):
+            cols = np.arange(self.intrinsic_offsets[c], self.intrinsic_offsets[c] + Mf.shape[1])
+            if c > 0:
+                cols = np.r_[cols, self.rig_offsets[c - 1] + np.arange(6)]
+            self._columns.append(cols.astype(np.int64))
+        self._plan = (GroupedJacobian.plan(self.camera, self.block, len(self.cameras))
+                      if len(self.cameras) > 1 else None)
 
     @property
     def block_of_obs(self) -> NDArray[np.int64]:
@@ -139,35 +148,44 @@ class RigProblem:
             r[rows] = cam.project(p[rows]) - self.image_points[rows]
         return r
 
-    def linearize(self, state: RigState) -> tuple[Array, Array, Array]:
+    def linearize(self, state: RigState) -> tuple[Array, Array | GroupedJacobian, Array]:
+        """Residuals (M, 2), ``d r / d global`` and ``d r / d station pose`` (M, 2, 6).
+
+        One camera: ``d r / d global`` is dense (M, 2, Pg).  A rig: a :class:`GroupedJacobian` whose
+        group is the camera, with camera c's columns (its free intrinsics, then for c > 0 its rig pose).
+        """
         q, p0, p = self._points(state)
         M = len(self.block)
         r = np.empty((M, 2))
-        Jg = np.zeros((M, 2, self.n_global))
+        Q = max(len(cols) for cols in self._columns)
+        Jv = np.zeros((M, 2, Q)) if len(self.cameras) > 1 else None
+        Jg = np.empty((M, 2, self.n_global)) if Jv is None else None
         Jb = np.empty((M, 2, 6))
         for c, rows in enumerate(self._rows):
             cam = self.cameras[c].with_params(state.theta[c])
             uv, J_p, J_th = cam.dx_project(p[rows])
             r[rows] = uv - self.image_points[rows]
-            o, F = self.intrinsic_offsets[c], self.free_maps[c].shape[1]
+            F = self.free_maps[c].shape[1]
             # d uv / d p_cam0 (camera 0 is the rig frame: R = I by the gauge)
             J_p0 = J_p if c == 0 else J_p @ state.R_cam_cam0[c]
             # d p_cam0 / d (rotation perturbation) = -[q]_x (geometry.chain_left_rotation)
             if isinstance(rows, slice):
                 Jb[rows, :, :3] = geo.chain_left_rotation(J_p0, q[rows])
                 Jb[rows, :, 3:] = J_p0
-            else:
-                Jb[rows] = np.concatenate([geo.chain_left_rotation(J_p0, q[rows]), J_p0], axis=-1)
-            Jg_c = Jg[rows] if isinstance(rows, slice) else np.zeros((J_p.shape[0], 2, self.n_global))
-            Jg_c[:, :, o:o + F] = J_th @ self.free_maps[c]
+                Jg[rows] = J_th @ self.free_maps[c]
+                continue
+            Jb[rows] = np.concatenate([geo.chain_left_rotation(J_p0, q[rows]), J_p0], axis=-1)
+            Jc = np.zeros((J_p.shape[0], 2, Q))
+            Jc[:, :, :F] = J_th @ self.free_maps[c]
             if c > 0:
-                ro = self.rig_offsets[c - 1]
                 pc = p[rows] - state.t_cam_cam0[c]                   # R_c p_cam0
-                Jg_c[:, :, ro:ro + 3] = geo.chain_left_rotation(J_p, pc)
-                Jg_c[:, :, ro + 3:ro + 6] = J_p
-            if not isinstance(rows, slice):
-                Jg[rows] = Jg_c
-        return r, Jg, Jb
+                Jc[:, :, F:F + 3] = geo.chain_left_rotation(J_p, pc)
+                Jc[:, :, F + 3:F + 6] = J_p
+            Jv[rows] = Jc
+        if Jv is None:
+            return r, Jg, Jb
+        rows_, blocks_, layouts_ = self._plan
+        return r, GroupedJacobian(Jv, self.camera, self._columns, self.n_global, rows_, blocks_, layouts_), Jb
 
     def retract(self, state: RigState, dg: Array, db: Array) -> RigState:
         theta = [state.theta[c] + self.free_maps[c] @ dg[o:o + self.free_maps[c].shape[1]]

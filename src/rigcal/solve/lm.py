@@ -51,7 +51,8 @@ from rigcal.solve.termination import (
 
 Array = NDArray[np.float64]
 
-__all__ = ["BlockProblem", "NormalEquations", "BlockLayout", "build_normal_equations", "solve_damped",
+__all__ = ["BlockProblem", "NormalEquations", "BlockLayout", "GroupedJacobian", "build_normal_equations",
+           "solve_damped",
            "levenberg_marquardt", "WeightFn",
            # defined in rigcal.solve.covariance / rigcal.solve.termination, importable from here too
            "Covariance", "covariance_from_normal_equations", "SolverReport", "MAX_LAMBDA", "nielsen_accept",
@@ -125,17 +126,106 @@ class BlockLayout:
         return out.reshape((self.n_blocks, self.length * a.shape[1]) + a.shape[2:])
 
 
-def build_normal_equations(r: Array, Jg: Array, Jb: Array, layout: BlockLayout,
+@dataclass
+class GroupedJacobian:
+    """``d r / d g`` of a problem whose observations fall into groups that each see only a few of the
+    global parameters (a rig: camera c's points depend on its own intrinsics and rig pose only).
+
+    ``values`` (M, k, Q) holds, for observation m of group ``group[m]``, the derivatives with respect to
+    the global columns ``columns[group[m]]`` (the first ``len(columns[g])`` of Q; the rest zero).  Memory
+    and time are then O(M Q), not O(M Pg): 16 cameras have Pg = 234 but Q = 15.  ``rows[g]`` are the
+    observations of group g and ``layouts[g]`` their :class:`BlockLayout` over the blocks the group sees
+    (``blocks[g]``), both fixed for a problem and built once (:meth:`plan`).
+
+    ``np.asarray(J)`` and indexing give the dense (M, k, Pg) array (for tests and small problems).
+    """
+
+    values: Array
+    group: NDArray[np.int64]
+    columns: list[NDArray[np.int64]]
+    n_global: int
+    rows: list[NDArray[np.int64]]
+    blocks: list[NDArray[np.int64]]
+    layouts: list[BlockLayout]
+
+    @staticmethod
+    def plan(group: NDArray[np.int64], block: NDArray[np.int64], n_groups: int
+             ) -> tuple[list[NDArray[np.int64]], list[NDArray[np.int64]], list[BlockLayout]]:
+        """``rows``, ``blocks`` and ``layouts`` per group for observations sorted by ``block``."""
+        rows, blocks, layouts = [], [], []
+        for g in range(n_groups):
+            idx = np.flatnonzero(group == g)
+            ub, local = np.unique(block[idx], return_inverse=True)
+            rows.append(idx)
+            blocks.append(ub)
+            layouts.append(BlockLayout.of(local.astype(np.int64), len(ub)) if idx.size else None)
+        return rows, blocks, layouts
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (self.values.shape[0], self.values.shape[1], self.n_global)
+
+    def scaled(self, s: Array) -> "GroupedJacobian":
+        """Every observation's rows times ``s`` (M, 1, 1)."""
+        return GroupedJacobian(self.values * s, self.group, self.columns, self.n_global, self.rows, self.blocks,
+                               self.layouts)
+
+    def to_dense(self) -> Array:
+        M, k, _ = self.values.shape
+        out = np.zeros((M, k, self.n_global))
+        for g, cols in enumerate(self.columns):
+            out[np.ix_(self.rows[g], np.arange(k), cols)] = self.values[self.rows[g]][:, :, :len(cols)]
+        return out
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> Array:
+        d = self.to_dense()
+        return d if dtype is None else d.astype(dtype)
+
+    def __getitem__(self, index: Any) -> Array:
+        return self.to_dense()[index]
+
+
+def _grouped_normal_terms(r: Array, Jg: GroupedJacobian, Jb: Array, n_blocks: int
+                          ) -> tuple[Array, Array, Array]:
+    """U (Pg, Pg), e_g (Pg,) and W (nb, Pg, B) from a :class:`GroupedJacobian`, group by group."""
+    P, B = Jg.n_global, Jb.shape[2]
+    U = np.zeros((P, P))
+    e_g = np.zeros(P)
+    W = np.zeros((n_blocks, P, B))
+    for g, cols in enumerate(Jg.columns):
+        rows = Jg.rows[g]
+        if rows.size == 0:
+            continue
+        Jv = Jg.values[rows][:, :, :len(cols)]                 # (M_g, k, Q_g)
+        J2 = Jv.reshape(-1, len(cols))
+        U[np.ix_(cols, cols)] += J2.T @ J2
+        e_g[cols] += J2.T @ r[rows].reshape(-1)
+        lay = Jg.layouts[g]
+        Wg = np.swapaxes(lay.pad(Jv), 1, 2) @ lay.pad(Jb[rows])  # (nb_g, Q_g, B)
+        W[Jg.blocks[g][:, None], cols[None, :], :] += Wg       # (block, column) pairs are distinct
+    return U, e_g, W
+
+
+def build_normal_equations(r: Array, Jg: Array | GroupedJacobian, Jb: Array, layout: BlockLayout,
                            weights: Array | None = None) -> NormalEquations:
     """Accumulate U, V, W and the gradient from per-observation residuals and Jacobians.
 
-    ``weights`` (M,) optional per-observation weights (robust IRLS); applied as sqrt to r and J.
+    ``Jg`` is dense (M, k, Pg) or a :class:`GroupedJacobian`; ``weights`` (M,) optional per-observation
+    weights (robust IRLS), applied as sqrt to r and J.
     """
     if weights is not None:
         s = np.sqrt(weights)[:, None]
         r = r * s
-        Jg = Jg * s[..., None]
+        Jg = Jg.scaled(s[..., None]) if isinstance(Jg, GroupedJacobian) else Jg * s[..., None]
         Jb = Jb * s[..., None]
+    if isinstance(Jg, GroupedJacobian):
+        U, e_g, W = _grouped_normal_terms(r, Jg, Jb, layout.n_blocks)
+        Jb_p = layout.pad(Jb)
+        r_p = layout.pad(r)
+        JbT = np.swapaxes(Jb_p, 1, 2)
+        V = JbT @ Jb_p
+        e_b = (JbT @ r_p[..., None])[..., 0]
+        return NormalEquations(U, V, W, e_g, e_b, 0.5 * float(np.sum(r * r)), int(r.size))
     M, k, Pg = Jg.shape
     Jg2 = Jg.reshape(M * k, Pg)
     U = Jg2.T @ Jg2
