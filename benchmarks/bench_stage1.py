@@ -895,6 +895,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=None,
                    help=f"Markdown file whose Stage 1 section is written (default {DEFAULT_OUT.name} in "
                         "the project root; none with --quick)")
+    p.add_argument("--process", action="store_true",
+                   help="only the whole-process and scale sections (benchmarks/bench_process.py; they are also "
+                        "part of the full run)")
     p.add_argument("--extended-max-n", type=int, default=300,
                    help="largest N at which calibrateCameraExtended is timed with repeats (default 300)")
     p.add_argument("--extended-timeout", type=float, default=60.0,
@@ -906,15 +909,20 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
     args = parse_args(argv)
+    import bench_process                           # the whole-process and scale sections (issue 12)
+    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
+    if args.process:
+        print(bench_process.run(args.quick, out))
+        return 0
     cfg = make_config(args.quick, args.extended_max_n, args.extended_timeout)
     console = Console(stderr=True)
     section = run(cfg, console)
-    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
     if out is None:
         print(section)
     else:
         write_section(out, section)
         console.print(f"wrote the Stage 1 section of {out}")
+    print(bench_process.run(args.quick, out))
     return 0
 
 

@@ -29,7 +29,9 @@ FLOORS = {
     "dataset": {"errors", "geometry"},
 }
 #: optional heavy dependencies: the only imports allowed inside functions (each with a one-line why)
-LAZY_OK = ("cv2", "dask", "distributed", "matplotlib")
+# scipy: scipy.optimize alone costs a third of a second at start-up (issue 12: a small calibrate and
+# --help must not pay for the hand-eye minimiser)
+LAZY_OK = ("cv2", "dask", "distributed", "matplotlib", "scipy")
 
 
 def _module_name(path: Path) -> str:

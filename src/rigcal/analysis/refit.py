@@ -14,7 +14,6 @@ from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from rigcal.camera import CameraModel, grid_shape, params_of_terms, pixel_grid
 
@@ -66,6 +65,8 @@ def refit(original: CameraModel, terms: Sequence[str], keep_skew: bool, n_long: 
     def jac(x: Array) -> Array:
         _, _, J = model(x).dx_project(rays)
         return J[..., free].reshape(-1, len(free))
+
+    from scipy.optimize import least_squares  # scipy.optimize costs 0.35 s at start-up: only when a refit runs
 
     sol = least_squares(fun, theta0[free], jac=jac, method="lm", x_scale="jac", xtol=1e-15, ftol=1e-15,
                         gtol=1e-15, max_nfev=200)

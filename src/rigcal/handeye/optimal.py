@@ -54,7 +54,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize
 
 from rigcal.calib.stage1 import CalibrationError
 from rigcal.errors import DegenerateDataError, InputError
@@ -363,6 +362,8 @@ def _solve_nelder_mead(A: Array, B: Array, X: Array, Z: Array, scale: float, W: 
         e, _ = pose_error_vector(A, predicted_tcp_poses(Xp, Zp, B, sp))
         r = W @ e.ravel()
         return 0.5 * float(r @ r)
+
+    from scipy.optimize import minimize  # scipy.optimize costs 0.35 s at start-up: only when a hand-eye runs
 
     c0 = cost(np.zeros(n_par))
     maxiter = max_iterations or 400 * n_par

@@ -57,7 +57,6 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
-import scipy.io
 from numpy.typing import ArrayLike, NDArray
 
 from rigcal.camera import MAX_IMAGE_SIDE, CameraModel
@@ -605,6 +604,8 @@ def read_bouguet_mat(path: PathArg) -> ModelSet:
     """The camera model(s) of the toolbox's ``Calib_Results.mat`` / ``Calib_Results_stereo.mat``
     (``scipy.io.loadmat``; the same variables as the ``.m``)."""
     p = Path(path)
+    import scipy.io  # 0.15 s at start-up: only for a .mat file
+
     try:
         raw = scipy.io.loadmat(str(p), squeeze_me=False, struct_as_record=True)
     except FileNotFoundError:
