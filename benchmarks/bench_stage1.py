@@ -909,7 +909,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
     args = parse_args(argv)
-    import bench_process                           # the whole-process and scale sections (issue 12)
+    import bench_process  # the whole-process and scale sections (issue 12)
     out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
     if args.process:
         print(bench_process.run(args.quick, out))

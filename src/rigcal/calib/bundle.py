@@ -80,6 +80,13 @@ class RigState:
         return geo.transform_from_Rt(self.R_cam0_object, self.t_cam0_object)
 
 
+def _times(J: Array, A: Array) -> Array:
+    """``J @ A`` for stacked Jacobians J (M, k, n) and one (n, m) matrix, as a single (M k, n) @ (n, m)
+    product: numpy would otherwise multiply M small matrices one by one (twice as slow)."""
+    M, k, n = J.shape
+    return (J.reshape(M * k, n) @ A).reshape(M, k, A.shape[1])
+
+
 @dataclass
 class RigProblem:
     """Residuals and Jacobians of the rig bundle adjustment over a set of observations.
@@ -116,8 +123,15 @@ class RigProblem:
             if c > 0:
                 cols = np.r_[cols, self.rig_offsets[c - 1] + np.arange(6)]
             self._columns.append(cols.astype(np.int64))
-        self._plan = (GroupedJacobian.plan(self.camera, self.block, len(self.cameras))
-                      if len(self.cameras) > 1 else None)
+        if len(self.cameras) > 1:
+            # camera-major order for the per-camera work: one gather in, one scatter out, and each
+            # camera's points a contiguous slice (no per-camera gathers of the large Jacobians)
+            self._perm = np.argsort(self.camera, kind="stable")
+            bounds = np.r_[0, np.cumsum(np.bincount(self.camera, minlength=len(self.cameras)))]
+            self._slices = [slice(int(bounds[c]), int(bounds[c + 1])) for c in range(len(self.cameras))]
+            self._group_rows = [self._perm[sl] for sl in self._slices]
+            self._image_perm = self.image_points[self._perm]
+            self._blocks, self._layouts = GroupedJacobian.plan(self._group_rows, self.block)
 
     @property
     def block_of_obs(self) -> NDArray[np.int64]:
@@ -140,12 +154,22 @@ class RigProblem:
             p[rows] = p0[rows] @ state.R_cam_cam0[c].T + state.t_cam_cam0[c]
         return q, p0, p
 
+    def _camera_points(self, state: RigState, p0: Array, c: int, sl: slice) -> Array:
+        """``p_cam`` of camera c's points (``p0`` in camera-major order)."""
+        return p0[sl] if c == 0 else p0[sl] @ state.R_cam_cam0[c].T + state.t_cam_cam0[c]
+
     def residuals(self, state: RigState) -> Array:
-        _, _, p = self._points(state)
-        r = np.empty_like(self.image_points)
-        for c, rows in enumerate(self._rows):
+        if len(self.cameras) == 1:
+            _, _, p = self._points(state)
+            return self.cameras[0].with_params(state.theta[0]).project(p) - self.image_points
+        q = (self._object_padded @ np.swapaxes(state.R_cam0_object, 1, 2))[self.block, self._layout.slot]
+        p0 = (q + state.t_cam0_object[self.block])[self._perm]
+        r_perm = np.empty_like(self._image_perm)
+        for c, sl in enumerate(self._slices):
             cam = self.cameras[c].with_params(state.theta[c])
-            r[rows] = cam.project(p[rows]) - self.image_points[rows]
+            r_perm[sl] = cam.project(self._camera_points(state, p0, c, sl)) - self._image_perm[sl]
+        r = np.empty_like(r_perm)
+        r[self._perm] = r_perm
         return r
 
     def linearize(self, state: RigState) -> tuple[Array, Array | GroupedJacobian, Array]:
@@ -154,38 +178,43 @@ class RigProblem:
         One camera: ``d r / d global`` is dense (M, 2, Pg).  A rig: a :class:`GroupedJacobian` whose
         group is the camera, with camera c's columns (its free intrinsics, then for c > 0 its rig pose).
         """
-        q, p0, p = self._points(state)
-        M = len(self.block)
-        r = np.empty((M, 2))
-        Q = max(len(cols) for cols in self._columns)
-        Jv = np.zeros((M, 2, Q)) if len(self.cameras) > 1 else None
-        Jg = np.empty((M, 2, self.n_global)) if Jv is None else None
-        Jb = np.empty((M, 2, 6))
-        for c, rows in enumerate(self._rows):
-            cam = self.cameras[c].with_params(state.theta[c])
-            uv, J_p, J_th = cam.dx_project(p[rows])
-            r[rows] = uv - self.image_points[rows]
-            F = self.free_maps[c].shape[1]
-            # d uv / d p_cam0 (camera 0 is the rig frame: R = I by the gauge)
-            J_p0 = J_p if c == 0 else J_p @ state.R_cam_cam0[c]
+        if len(self.cameras) == 1:
+            q, _, p = self._points(state)
+            cam = self.cameras[0].with_params(state.theta[0])
+            uv, J_p, J_th = cam.dx_project(p)
+            Jb = np.empty((len(self.block), 2, 6))
             # d p_cam0 / d (rotation perturbation) = -[q]_x (geometry.chain_left_rotation)
-            if isinstance(rows, slice):
-                Jb[rows, :, :3] = geo.chain_left_rotation(J_p0, q[rows])
-                Jb[rows, :, 3:] = J_p0
-                Jg[rows] = J_th @ self.free_maps[c]
-                continue
-            Jb[rows] = np.concatenate([geo.chain_left_rotation(J_p0, q[rows]), J_p0], axis=-1)
-            Jc = np.zeros((J_p.shape[0], 2, Q))
-            Jc[:, :, :F] = J_th @ self.free_maps[c]
+            Jb[:, :, :3] = geo.chain_left_rotation(J_p, q)
+            Jb[:, :, 3:] = J_p
+            return uv - self.image_points, _times(J_th, self.free_maps[0]), Jb
+        q = (self._object_padded @ np.swapaxes(state.R_cam0_object, 1, 2))[self.block, self._layout.slot]
+        q = q[self._perm]
+        p0 = q + state.t_cam0_object[self.block[self._perm]]
+        r_perm = np.empty_like(self._image_perm)
+        Jb_perm = np.empty((len(self.block), 2, 6))
+        values = []
+        for c, sl in enumerate(self._slices):
+            cam = self.cameras[c].with_params(state.theta[c])
+            pc = self._camera_points(state, p0, c, sl)
+            uv, J_p, J_th = cam.dx_project(pc)
+            r_perm[sl] = uv - self._image_perm[sl]
+            # d uv / d p_cam0 (camera 0 is the rig frame: R = I by the gauge)
+            J_p0 = J_p if c == 0 else _times(J_p, state.R_cam_cam0[c])
+            Jb_perm[sl, :, :3] = geo.chain_left_rotation(J_p0, q[sl])
+            Jb_perm[sl, :, 3:] = J_p0
+            F = self.free_maps[c].shape[1]
+            Jc = np.empty((pc.shape[0], 2, len(self._columns[c])))
+            Jc[:, :, :F] = _times(J_th, self.free_maps[c])
             if c > 0:
-                pc = p[rows] - state.t_cam_cam0[c]                   # R_c p_cam0
-                Jc[:, :, F:F + 3] = geo.chain_left_rotation(J_p, pc)
+                Jc[:, :, F:F + 3] = geo.chain_left_rotation(J_p, pc - state.t_cam_cam0[c])   # R_c p_cam0
                 Jc[:, :, F + 3:F + 6] = J_p
-            Jv[rows] = Jc
-        if Jv is None:
-            return r, Jg, Jb
-        rows_, blocks_, layouts_ = self._plan
-        return r, GroupedJacobian(Jv, self.camera, self._columns, self.n_global, rows_, blocks_, layouts_), Jb
+            values.append(Jc)
+        r = np.empty_like(r_perm)
+        r[self._perm] = r_perm
+        Jb = np.empty_like(Jb_perm)
+        Jb[self._perm] = Jb_perm
+        return r, GroupedJacobian(values, self._columns, self.n_global, self._group_rows, self._blocks,
+                                  self._layouts), Jb
 
     def retract(self, state: RigState, dg: Array, db: Array) -> RigState:
         theta = [state.theta[c] + self.free_maps[c] @ dg[o:o + self.free_maps[c].shape[1]]

@@ -209,8 +209,10 @@ COLLINEAR_TOL = 1e-3
 def _spans_a_plane(points: Array) -> bool:
     """True when the (n, 2) or (n, 3) points are not all on one line (up to :data:`COLLINEAR_TOL`)."""
     centred = points - points.mean(axis=0)
-    sv = np.linalg.svd(centred, compute_uv=False)
-    return bool(sv.size >= 2 and sv[0] > 0 and sv[1] > COLLINEAR_TOL * sv[0])
+    # the singular values are the square roots of the scatter matrix's eigenvalues (a d x d problem,
+    # d = 2 or 3, instead of an SVD of the n points)
+    ev = np.linalg.eigvalsh(centred.T @ centred)[::-1]
+    return bool(ev.size >= 2 and ev[0] > 0 and ev[1] > COLLINEAR_TOL ** 2 * ev[0])
 
 
 def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = False) -> InitialGuess:

@@ -118,10 +118,10 @@ def covariance_from_normal_equations(ne: ArrowSystem, sigma2: float) -> Covarian
     """
     Vinv = np.linalg.inv(ne.V)
     WVinv = ne.W @ Vinv
-    S = ne.U - np.einsum("bij,bkj->ik", WVinv, ne.W)
+    S = ne.U - np.tensordot(WVinv, ne.W, axes=([0, 2], [0, 2]))       # one BLAS product, not a loop
     Sinv = scaled_inverse(S)
-    cross = -np.einsum("ij,bjk->bik", Sinv, WVinv)                      # (nb, Pg, B)
-    blocks = Vinv - np.einsum("bji,bjk->bik", WVinv, cross)             # V^-1 + V^-1 W^T S^-1 W V^-1
+    cross = -(Sinv @ WVinv)                                             # (nb, Pg, B)
+    blocks = Vinv - np.swapaxes(WVinv, 1, 2) @ cross                    # V^-1 + V^-1 W^T S^-1 W V^-1
     return Covariance(sigma2, sigma2 * Sinv, sigma2 * blocks, sigma2 * cross)
 
 

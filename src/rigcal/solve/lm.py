@@ -131,50 +131,48 @@ class GroupedJacobian:
     """``d r / d g`` of a problem whose observations fall into groups that each see only a few of the
     global parameters (a rig: camera c's points depend on its own intrinsics and rig pose only).
 
-    ``values`` (M, k, Q) holds, for observation m of group ``group[m]``, the derivatives with respect to
-    the global columns ``columns[group[m]]`` (the first ``len(columns[g])`` of Q; the rest zero).  Memory
-    and time are then O(M Q), not O(M Pg): 16 cameras have Pg = 234 but Q = 15.  ``rows[g]`` are the
-    observations of group g and ``layouts[g]`` their :class:`BlockLayout` over the blocks the group sees
-    (``blocks[g]``), both fixed for a problem and built once (:meth:`plan`).
+    ``values[g]`` (M_g, k, Q_g) holds the derivatives of group g's observations ``rows[g]`` (indices
+    into the residuals, in the same order) with respect to the global columns ``columns[g]``.  Memory
+    and time are then O(M Q), not O(M Pg): 16 cameras have Pg = 234 but Q_g <= 15.  ``blocks[g]`` and
+    ``layouts[g]`` are the blocks the group sees and its :class:`BlockLayout` over them, fixed for a
+    problem and built once (:meth:`plan`).
 
     ``np.asarray(J)`` and indexing give the dense (M, k, Pg) array (for tests and small problems).
     """
 
-    values: Array
-    group: NDArray[np.int64]
+    values: list[Array]
     columns: list[NDArray[np.int64]]
     n_global: int
     rows: list[NDArray[np.int64]]
     blocks: list[NDArray[np.int64]]
-    layouts: list[BlockLayout]
+    layouts: list[BlockLayout | None]
 
     @staticmethod
-    def plan(group: NDArray[np.int64], block: NDArray[np.int64], n_groups: int
-             ) -> tuple[list[NDArray[np.int64]], list[NDArray[np.int64]], list[BlockLayout]]:
-        """``rows``, ``blocks`` and ``layouts`` per group for observations sorted by ``block``."""
-        rows, blocks, layouts = [], [], []
-        for g in range(n_groups):
-            idx = np.flatnonzero(group == g)
+    def plan(rows: list[NDArray[np.int64]], block: NDArray[np.int64]
+             ) -> tuple[list[NDArray[np.int64]], list[BlockLayout | None]]:
+        """``blocks`` and ``layouts`` per group, for group rows in ascending block order."""
+        blocks, layouts = [], []
+        for idx in rows:
             ub, local = np.unique(block[idx], return_inverse=True)
-            rows.append(idx)
             blocks.append(ub)
             layouts.append(BlockLayout.of(local.astype(np.int64), len(ub)) if idx.size else None)
-        return rows, blocks, layouts
+        return blocks, layouts
 
     @property
     def shape(self) -> tuple[int, int, int]:
-        return (self.values.shape[0], self.values.shape[1], self.n_global)
+        M = sum(len(r) for r in self.rows)
+        return (M, self.values[0].shape[1], self.n_global)
 
     def scaled(self, s: Array) -> "GroupedJacobian":
-        """Every observation's rows times ``s`` (M, 1, 1)."""
-        return GroupedJacobian(self.values * s, self.group, self.columns, self.n_global, self.rows, self.blocks,
-                               self.layouts)
+        """Every observation's rows times ``s`` (M, 1, 1), ``s`` in residual order."""
+        return GroupedJacobian([v * s[r] for v, r in zip(self.values, self.rows)], self.columns, self.n_global,
+                               self.rows, self.blocks, self.layouts)
 
     def to_dense(self) -> Array:
-        M, k, _ = self.values.shape
-        out = np.zeros((M, k, self.n_global))
-        for g, cols in enumerate(self.columns):
-            out[np.ix_(self.rows[g], np.arange(k), cols)] = self.values[self.rows[g]][:, :, :len(cols)]
+        M, k, P = self.shape
+        out = np.zeros((M, k, P))
+        for v, rows, cols in zip(self.values, self.rows, self.columns):
+            out[np.ix_(rows, np.arange(k), cols)] = v
         return out
 
     def __array__(self, dtype: Any = None, copy: Any = None) -> Array:
@@ -196,7 +194,7 @@ def _grouped_normal_terms(r: Array, Jg: GroupedJacobian, Jb: Array, n_blocks: in
         rows = Jg.rows[g]
         if rows.size == 0:
             continue
-        Jv = Jg.values[rows][:, :, :len(cols)]                 # (M_g, k, Q_g)
+        Jv = Jg.values[g]                                      # (M_g, k, Q_g)
         J2 = Jv.reshape(-1, len(cols))
         U[np.ix_(cols, cols)] += J2.T @ J2
         e_g[cols] += J2.T @ r[rows].reshape(-1)
@@ -251,7 +249,8 @@ def solve_damped(ne: NormalEquations, lam: float) -> tuple[Array, Array]:
     Vd = ne.V + lam * dV[:, :, None] * np.eye(ne.V.shape[1])
     Vinv = np.linalg.inv(Vd)
     WVinv = ne.W @ Vinv                                    # (nb, Pg, B)
-    S = Ud - np.einsum("bij,bkj->ik", WVinv, ne.W)
+    # sum_b W_b V_b^-1 W_b^T as one (Pg, nb B) @ (nb B, Pg) product (BLAS; an einsum would loop)
+    S = Ud - np.tensordot(WVinv, ne.W, axes=([0, 2], [0, 2]))
     rhs = -ne.e_g + np.einsum("bij,bj->i", WVinv, ne.e_b)
     if S.size:
         dg = np.linalg.solve(S, rhs)
