@@ -49,6 +49,7 @@ ROUNDS, ROUNDS_QUICK = 3, 1
 ONE_CAMERA = (300, 1000, 5000)
 RIGS = (2, 4, 16)
 RIG_STATIONS = 500
+RIG_SEEN = 0.4          # the fraction of the cameras that see each station
 
 
 def _run(cmd: Sequence[str]) -> tuple[float, float, int]:
@@ -136,6 +137,7 @@ def scale_child(kind: str, size: int) -> dict:
     else:
         ds, _ = simulate_scene(n_stations=RIG_STATIONS, n_cameras=size, terms=terms, grid=GRID, image_size=SIZE,
                                pixel_sigma=SIGMA, seed=7)
+        ds = partial_visibility(ds, RIG_SEEN, seed=8)
     obs = ds.observations()
     seen = np.mean([[v.n_points > 0 for v in st.views] for st in ds.stations])
     init = initialise(ds, terms)
@@ -158,6 +160,26 @@ def scale_child(kind: str, size: int) -> dict:
             "iteration": statistics.median(times), "calibrate": total, "iterations": cal.solver.iterations,
             "termination": cal.solver.termination, "covariance": int(cal.covariance.matrix.shape[0]),
             "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def partial_visibility(ds, fraction: float, seed: int):
+    """The rig dataset with each station seen by a random ``fraction`` of the cameras (at least two, so
+    that every station links cameras of the rig); the other views emptied."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from rigcal.dataset import Dataset, Station
+    rng = np.random.default_rng(seed)
+    n_cam = ds.n_cameras
+    k = max(2, int(round(fraction * n_cam)))
+    stations = []
+    for st in ds.stations:
+        keep = set(rng.choice(n_cam, size=k, replace=False).tolist())
+        views = [v if c in keep else replace(v, object_points=v.object_points[:0], image_points=v.image_points[:0],
+                                             point_ids=v.point_ids[:0]) for c, v in enumerate(st.views)]
+        stations.append(Station(views, st.T_world_tcp, st.name))
+    return Dataset(stations, list(ds.camera_names))
 
 
 def scale(configs: Sequence[tuple[str, int]]) -> list[dict]:
@@ -207,7 +229,8 @@ def scale_section(rows: list[dict], quick: bool) -> str:
     head = (f"## Scale: views and cameras\n\nGenerated {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC by "
             f"`benchmarks/bench_stage1.py --process`{' (--quick: not acceptance figures)' if quick else ''}. "
             "One child process per row: simulated scene (as above; rigs: C cameras x "
-            f"{RIG_STATIONS} stations, `seen` = the fraction of (station, camera) views with points), the time "
+            f"{RIG_STATIONS} stations, each station seen by {RIG_SEEN:.0%} of the cameras (at least 2); `seen` = "
+            "the fraction of (station, camera) views with points), the time "
             "of one LM iteration's work from the closed-form start (median of 3), then the whole default "
             "`calibrate_stage1` (rejection on) with the full covariance; peak resident memory of the process. "
             "Linear cost: per-iteration time / points constant (issue 12 c, d: within 25 %).\n")

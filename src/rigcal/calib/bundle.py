@@ -18,6 +18,7 @@ principal point, any named one) or ties fy to fx (fixed aspect ratio) without pr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -105,6 +106,10 @@ class RigProblem:
     block_size: int = 6
     _rows: list[NDArray[np.int64]] = field(default_factory=list, repr=False)
 
+    #: observations per chunk of :meth:`linearize_chunks`: a chunk's Jacobians (about 5 MB) stay in
+    #: cache while its normal equations are summed, which keeps the cost per point flat up to 5000 views
+    CHUNK_POINTS = 20_000
+
     def __post_init__(self) -> None:
         # one camera: a slice instead of an index array avoids scatter copies on the hot path
         self._rows = ([slice(None)] if len(self.cameras) == 1 else
@@ -153,6 +158,31 @@ class RigProblem:
         for c, rows in enumerate(self._rows):
             p[rows] = p0[rows] @ state.R_cam_cam0[c].T + state.t_cam_cam0[c]
         return q, p0, p
+
+    def chunks(self) -> list[tuple[slice, slice, "RigProblem"]]:
+        """``(blocks, observations, sub-problem)`` over consecutive block ranges of about
+        :data:`CHUNK_POINTS` observations each (built once; each sub-problem's blocks are local)."""
+        if getattr(self, "_chunks", None) is None:
+            M = len(self.block)
+            starts = np.searchsorted(self.block, np.arange(self.n_blocks + 1), side="left")
+            out, b0 = [], 0
+            while b0 < self.n_blocks:
+                b1 = int(np.searchsorted(starts, starts[b0] + self.CHUNK_POINTS, side="right")) - 1
+                b1 = min(max(b1, b0 + 1), self.n_blocks)
+                m0, m1 = int(starts[b0]), int(starts[b1]) if b1 < self.n_blocks else M
+                sub = RigProblem(self.cameras, self.free_maps, self.block[m0:m1] - b0, self.camera[m0:m1],
+                                 self.object_points[m0:m1], self.image_points[m0:m1], n_blocks=b1 - b0)
+                out.append((slice(b0, b1), slice(m0, m1), sub))
+                b0 = b1
+            self._chunks = out
+        return self._chunks
+
+    def linearize_chunks(self, state: RigState) -> Iterator[tuple[slice, slice, Array, Any, Array]]:
+        """:meth:`linearize` chunk by chunk (:meth:`chunks`): ``(blocks, observations, r, Jg, Jb)``."""
+        for blocks, rows, sub in self.chunks():
+            st = RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0, state.R_cam0_object[blocks],
+                          state.t_cam0_object[blocks])
+            yield (blocks, rows) + sub.linearize(st)
 
     def _camera_points(self, state: RigState, p0: Array, c: int, sl: slice) -> Array:
         """``p_cam`` of camera c's points (``p0`` in camera-major order)."""

@@ -263,6 +263,41 @@ def solve_damped(ne: NormalEquations, lam: float) -> tuple[Array, Array]:
 WeightFn = Callable[[Array], Array]
 
 
+def _normal_equations(problem: Any, state: Any, layout: BlockLayout, weight_fn: WeightFn | None,
+                      weighted: bool = True) -> tuple[NormalEquations, Array, Array | None]:
+    """The normal equations at ``state``, the residuals (M, k) and the weights (M,) or None.
+
+    A problem with ``linearize_chunks`` (observations in consecutive block ranges) is linearised and
+    summed chunk by chunk, so that each chunk's Jacobians stay in cache (and memory holds one chunk's
+    Jacobians, not all of them); otherwise in one piece.
+    """
+    chunks = getattr(problem, "linearize_chunks", None)
+    if chunks is None:
+        r, Jg, Jb = problem.linearize(state)
+        w = None if weight_fn is None else weight_fn(r)
+        return build_normal_equations(r, Jg, Jb, layout, w if weighted else None), r, w
+    P, B, nb = problem.n_global, problem.block_size, problem.n_blocks
+    U, e_g = np.zeros((P, P)), np.zeros(P)
+    V, W, e_b = np.zeros((nb, B, B)), np.zeros((nb, P, B)), np.zeros((nb, B))
+    r_all = np.empty((len(problem.block_of_obs), 2))
+    w_all = None if weight_fn is None else np.empty(len(problem.block_of_obs))
+    cost, n_res = 0.0, 0
+    for blocks, rows, r, Jg, Jb in chunks(state):
+        w = None if weight_fn is None else weight_fn(r)
+        r_all[rows] = r
+        if w_all is not None:
+            w_all[rows] = w
+        ne = build_normal_equations(r, Jg, Jb, BlockLayout.of(problem.block_of_obs[rows] - blocks.start,
+                                                              blocks.stop - blocks.start),
+                                    w if weighted else None)
+        U += ne.U
+        e_g += ne.e_g
+        V[blocks], W[blocks], e_b[blocks] = ne.V, ne.W, ne.e_b
+        cost += ne.cost
+        n_res += ne.n_residuals
+    return NormalEquations(U, V, W, e_g, e_b, cost, n_res), r_all, w_all
+
+
 def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: int = 100,
                         cost_tol: float = 1e-12, step_tol: float = 1e-12, gradient_tol: float = 1e-10,
                         weight_fn: WeightFn | None = None, initial_lambda: float = 1e-7
@@ -280,9 +315,7 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
         s = np.sum(r * r, axis=1)
         return 0.5 * float(np.sum(s if w is None else w * s))
 
-    r, Jg, Jb = problem.linearize(state)
-    w = None if weight_fn is None else weight_fn(r)
-    ne = build_normal_equations(r, Jg, Jb, layout, w)
+    ne, r, w = _normal_equations(problem, state, layout, weight_fn)
     if not (np.isfinite(ne.cost) and np.all(np.isfinite(ne.e_g)) and np.all(np.isfinite(ne.e_b))):
         # never "converged" on NaN: a non-finite residual or Jacobian at the start (an absurd value in
         # the data or in the initial guess) has no least-squares answer
@@ -304,17 +337,14 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
         if ctl.judge(ne.cost, new_cost, predicted_decrease(step, grad, _apply_JTJ(ne, dg, db))):
             old_cost = ne.cost
             state = new_state
-            r, Jg, Jb = problem.linearize(state)
-            if weight_fn is not None:
-                w = weight_fn(r)
-            ne = build_normal_equations(r, Jg, Jb, layout, w)
+            ne, r, w = _normal_equations(problem, state, layout, weight_fn)
             if ctl.accepted(old_cost, ne.cost, scaled_step_norm(step, diag)):
                 break
         elif ctl.done:
             break
     # undamped normal equations at the final state, unweighted, for the covariance
     if weight_fn is not None:
-        ne = build_normal_equations(r, Jg, Jb, layout)
+        ne, r, _ = _normal_equations(problem, state, layout, weight_fn, weighted=False)
     return state, ctl.report(ne.cost, r.size, n_params), ne
 
 
