@@ -219,3 +219,15 @@ def test_result_json_round_trip_is_loss_free(tmp_path):
 def test_every_term_is_known_to_the_tests():
     covered = {t for case in TERM_CASES for t in case}
     assert covered == set(DISTORTION_TERMS)
+
+
+def test_the_solver_reports_its_progress_step_by_step():
+    """The progress line (issue 12): each accepted step says its phase, iteration, cost and step."""
+    from rigcal import simulate_scene as _simulate
+    data, _ = _simulate(n_stations=8, seed=3, outlier_fraction=0.02)
+    lines: list[str] = []
+    calibrate_stage1(data, progress=lines.append)
+    assert lines and all(": iteration " in ln and ", cost " in ln and ", step " in ln for ln in lines)
+    phases = {ln.split(":")[0] for ln in lines}
+    assert "least squares" in phases and "robust pre-solve" in phases
+    assert any(p.startswith("rejection round") for p in phases)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,8 +101,12 @@ def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel]
 
 
 def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
-                     initial: InitialGuess | None = None) -> Calibration:
+                     initial: InitialGuess | None = None,
+                     progress: Callable[[str], None] | None = None) -> Calibration:
     """Calibrate the intrinsics of every camera and the rig from a :class:`Dataset` (CalLab Stage 1).
+
+    ``progress(text)``, when given, is told what the solver is doing after each step, e.g.
+    ``"rejection round 2: iteration 3, cost 4.41e+03, step 2.1e-05"`` (a progress line).
 
     Returns a :class:`rigcal.result.Calibration` with parameters, covariances, residuals, dropped
     points and the solver's report.  Raises :class:`CalibrationError` (or InitialisationError, a
@@ -125,6 +130,12 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     T_rig = list(init.T_cam_cam0)
     in_solve = np.isin(obs.station, located)
 
+    phase = ["least squares"]
+
+    def on_step(iteration: int, cost: float, step: float) -> None:
+        if progress is not None:
+            progress(f"{phase[0]}: iteration {iteration}, cost {cost:.4g}, step {step:.2g}")
+
     def solve(keep: NDArray[np.bool_], weight_fn=None, max_iterations: int = options.max_iterations):
         """One LM solve over the kept points; stations left with < 4 points drop out of it."""
         nonlocal theta, T_rig
@@ -135,7 +146,8 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             raise CalibrationError(f"{len(prob.block)} points cannot determine "
                                    f"{prob.n_global + 6 * prob.n_blocks} parameters")
         start = state_from([c.with_params(t) for c, t in zip(cameras, theta)], T_rig, [poses[s] for s in ids])
-        st, rep, ne = levenberg_marquardt(prob, start, max_iterations=max_iterations, weight_fn=weight_fn)
+        st, rep, ne = levenberg_marquardt(prob, start, max_iterations=max_iterations, weight_fn=weight_fn,
+                                          on_step=on_step)
         theta, T_rig = st.theta, list(st.T_cam_cam0())
         for b, T in zip(ids, st.T_cam0_object()):
             poses[b] = T
@@ -154,6 +166,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         if largest > max(GROSS_FACTOR, options.reject_k) * rms:
             # gross errors present: a few Cauchy-weighted iterations take the fit off them before
             # the hard test (the pre-solve only needs to be close; the final solve is plain LS)
+            phase[0] = "robust pre-solve"
             state, _, _, _, station_ids = solve(keep, cauchy_weights(max(rms, 1e-6)), ROBUST_ITERATIONS)
             rounds = 0
         while gross and rounds < options.max_reject_rounds:
@@ -167,6 +180,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             if rounds > 1 and np.array_equal(new_keep, keep):
                 break
             keep = new_keep
+            phase[0] = f"rejection round {rounds}"
             state, report, ne, prob, station_ids = solve(keep)
     elapsed_solve = time.perf_counter() - t0
 

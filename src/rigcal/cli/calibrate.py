@@ -152,8 +152,9 @@ def calibrate(
     globs = camera_globs(camera)
     with exit_on_error():
         if pattern is None:
-            with console.status("calibrating..."):
-                cal = calibrate_pts(paths, options)
+            # the progress line: what the solver does, step by step (a terminal only; nothing when piped)
+            with console.status("calibrating...") as status:
+                cal = calibrate_pts(paths, options, progress=lambda text: status.update(f"calibrating: {text}"))
         else:
             cal, _ = calibrate_images(paths, pattern, options, globs, detections, scheduler, workers,
                                       overwrite=overwrite, on_detection=print_detection, dashboard=dashboard)

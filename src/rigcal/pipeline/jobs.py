@@ -60,7 +60,8 @@ def read_dataset(paths: PathArg | Sequence[PathArg]) -> Dataset:
     return read_pts_folder(find_pts_files([paths] if isinstance(paths, (str, os.PathLike)) else list(paths)))
 
 
-def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None) -> Calibration:
+def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None,
+                  progress: Callable[[str], None] | None = None) -> Calibration:
     """Stage 1 calibration of the stations in CalLab ``.pts`` files (files and/or folders).
 
     Raises :class:`rigcal.errors.FormatError` for malformed files,
@@ -69,8 +70,10 @@ def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None
     :class:`rigcal.errors.ConvergenceError`) when the solve fails.
     """
     files = find_pts_files(list(paths))
+    if progress is not None:
+        progress(f"reading {len(files)} .pts files")
     dataset = read_pts_folder(files)
-    cal = calibrate_stage1(dataset, options)
+    cal = calibrate_stage1(dataset, options, progress=progress)
     cal.provenance.update(inputs=[str(f) for f in files])
     return cal
 

@@ -300,12 +300,15 @@ def _normal_equations(problem: Any, state: Any, layout: BlockLayout, weight_fn: 
 
 def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: int = 100,
                         cost_tol: float = 1e-12, step_tol: float = 1e-12, gradient_tol: float = 1e-10,
-                        weight_fn: WeightFn | None = None, initial_lambda: float = 1e-7
+                        weight_fn: WeightFn | None = None, initial_lambda: float = 1e-7,
+                        on_step: Callable[[int, float, float], None] | None = None
                         ) -> tuple[Any, SolverReport, NormalEquations]:
     """Minimise ``0.5 * sum ||r_m||^2`` (optionally IRLS-weighted) over the problem's parameters.
 
     ``weight_fn`` maps residuals (M, k) to per-observation weights (M,) for a robust loss; it is
-    re-evaluated at each linearisation (iteratively re-weighted least squares).
+    re-evaluated at each linearisation (iteratively re-weighted least squares).  ``on_step(iteration,
+    cost, step)`` is called after each accepted step (the cost 0.5 sum r^2 and the scaled step norm),
+    e.g. for a progress line.
     Returns the final state, the report and the undamped normal equations at the final state (for
     the covariance).
     """
@@ -338,7 +341,10 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
             old_cost = ne.cost
             state = new_state
             ne, r, w = _normal_equations(problem, state, layout, weight_fn)
-            if ctl.accepted(old_cost, ne.cost, scaled_step_norm(step, diag)):
+            step_norm = scaled_step_norm(step, diag)
+            if on_step is not None:
+                on_step(ctl.iterations, ne.cost, step_norm)
+            if ctl.accepted(old_cost, ne.cost, step_norm):
                 break
         elif ctl.done:
             break
