@@ -49,16 +49,21 @@ ROUNDS, ROUNDS_QUICK = 3, 1
 ONE_CAMERA = (300, 1000, 5000)
 RIGS = (2, 4, 16)
 RIG_STATIONS = 500
+MRCAL_MAX_N = 1000      # mrcal-calibrate-cameras takes minutes beyond (its uncertainty step is dense)
 RIG_SEEN = 0.4          # the fraction of the cameras that see each station
 
 
-def _run(cmd: Sequence[str]) -> tuple[float, float, int]:
-    """Wall seconds, peak resident memory (MB) and exit code of one process."""
-    t = time.perf_counter()
-    p = subprocess.Popen(list(cmd), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _, status, usage = os.wait4(p.pid, 0)
-    p.returncode = os.waitstatus_to_exitcode(status)
-    return time.perf_counter() - t, usage.ru_maxrss / 1024.0, p.returncode
+def _run(cmd: Sequence[str]) -> tuple[float, float, int, str]:
+    """Wall seconds, peak resident memory (MB), exit code and the last line of stderr of one process."""
+    with tempfile.TemporaryFile() as err:
+        t = time.perf_counter()
+        p = subprocess.Popen(list(cmd), stdout=subprocess.DEVNULL, stderr=err)
+        _, status, usage = os.wait4(p.pid, 0)
+        dt = time.perf_counter() - t
+        p.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        lines = [ln for ln in err.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+    return dt, usage.ru_maxrss / 1024.0, p.returncode, lines[-1][:160] if lines else ""
 
 
 def write_scene_files(folder: Path, n_views: int, seed: int) -> None:
@@ -101,13 +106,13 @@ def whole_process(n_views: Sequence[int], rounds: int) -> list[dict]:
                 "opencv": [sys.executable, str(ROOT / "benchmarks" / "opencv_process.py"), str(d / "pts"),
                            str(d / "opencv.json")],
             }
-            if mrcal is not None:
+            if mrcal is not None and n <= MRCAL_MAX_N:
                 write_corners_vnl(d / "pts", d / "corners.vnl")
                 tools["mrcal"] = [mrcal, "--corners-cache", str(d / "corners.vnl"), "--lensmodel",
                                   "LENSMODEL_OPENCV5", "--focal", "1400", "--object-spacing", str(PITCH),
                                   "--object-width-n", str(GRID[0]), "--object-height-n", str(GRID[1]),
-                                  "--outdir", str(d), "*.png"]
-            runs: dict[str, list[tuple[float, float, int]]] = {k: [] for k in tools}
+                                  "--imagersize", str(SIZE[0]), str(SIZE[1]), "--outdir", str(d), "*.png"]
+            runs: dict[str, list[tuple[float, float, int, str]]] = {k: [] for k in tools}
             for _ in range(rounds):
                 for name, cmd in tools.items():
                     runs[name].append(_run(cmd))
@@ -115,6 +120,8 @@ def whole_process(n_views: Sequence[int], rounds: int) -> list[dict]:
             for name, rs in runs.items():
                 ok = [r for r in rs if r[2] == 0]
                 row[name] = (statistics.median(r[0] for r in ok), max(r[1] for r in ok)) if ok else None
+                if not ok:
+                    row[f"{name}_failure"] = (statistics.median(r[0] for r in rs), rs[-1][3])
             row["points"] = int(sum(1 for line in open(d / "pts" / "shot0.pts") if line[:1] == " ") or 0)
             rows.append(row)
     return rows
@@ -130,7 +137,7 @@ def scale_child(kind: str, size: int) -> dict:
     from rigcal.calib.init import initialise
     from rigcal.calib.stage1 import Stage1Options, build_problem, calibrate_stage1, state_from
     from rigcal.simulate import simulate_scene
-    from rigcal.solve.lm import BlockLayout, build_normal_equations, solve_damped
+    from rigcal.solve.lm import BlockLayout, _normal_equations, solve_damped
     terms = tuple(TERMS.split(","))
     if kind == "views":
         ds, _ = simulate_scene(n_stations=size, terms=terms, grid=GRID, image_size=SIZE, pixel_sigma=SIGMA, seed=7)
@@ -148,8 +155,7 @@ def scale_child(kind: str, size: int) -> dict:
     times = []
     for _ in range(3):
         t = time.perf_counter()
-        r, Jg, Jb = prob.linearize(state)
-        ne = build_normal_equations(r, Jg, Jb, layout)
+        ne, _, _ = _normal_equations(prob, state, layout, None)     # as the solver does: chunk by chunk
         dg, db = solve_damped(ne, 1e-3)
         prob.residuals(prob.retract(state, dg, db))
         times.append(time.perf_counter() - t)
@@ -208,6 +214,7 @@ def process_section(rows: list[dict], rounds: int, quick: bool) -> str:
             "`benchmarks/opencv_process.py` (numpy reader, `cv2.calibrateCamera` k1 k2 p1 p2 k3, K and D as "
             "JSON)" + ("; mrcal: `mrcal-calibrate-cameras` on the same corners, LENSMODEL_OPENCV5"
                        if mrcal else "; mrcal-calibrate-cameras: not installed here (Debian package `mrcal`)")
+            + f" (not run above N = {MRCAL_MAX_N}: minutes per run)"
             + f". Wall time from start to exit, median of {rounds} interleaved rounds; peak resident memory. "
             "Acceptance (issue 12 a): rigcal / OpenCV <= 0.5 at N = 300 and 1000; c) N = 5000 under 30 s and "
             "2 GB.\n")
@@ -220,9 +227,15 @@ def process_section(rows: list[dict], rounds: int, quick: bool) -> str:
                  _f(cv[1]) if cv else "-", _f(rg[0] / cv[0]) if rg and cv else "-"]
         if mrcal:
             mr = r.get("mrcal")
-            cells += [_f(mr[0]) if mr else "failed", _f(rg[0] / mr[0]) if rg and mr else "-"]
+            fail = r.get("mrcal_failure")
+            cells += [_f(mr[0]) if mr else f"failed after {_f(fail[0])} s" if fail else
+                      ("not run" if r["n"] > MRCAL_MAX_N else "failed"),
+                      _f(rg[0] / mr[0]) if rg and mr else "-"]
         lines.append("| " + " | ".join(cells) + " |")
-    return head + "\n" + "\n".join(lines) + "\n"
+    failures = sorted({r["mrcal_failure"][1] for r in rows if r.get("mrcal_failure")})
+    note = ("\nmrcal's failures, as it printed them (its solve had finished; the exit is from the step after "
+            "it): " + "; ".join(f"`{f}`" for f in failures) + "\n") if failures else ""
+    return head + "\n" + "\n".join(lines) + "\n" + note
 
 
 def scale_section(rows: list[dict], quick: bool) -> str:
@@ -246,6 +259,14 @@ def scale_section(rows: list[dict], quick: bool) -> str:
     return head + "\n" + "\n".join(lines) + "\n"
 
 
+def run_scale_only(out: Path | None) -> str:
+    """Only the scale section (a few minutes; the whole-process section takes ten)."""
+    b = scale_section(scale([("views", n) for n in ONE_CAMERA] + [("cameras", c) for c in RIGS]), False)
+    if out is not None:
+        write_section(out, b, SCALE_START, SCALE_END)
+    return b
+
+
 def run(quick: bool, out: Path | None) -> str:
     rounds = ROUNDS_QUICK if quick else ROUNDS
     rows = whole_process(N_VIEWS_QUICK if quick else N_VIEWS, rounds)
@@ -264,13 +285,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="N = 100 only, one round (smoke run)")
     ap.add_argument("--out", type=Path, default=None, help="Markdown file to update (default BENCHMARKS.md; "
                                                            "--quick only prints unless --out is given)")
+    ap.add_argument("--scale-only", action="store_true", help="only the scale section")
     ap.add_argument("--child-scale", nargs=2, metavar=("KIND", "SIZE"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child_scale:
         print(json.dumps(scale_child(args.child_scale[0], int(args.child_scale[1]))))
         return 0
     out = args.out or (None if args.quick else ROOT / "BENCHMARKS.md")
-    print(run(args.quick, out))
+    print(run_scale_only(out) if args.scale_only else run(args.quick, out))
     return 0
 
 
