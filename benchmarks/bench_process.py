@@ -93,9 +93,9 @@ def mrcal_command() -> str | None:
     return shutil.which("mrcal-calibrate-cameras")
 
 
-def whole_process(n_views: Sequence[int], rounds: int) -> list[dict]:
+def whole_process(n_views: Sequence[int], rounds: int, with_mrcal: bool = True) -> list[dict]:
     rows = []
-    mrcal = mrcal_command()
+    mrcal = mrcal_command() if with_mrcal else None
     for n in n_views:
         with tempfile.TemporaryDirectory() as d:
             d = Path(d)
@@ -204,7 +204,7 @@ def _f(x: float, digits: int = 3) -> str:
 
 
 def process_section(rows: list[dict], rounds: int, quick: bool) -> str:
-    mrcal = mrcal_command()
+    mrcal = mrcal_command() if any("mrcal" in r or "mrcal_failure" in r for r in rows) else None
     head = (f"## Whole process: `rigcal calibrate` vs an OpenCV process{' vs mrcal' if mrcal else ''}\n\n"
             f"Generated {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC by `benchmarks/bench_stage1.py "
             f"--process`{' (--quick: not acceptance figures)' if quick else ''}; machine: {platform.platform()}, "
@@ -213,7 +213,8 @@ def process_section(rows: list[dict], rounds: int, quick: bool) -> str:
             f"--distortion {TERMS} --out result.json` (default options, rejection on); OpenCV: "
             "`benchmarks/opencv_process.py` (numpy reader, `cv2.calibrateCamera` k1 k2 p1 p2 k3, K and D as "
             "JSON)" + ("; mrcal: `mrcal-calibrate-cameras` on the same corners, LENSMODEL_OPENCV5"
-                       if mrcal else "; mrcal-calibrate-cameras: not installed here (Debian package `mrcal`)")
+                       if mrcal else "; mrcal-calibrate-cameras: not run in --quick" if quick and mrcal_command()
+                       else "; mrcal-calibrate-cameras: not installed here (Debian package `mrcal`)")
             + f" (not run above N = {MRCAL_MAX_N}: minutes per run)"
             + f". Wall time from start to exit, median of {rounds} interleaved rounds; peak resident memory. "
             "Acceptance (issue 12 a): rigcal / OpenCV <= 0.5 at N = 300 and 1000; c) N = 5000 under 30 s and "
@@ -269,7 +270,7 @@ def run_scale_only(out: Path | None) -> str:
 
 def run(quick: bool, out: Path | None) -> str:
     rounds = ROUNDS_QUICK if quick else ROUNDS
-    rows = whole_process(N_VIEWS_QUICK if quick else N_VIEWS, rounds)
+    rows = whole_process(N_VIEWS_QUICK if quick else N_VIEWS, rounds, with_mrcal=not quick)   # mrcal: 8 s
     configs = ([("views", 300), ("cameras", 2)] if quick else
                [("views", n) for n in ONE_CAMERA] + [("cameras", c) for c in RIGS])
     scale_rows = scale(configs) if not quick else scale([("views", 300)])
