@@ -206,13 +206,22 @@ def decompose_projection(P: Array) -> tuple[Array, Array]:
 COLLINEAR_TOL = 1e-3
 
 
-def _spans_a_plane(points: Array) -> bool:
-    """True when the (n, 2) or (n, 3) points are not all on one line (up to :data:`COLLINEAR_TOL`)."""
-    centred = points - points.mean(axis=0)
-    # the singular values are the square roots of the scatter matrix's eigenvalues (a d x d problem,
-    # d = 2 or 3, instead of an SVD of the n points)
-    ev = np.linalg.eigvalsh(centred.T @ centred)[::-1]
-    return bool(ev.size >= 2 and ev[0] > 0 and ev[1] > COLLINEAR_TOL ** 2 * ev[0])
+def _span_planes(point_sets: list[Array]) -> NDArray[np.bool_]:
+    """Per set of (n_i, d) points (d = 2 or 3): True when they are not all on one line (up to
+    :data:`COLLINEAR_TOL`), all sets at once.
+
+    The second singular value of the centred points against the first: the square roots of the
+    scatter matrix's eigenvalues (batched d x d problems over the zero-padded sets)."""
+    if not point_sets:
+        return np.zeros(0, bool)
+    d = point_sets[0].shape[1]
+    counts = np.array([len(p) for p in point_sets])
+    P = np.zeros((len(point_sets), int(counts.max()), d))
+    mask = np.arange(P.shape[1])[None, :] < counts[:, None]
+    P[mask] = np.concatenate(point_sets)
+    C = (P - P.sum(axis=1, keepdims=True) / counts[:, None, None]) * mask[..., None]
+    ev = np.linalg.eigvalsh(np.einsum("nli,nlj->nij", C, C))[:, ::-1]
+    return (ev[:, 0] > 0) & (ev[:, 1] > COLLINEAR_TOL ** 2 * ev[:, 0])
 
 
 def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = False) -> InitialGuess:
@@ -229,9 +238,10 @@ def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = F
         size = dataset.image_size(c)
         name = dataset.camera_names[c]
         idx = [s for s in range(n_st) if dataset.stations[s].views[c].n_points >=
-               (MIN_POINTS_HOMOGRAPHY if planar else MIN_POINTS_DLT)
-               and _spans_a_plane(dataset.stations[s].views[c].object_points)
-               and _spans_a_plane(dataset.stations[s].views[c].image_points)]
+               (MIN_POINTS_HOMOGRAPHY if planar else MIN_POINTS_DLT)]
+        spread = (_span_planes([dataset.stations[s].views[c].object_points for s in idx])
+                  & _span_planes([dataset.stations[s].views[c].image_points for s in idx]))
+        idx = [s for s, ok in zip(idx, spread) if ok]
         poses: list[Array | None] = [None] * n_st
         if planar:
             if len(idx) < 3:

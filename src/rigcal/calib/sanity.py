@@ -36,9 +36,26 @@ def impossible_points(view: View) -> np.ndarray:
     return ~inside | ~np.all(np.isfinite(view.object_points), axis=1)
 
 
+def _any_impossible(dataset: Dataset) -> bool:
+    """Whether any view holds an impossible point (one vectorised test over every point)."""
+    views = [v for st in dataset.stations for v in st.views if v.n_points]
+    if not views:
+        return False
+    uv = np.concatenate([v.image_points for v in views])
+    X = np.concatenate([v.object_points for v in views])
+    size = np.repeat(np.array([v.image_size for v in views], dtype=float), [v.n_points for v in views], axis=0)
+    m = MARGIN_FRACTION * size.max(axis=1)
+    with np.errstate(invalid="ignore"):
+        inside = (np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= -m) & (uv[:, 0] <= size[:, 0] - 1 + m)
+                  & (uv[:, 1] >= -m) & (uv[:, 1] <= size[:, 1] - 1 + m) & np.all(np.isfinite(X), axis=1))
+    return not bool(inside.all())
+
+
 def drop_impossible_points(dataset: Dataset) -> tuple[Dataset, list[str]]:
     """The dataset without its impossible points, and one line per view that lost some
     (``"station shot1, camera left: 1 of 70 points outside the 1280x960 image dropped"``)."""
+    if not _any_impossible(dataset):              # the usual case, decided over all points at once
+        return dataset, []
     lines: list[str] = []
     stations = []
     changed = False
