@@ -92,10 +92,19 @@ def state_from(cameras: list[CameraModel], T_cam_cam0: list[Array], T_cam0_objec
 
 
 def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel], state: RigState,
-                  station_ids: list[int]) -> Array:
-    """Residuals (M, 2) of every observation; NaN for stations not in the solve."""
+                  station_ids: list[int], cache: dict | None = None) -> Array:
+    """Residuals (M, 2) of every observation; NaN for stations not in the solve.
+
+    ``cache`` (a dict kept by the caller) holds the problem of each station set between calls: the
+    residuals depend on the state alone, the problem only on which stations are solved."""
     r = np.full((len(obs), 2), np.nan)
-    prob, idx = build_problem(obs, n_stations, cameras, station_ids, IntrinsicsOptions(), None)
+    key = tuple(station_ids)
+    if cache is not None and key in cache:
+        prob, idx = cache[key]
+    else:
+        prob, idx = build_problem(obs, n_stations, cameras, station_ids, IntrinsicsOptions(), None)
+        if cache is not None:
+            cache[key] = (prob, idx)
     r[idx] = prob.residuals(state)
     return r
 
@@ -131,6 +140,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     in_solve = np.isin(obs.station, located)
 
     phase = ["least squares"]
+    residual_problems: dict = {}            # all_residuals' problems, by the set of solved stations
 
     def on_step(iteration: int, cost: float, step: float) -> None:
         if progress is not None:
@@ -157,7 +167,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     state, report, ne, prob, station_ids = solve(keep)
     rounds = 0
     if options.reject:
-        r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids)
+        r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, residual_problems)
         norms = np.linalg.norm(r_all, axis=1)
         rms = robust_rms_norm(norms[np.isfinite(norms)])
         rounds = 1                               # this test of the LS solution is the first round
@@ -171,7 +181,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             rounds = 0
         while gross and rounds < options.max_reject_rounds:
             rounds += 1
-            r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids)
+            r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, residual_problems)
             norms = np.linalg.norm(r_all, axis=1)
             solved = np.isfinite(norms)
             thr = options.reject_k * robust_rms_norm(norms[solved & keep])
@@ -192,7 +202,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
                                "matrix): fix some distortion terms or add stations") from e
 
     final_cams = [c.with_params(th) for c, th in zip(cameras, state.theta)]
-    r_all = all_residuals(obs, dataset.n_stations, final_cams, state, station_ids)
+    r_all = all_residuals(obs, dataset.n_stations, final_cams, state, station_ids, residual_problems)
     T_cam0_object: list[Array | None] = [None] * dataset.n_stations
     station_std: list[Array | None] = [None] * dataset.n_stations
     station_cov: list[Array | None] = [None] * dataset.n_stations
