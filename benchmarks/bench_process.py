@@ -1,6 +1,6 @@
 """Whole-process speed and scale of ``rigcal calibrate`` (issue 12): what a user times, not the solver alone.
 
-Two sections of BENCHMARKS.md (markers ``bench_process``, ``bench_scale``), written by
+Three sections of BENCHMARKS.md (markers ``bench_process``, ``bench_scale``, ``bench_inprocess``), written by
 ``benchmarks/bench_stage1.py --process`` (or this script directly):
 
 * **Whole process.** Simulated single-camera scenes of N views (12 x 9 board, 1920 x 1200 pixels, a lens
@@ -42,6 +42,8 @@ from sections import write_section  # noqa: E402
 
 PROCESS_START, PROCESS_END = "<!-- bench_process:start -->", "<!-- bench_process:end -->"
 SCALE_START, SCALE_END = "<!-- bench_scale:start -->", "<!-- bench_scale:end -->"
+INPROC_START, INPROC_END = "<!-- bench_inprocess:start -->", "<!-- bench_inprocess:end -->"
+IN_PROCESS_N = (300, 1000)
 TERMS = "radial3,radial5,radial7,decentering2"
 GRID, SIZE, SIGMA, PITCH = (12, 9), (1920, 1200), 0.3, 20.0
 N_VIEWS, N_VIEWS_QUICK = (100, 300, 1000, 5000), (100,)
@@ -260,6 +262,62 @@ def scale_section(rows: list[dict], quick: bool) -> str:
     return head + "\n" + "\n".join(lines) + "\n"
 
 
+def in_process(n_views: Sequence[int], rounds: int) -> list[dict]:
+    """rigcal's default calibrate (rejection on) and without rejection against cv2.calibrateCamera, in
+    this process, on the whole-process scenes (issue 12 b): median of interleaved rounds."""
+    import cv2
+    import numpy as np
+
+    from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+    from rigcal.simulate import simulate_scene
+    terms = tuple(TERMS.split(","))
+    rows = []
+    for n in n_views:
+        ds, _ = simulate_scene(n_stations=n, terms=terms, grid=GRID, image_size=SIZE, pixel_sigma=SIGMA, pitch=PITCH,
+                               seed=100 + n)
+        obj = [v.object_points.astype(np.float32) for s in ds.stations for v in s.views[:1] if v.n_points >= 6]
+        img = [v.image_points.astype(np.float32) for s in ds.stations for v in s.views[:1] if v.n_points >= 6]
+        fns = {"reject": lambda: calibrate_stage1(ds, Stage1Options(terms=terms)),
+               "plain": lambda: calibrate_stage1(ds, Stage1Options(terms=terms, reject=False)),
+               "opencv": lambda: cv2.calibrateCamera(obj, img, ds.image_size(0), None, None)}
+        times: dict[str, list[float]] = {k: [] for k in fns}
+        for fn in fns.values():
+            fn()                                   # warm-up
+        for _ in range(rounds):
+            for k, fn in fns.items():
+                t = time.perf_counter()
+                fn()
+                times[k].append(time.perf_counter() - t)
+        rows.append({"n": n, **{k: statistics.median(v) for k, v in times.items()}})
+    return rows
+
+
+def in_process_section(rows: list[dict], rounds: int, quick: bool) -> str:
+    head = (f"## In process: `calibrate_stage1` vs cv2.calibrateCamera on the whole-process scenes\n\n"
+            f"Generated {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC by `benchmarks/bench_stage1.py "
+            f"--process`{' (--quick: not acceptance figures)' if quick else ''}. The scenes of the whole-process "
+            f"section, in memory; rigcal with its default rejection and without (`reject=False`), terms {TERMS}; "
+            "OpenCV `calibrateCamera` (k1 k2 p1 p2 k3, its own initialisation). Median of "
+            f"{rounds} interleaved rounds after a warm-up. Acceptance (issue 12 b): default / OpenCV <= 0.5 at "
+            "N = 1000.\n")
+    cols = ["views", "rigcal default (s)", "rigcal, no rejection (s)", "cv2.calibrateCamera (s)",
+            "default / OpenCV", "no rejection / OpenCV", "default / no rejection"]
+    lines = ["| " + " | ".join(cols) + " |", "| " + " | ".join("---" for _ in cols) + " |"]
+    for r in rows:
+        lines.append("| " + " | ".join([str(r["n"]), _f(r["reject"]), _f(r["plain"]), _f(r["opencv"]),
+                                        _f(r["reject"] / r["opencv"]), _f(r["plain"] / r["opencv"]),
+                                        _f(r["reject"] / r["plain"])]) + " |")
+    return head + "\n" + "\n".join(lines) + "\n"
+
+
+def run_in_process_only(out: Path | None, quick: bool = False) -> str:
+    rounds = ROUNDS_QUICK if quick else 5
+    c = in_process_section(in_process(N_VIEWS_QUICK if quick else IN_PROCESS_N, rounds), rounds, quick)
+    if out is not None:
+        write_section(out, c, INPROC_START, INPROC_END)
+    return c
+
+
 def run_scale_only(out: Path | None) -> str:
     """Only the scale section (a few minutes; the whole-process section takes ten)."""
     b = scale_section(scale([("views", n) for n in ONE_CAMERA] + [("cameras", c) for c in RIGS]), False)
@@ -278,7 +336,7 @@ def run(quick: bool, out: Path | None) -> str:
     if out is not None:
         write_section(out, a, PROCESS_START, PROCESS_END)
         write_section(out, b, SCALE_START, SCALE_END)
-    return a + "\n" + b
+    return a + "\n" + b + "\n" + run_in_process_only(out, quick)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -287,13 +345,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="Markdown file to update (default BENCHMARKS.md; "
                                                            "--quick only prints unless --out is given)")
     ap.add_argument("--scale-only", action="store_true", help="only the scale section")
+    ap.add_argument("--in-process-only", action="store_true", help="only the in-process section")
     ap.add_argument("--child-scale", nargs=2, metavar=("KIND", "SIZE"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child_scale:
         print(json.dumps(scale_child(args.child_scale[0], int(args.child_scale[1]))))
         return 0
     out = args.out or (None if args.quick else ROOT / "BENCHMARKS.md")
-    print(run_scale_only(out) if args.scale_only else run(args.quick, out))
+    print(run_scale_only(out) if args.scale_only else run_in_process_only(out, args.quick) if args.in_process_only
+          else run(args.quick, out))
     return 0
 
 

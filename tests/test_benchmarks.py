@@ -65,3 +65,4 @@ def test_whole_process_benchmark_quick_run_writes_both_sections(tmp_path):
     text = out.read_text()
     assert "kept" in text and "<!-- bench_process:start -->" in text and "<!-- bench_scale:start -->" in text
     assert "rigcal / OpenCV" in text and "one LM iteration (ms)" in text
+    assert "<!-- bench_inprocess:start -->" in text and "default / OpenCV" in text
