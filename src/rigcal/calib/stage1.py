@@ -35,6 +35,10 @@ ROBUST_ITERATIONS = 10   # LM iterations of the Cauchy-weighted pre-solve before
 #: the Cauchy pre-solve runs only when a residual exceeds this many robust RMS: a gross error, which pulls
 #: the least-squares fit; the tail of a clean (Gaussian) set, 3-5 RMS, is rejected from the LS fit itself
 GROSS_FACTOR = 10.0
+#: relative cost decrease at which the least-squares solve before the first rejection test stops: its
+#: residuals are then final to far below a pixel's thousandth, and the solve after the test (or, when
+#: nothing is rejected, a warm continuation) converges fully
+PRE_TEST_COST_TOL = 1e-6
 
 
 class CalibrationError(ConvergenceError):
@@ -146,7 +150,8 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         if progress is not None:
             progress(f"{phase[0]}: iteration {iteration}, cost {cost:.4g}, step {step:.2g}")
 
-    def solve(keep: NDArray[np.bool_], weight_fn=None, max_iterations: int = options.max_iterations):
+    def solve(keep: NDArray[np.bool_], weight_fn=None, max_iterations: int = options.max_iterations,
+              cost_tol: float = 1e-12):
         """One LM solve over the kept points; stations left with < 4 points drop out of it."""
         nonlocal theta, T_rig
         counts = np.bincount(obs.station[keep], minlength=dataset.n_stations)
@@ -157,14 +162,16 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
                                    f"{prob.n_global + 6 * prob.n_blocks} parameters")
         start = state_from([c.with_params(t) for c, t in zip(cameras, theta)], T_rig, [poses[s] for s in ids])
         st, rep, ne = levenberg_marquardt(prob, start, max_iterations=max_iterations, weight_fn=weight_fn,
-                                          on_step=on_step)
+                                          on_step=on_step, cost_tol=cost_tol)
         theta, T_rig = st.theta, list(st.T_cam_cam0())
         for b, T in zip(ids, st.T_cam0_object()):
             poses[b] = T
         return st, rep, ne, prob, ids
 
     keep = in_solve.copy()
-    state, report, ne, prob, station_ids = solve(keep)
+    # with rejection, the first solve only has to be good enough for the test (PRE_TEST_COST_TOL)
+    state, report, ne, prob, station_ids = solve(keep, cost_tol=PRE_TEST_COST_TOL if options.reject else 1e-12)
+    converged_fully = not options.reject
     rounds = 0
     if options.reject:
         r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, residual_problems)
@@ -178,6 +185,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             # the hard test (the pre-solve only needs to be close; the final solve is plain LS)
             phase[0] = "robust pre-solve"
             state, _, _, _, station_ids = solve(keep, cauchy_weights(max(rms, 1e-6)), ROBUST_ITERATIONS)
+            converged_fully = False
             rounds = 0
         while gross and rounds < options.max_reject_rounds:
             rounds += 1
@@ -192,6 +200,10 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             keep = new_keep
             phase[0] = f"rejection round {rounds}"
             state, report, ne, prob, station_ids = solve(keep)
+            converged_fully = True
+    if not converged_fully:                      # nothing was rejected: finish the first solve
+        phase[0] = "least squares"
+        state, report, ne, prob, station_ids = solve(keep)
     elapsed_solve = time.perf_counter() - t0
 
     try:
