@@ -148,7 +148,7 @@ def _warm_worker() -> None:
     _cv2.setNumThreads(1)
 
 
-def scaling(pattern: str, images: Sequence[Path], workers: int, repeats: int
+def scaling(pattern: str, images: Sequence[Path], workers: int, repeats: int, cold: bool = True
             ) -> tuple[float, float, float, float]:
     """Images/s of 1 worker and of ``workers`` in steady state, the cold rate, and the cluster start-up.
 
@@ -166,8 +166,8 @@ def scaling(pattern: str, images: Sequence[Path], workers: int, repeats: int
     for p in images[: 2 * workers]:
         func(p)                                    # warm up this process too
     t = time.perf_counter()
-    cold = run_batch(func, list(images), workers=workers, progress=False)
-    cold_rate = len(images) / (time.perf_counter() - t)
+    cold_run = run_batch(func, list(images), workers=workers, progress=False) if cold else None
+    cold_rate = len(images) / (time.perf_counter() - t) if cold else float("nan")
     with dask.config.set(WORKER_CONFIG):       # the same worker settings as rigcal's own local cluster
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=50)
@@ -180,7 +180,8 @@ def scaling(pattern: str, images: Sequence[Path], workers: int, repeats: int
             one.append(len(images) / res.info.run_s)
             res = run_batch(func, list(images), scheduler=cluster.scheduler_address, progress=False)
             many.append(len(images) / res.info.run_s)
-    return statistics.median(one), statistics.median(many), cold_rate, cold.info.startup_s
+    return (statistics.median(one), statistics.median(many), cold_rate,
+            cold_run.info.startup_s if cold_run is not None else float("nan"))
 
 
 def _detect_all(args: tuple[str, list[Path]]) -> float:
@@ -234,8 +235,8 @@ def run(quick: bool) -> str:
         batch = list(images) * (1 if quick else reps)
         if quick and k > 0:
             continue                       # a smoke run starts the clusters for the first image set only
-        r1, rn, cold_rate, start = scaling(case.pattern, batch, cpus, repeats)
-        ceiling = process_ceiling(case.pattern, batch, cpus, repeats)
+        r1, rn, cold_rate, start = scaling(case.pattern, batch, cpus, repeats, cold=not quick)
+        ceiling = float("nan") if quick else process_ceiling(case.pattern, batch, cpus, repeats)
         rows_scale.append([case.name, str(len(batch)), fmt(r1), fmt(rn), fmt(rn / r1), fmt(ceiling),
                            fmt(cold_rate), fmt(start)])
     head = (f"## Detection: rigcal vs OpenCV, 1 vs {cpus} workers\n\n"
@@ -314,7 +315,7 @@ def accuracy_views(blur: float, n_views: int, seed: int = 0) -> list[tuple[np.nd
 def run_accuracy(quick: bool) -> str:
     n_views = 1 if quick else 8
     rows = []
-    for blur in ACC_BLURS:
+    for blur in (ACC_BLURS[:1] if quick else ACC_BLURS):           # a smoke run: one blur level
         errs = corner_errors(accuracy_views(blur, n_views))
         best_cv = min(np.sqrt(np.mean(e ** 2)) for k, (e, _) in errs.items() if k != "rigcal detect_pattern" and len(e))
         for name, (e, n) in errs.items():

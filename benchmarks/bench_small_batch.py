@@ -90,6 +90,8 @@ def run(quick: bool) -> str:
     cpus = available_cpus()
     paths = images()
     ways = {"default": None, "workers=1": 1, f"workers={cpus}": cpus}
+    if quick:                                                # a smoke run: no cluster of its own
+        del ways[f"workers={cpus}"]
     time_library(paths, 1)                                   # warm-up: imports, disk cache
     lib: dict[str, list[float]] = {k: [] for k in ways}
     cmd: dict[str, list[float]] = {k: [] for k in ways}

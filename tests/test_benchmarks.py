@@ -20,6 +20,10 @@ def test_stage1_benchmark_quick_run_writes_its_section(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     text = out.read_text()
     assert "kept" in text and "<!-- bench_stage1:start -->" in text and "rigcal / calibrateCamera" in text
+    # the whole-process, scale and in-process sections (benchmarks/bench_process.py) come with it
+    for marker in ("<!-- bench_process:start -->", "<!-- bench_scale:start -->", "<!-- bench_inprocess:start -->"):
+        assert marker in text
+    assert "rigcal / OpenCV" in text and "one LM iteration (ms)" in text and "default / OpenCV" in text
 
 
 def test_detect_benchmark_quick_run_writes_its_section(tmp_path):
@@ -55,14 +59,3 @@ def test_small_batch_benchmark_writes_its_block_inside_the_detection_section(tmp
     assert again.count("<!-- bench_small_batch:start -->") == 1 and "in-process (small batch)" in again
     assert again.find("<!-- bench_small_batch:end -->") < again.find("<!-- bench_detect:end -->")
 
-
-def test_whole_process_benchmark_quick_run_writes_both_sections(tmp_path):
-    out = tmp_path / "B.md"
-    out.write_text("# Benchmarks\n\n## Other section\nkept\n")
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_stage1.py"), "--process", "--quick", "--out",
-                        str(out)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-2000:]
-    text = out.read_text()
-    assert "kept" in text and "<!-- bench_process:start -->" in text and "<!-- bench_scale:start -->" in text
-    assert "rigcal / OpenCV" in text and "one LM iteration (ms)" in text
-    assert "<!-- bench_inprocess:start -->" in text and "default / OpenCV" in text

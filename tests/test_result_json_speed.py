@@ -25,7 +25,7 @@ def _same(a: Calibration, b: Calibration) -> None:
 
 def test_a_1000_station_result_is_written_and_read_in_under_0_3_s_each_exactly(tmp_path):
     data, _ = simulate_scene(n_stations=1000, grid=(12, 9), image_size=(1920, 1200), seed=5)
-    cal = calibrate_stage1(data, Stage1Options(reject=False, max_iterations=5))
+    cal = calibrate_stage1(data, Stage1Options(reject=False, max_iterations=2))
     path = tmp_path / "r.json"
     write, read = [], []
     for _ in range(3):
