@@ -17,7 +17,7 @@ principal point, any named one) or ties fy to fx (fixed aspect ratio) without pr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Iterator
 
 import numpy as np
@@ -104,16 +104,12 @@ class RigProblem:
     image_points: Array                 # (M, 2)
     n_blocks: int
     block_size: int = 6
-    _rows: list[NDArray[np.int64]] = field(default_factory=list, repr=False)
 
     #: observations per chunk of :meth:`linearize_chunks`: a chunk's Jacobians (about 5 MB) stay in
     #: cache while its normal equations are summed, which keeps the cost per point flat up to 5000 views
     CHUNK_POINTS = 20_000
 
     def __post_init__(self) -> None:
-        # one camera: a slice instead of an index array avoids scatter copies on the hot path
-        self._rows = ([slice(None)] if len(self.cameras) == 1 else
-                      [np.flatnonzero(self.camera == c) for c in range(len(self.cameras))])
         self._layout = BlockLayout.of(self.block, self.n_blocks)
         self._object_padded = self._layout.pad(self.object_points[:, None, :]).reshape(
             self.n_blocks, self._layout.length, 3)
@@ -147,17 +143,16 @@ class RigProblem:
         return self.n_intrinsics + 6 * (len(self.cameras) - 1)
 
     # ------------------------------------------------------------------
-    def _points(self, state: RigState) -> tuple[Array, Array, Array]:
-        """``q = R_s X``, ``p_cam0 = q + t_s`` and ``p_cam`` for every observation."""
+    def _object_in_cam0(self, state: RigState) -> tuple[Array, Array]:
+        """``q = R_s X`` and ``p_cam0 = q + t_s`` for every observation, in the problem's (block) order."""
         # per station a (L, 3) @ (3, 3) product over the padded layout, then back to observations
         q = (self._object_padded @ np.swapaxes(state.R_cam0_object, 1, 2))[self.block, self._layout.slot]
-        p0 = q + state.t_cam0_object[self.block]
-        if len(self.cameras) == 1:
-            return q, p0, p0 @ state.R_cam_cam0[0].T + state.t_cam_cam0[0]
-        p = np.empty_like(p0)
-        for c, rows in enumerate(self._rows):
-            p[rows] = p0[rows] @ state.R_cam_cam0[c].T + state.t_cam_cam0[c]
-        return q, p0, p
+        return q, q + state.t_cam0_object[self.block]
+
+    def _points(self, state: RigState) -> tuple[Array, Array, Array]:
+        """``q``, ``p_cam0`` and ``p_cam`` of a one-camera problem (a rig works camera by camera)."""
+        q, p0 = self._object_in_cam0(state)
+        return q, p0, p0 @ state.R_cam_cam0[0].T + state.t_cam_cam0[0]
 
     def chunks(self) -> list[tuple[slice, slice, "RigProblem"]]:
         """``(blocks, observations, sub-problem)`` over consecutive block ranges of about
@@ -192,8 +187,7 @@ class RigProblem:
         if len(self.cameras) == 1:
             _, _, p = self._points(state)
             return self.cameras[0].with_params(state.theta[0]).project(p) - self.image_points
-        q = (self._object_padded @ np.swapaxes(state.R_cam0_object, 1, 2))[self.block, self._layout.slot]
-        p0 = (q + state.t_cam0_object[self.block])[self._perm]
+        p0 = self._object_in_cam0(state)[1][self._perm]
         r_perm = np.empty_like(self._image_perm)
         for c, sl in enumerate(self._slices):
             cam = self.cameras[c].with_params(state.theta[c])
@@ -217,9 +211,8 @@ class RigProblem:
             Jb[:, :, :3] = geo.chain_left_rotation(J_p, q)
             Jb[:, :, 3:] = J_p
             return uv - self.image_points, _times(J_th, self.free_maps[0]), Jb
-        q = (self._object_padded @ np.swapaxes(state.R_cam0_object, 1, 2))[self.block, self._layout.slot]
-        q = q[self._perm]
-        p0 = q + state.t_cam0_object[self.block[self._perm]]
+        q, p0 = self._object_in_cam0(state)
+        q, p0 = q[self._perm], p0[self._perm]
         r_perm = np.empty_like(self._image_perm)
         Jb_perm = np.empty((len(self.block), 2, 6))
         values = []

@@ -211,13 +211,6 @@ class OutputPaths:
                     return f"{seen[key]} {key} is one of the inputs: writing it would replace the data"
         return None
 
-    def unwritable_folders(self) -> list[Path]:
-        """Existing folders of the requested outputs this process may not write in (checked before
-        the work, so that the error names the user's folder, not a temporary file, and comes first)."""
-        return [Path(p).resolve().parent for p in (self.json, self.par, self.matlab)
-                if p is not None and Path(p).resolve().parent.is_dir()
-                and not os.access(Path(p).resolve().parent, os.W_OK | os.X_OK)]
-
     def missing_folders(self) -> list[Path]:
         """Folders of the requested outputs that do not exist (nothing is created silently)."""
         return [Path(p).parent for p in (self.json, self.par, self.matlab)

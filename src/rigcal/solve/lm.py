@@ -216,24 +216,18 @@ def build_normal_equations(r: Array, Jg: Array | GroupedJacobian, Jb: Array, lay
         r = r * s
         Jg = Jg.scaled(s[..., None]) if isinstance(Jg, GroupedJacobian) else Jg * s[..., None]
         Jb = Jb * s[..., None]
+    Jb_p = layout.pad(Jb)                          # (nb, L*k, B)
     if isinstance(Jg, GroupedJacobian):
         U, e_g, W = _grouped_normal_terms(r, Jg, Jb, layout.n_blocks)
-        Jb_p = layout.pad(Jb)
-        r_p = layout.pad(r)
-        JbT = np.swapaxes(Jb_p, 1, 2)
-        V = JbT @ Jb_p
-        e_b = (JbT @ r_p[..., None])[..., 0]
-        return NormalEquations(U, V, W, e_g, e_b, 0.5 * float(np.sum(r * r)), int(r.size))
-    M, k, Pg = Jg.shape
-    Jg2 = Jg.reshape(M * k, Pg)
-    U = Jg2.T @ Jg2
-    e_g = Jg2.T @ r.reshape(-1)
-    Jb_p = layout.pad(Jb)                          # (nb, L*k, B)
-    Jg_p = layout.pad(Jg)                          # (nb, L*k, Pg)
+    else:
+        M, k, Pg = Jg.shape
+        Jg2 = Jg.reshape(M * k, Pg)
+        U = Jg2.T @ Jg2
+        e_g = Jg2.T @ r.reshape(-1)
+        W = np.swapaxes(layout.pad(Jg), 1, 2) @ Jb_p   # (nb, Pg, B)
     r_p = layout.pad(r)                            # (nb, L*k)
     JbT = np.swapaxes(Jb_p, 1, 2)
     V = JbT @ Jb_p
-    W = np.swapaxes(Jg_p, 1, 2) @ Jb_p
     e_b = (JbT @ r_p[..., None])[..., 0]
     return NormalEquations(U, V, W, e_g, e_b, 0.5 * float(np.sum(r * r)), int(r.size))
 
