@@ -124,8 +124,8 @@ class Curves:
     """``y_bj = a exp(-k t_j) + c_b + d_b t_j + noise``: global (a, k), one block (c_b, d_b) per curve.
 
     ``jacobian_sign=-1`` reports the negated Jacobian (every step then goes uphill: a stall);
-    ``trial_scale`` multiplies the residuals of trial points only, like a round-off that makes every
-    step at the minimum look worse.
+    ``trial_scale`` multiplies the residuals of trial points only (every evaluation after the solver's
+    first), like a round-off that makes every step at the minimum look worse.
     """
 
     n_global, block_size = 2, 2
@@ -138,6 +138,12 @@ class Curves:
         self.truth = (np.array([2.0, 1.3]), rng.normal(size=(n_blocks, 2)))
         self.y = self.model(self.truth) + noise * rng.normal(size=self.t.size)
         self.jacobian_sign, self.trial_scale = jacobian_sign, trial_scale
+        self._evaluated = False
+
+    def _scale(self, s):
+        """1 at the solver's first evaluation (its start), ``trial_scale`` at every later one (trials)."""
+        first, self._evaluated = not self._evaluated, True
+        return 1.0 if first else self.trial_scale
 
     def model(self, s):
         (a, k), cd = s
@@ -145,14 +151,14 @@ class Curves:
         return a * np.exp(-k * self.t) + c + d * self.t
 
     def residuals(self, s):                                    # (M, 1)
-        return (self.model(s) - self.y)[:, None] * self.trial_scale
+        return (self.model(s) - self.y)[:, None] * self._scale(s)
 
     def linearize(self, s):
         (a, k), _ = s
         e = np.exp(-k * self.t)
         Jg = np.stack([e, -a * self.t * e], axis=1)[:, None, :]
         Jb = np.stack([np.ones_like(self.t), self.t], axis=1)[:, None, :]
-        return (self.model(s) - self.y)[:, None], self.jacobian_sign * Jg, self.jacobian_sign * Jb
+        return (self.model(s) - self.y)[:, None] * self._scale(s), self.jacobian_sign * Jg, self.jacobian_sign * Jb
 
     def retract(self, s, dg, db):
         return s[0] + dg, s[1] + db

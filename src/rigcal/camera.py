@@ -455,41 +455,53 @@ class CameraModel:
         """
         return self._dx_project(check_shape(p_cam, (3,), "points", "dx_project"), jacobians)
 
-    def _dx_project(self, p: Array, jacobians: bool) -> tuple[Array, Array | None, Array | None]:
-        """:meth:`dx_project` on a checked float array ``p`` (..., 3)."""
-        Z = p[..., 2]
+    def project_components(self, X: Array, Y: Array, Z: Array, jacobians: bool = True) -> tuple:
+        """:meth:`dx_project` on points given as component arrays ``X, Y, Z`` (one shape, any).
+
+        Returns ``(u, v, J_p, J_theta)``: the pixel components; ``J_p = ((du/dX, du/dY, du/dZ),
+        (dv/dX, dv/dY, dv/dZ))``; ``J_theta`` a list over :attr:`param_names` of ``(du/d theta,
+        dv/d theta)`` pairs, where a derivative that is the same for every point (0 or 1) is a float.
+        Without ``jacobians``, ``J_p`` and ``J_theta`` are None.  Component arrays keep every derivative
+        contiguous, for callers that lay the Jacobians out their own way (the bundle adjustment's
+        view-padded normal equations); points with Z <= 0 give NaN.
+        """
         inv_z = 1.0 / np.where(Z <= 0, np.nan, Z)
-        x = p[..., 0] * inv_z
-        y = p[..., 1] * inv_z
+        x = X * inv_z
+        y = Y * inv_z
         dist_params = params_of_terms(self.terms)
         xd, yd, j00, j01, j10, j11, Jc = _distortion_components(x, y, self.distortion, dist_params, jacobians)
         fx, fy, sk = self.fx, self.fy, self.skew
-        uv = np.empty(p.shape[:-1] + (2,))
-        uv[..., 0] = fx * xd + sk * yd + self.cx
-        uv[..., 1] = fy * yd + self.cy
+        u = fx * xd + sk * yd + self.cx
+        v = fy * yd + self.cy
         if not jacobians:
-            return uv, None, None
-        # A @ J_xy, written out (2x2 per point), then times J_n
+            return u, v, None, None
+        # A @ J_xy with A = [[fx, skew], [0, fy]], written out (2x2 per point), then times J_n
         a00 = fx * j00 + sk * j10
         a01 = fx * j01 + sk * j11
         a10 = fy * j10
         a11 = fy * j11
+        J_p = ((a00 * inv_z, a01 * inv_z, -(a00 * x + a01 * y) * inv_z),
+               (a10 * inv_z, a11 * inv_z, -(a10 * x + a11 * y) * inv_z))
+        J_theta: list[tuple] = [(xd, 0.0), (0.0, yd), (1.0, 0.0), (0.0, 1.0), (yd, 0.0)]
+        J_theta += [(fx * cx_ + sk * cy_, fy * cy_) for cx_, cy_ in Jc]
+        return u, v, J_p, J_theta
+
+    def _dx_project(self, p: Array, jacobians: bool) -> tuple[Array, Array | None, Array | None]:
+        """:meth:`dx_project` on a checked float array ``p`` (..., 3)."""
+        u, v, J_c, J_th = self.project_components(p[..., 0], p[..., 1], p[..., 2], jacobians)
+        uv = np.empty(p.shape[:-1] + (2,))
+        uv[..., 0] = u
+        uv[..., 1] = v
+        if not jacobians:
+            return uv, None, None
         J_p = np.empty(p.shape[:-1] + (2, 3))
-        J_p[..., 0, 0] = a00 * inv_z
-        J_p[..., 0, 1] = a01 * inv_z
-        J_p[..., 0, 2] = -(a00 * x + a01 * y) * inv_z
-        J_p[..., 1, 0] = a10 * inv_z
-        J_p[..., 1, 1] = a11 * inv_z
-        J_p[..., 1, 2] = -(a10 * x + a11 * y) * inv_z
-        J_theta = np.zeros(p.shape[:-1] + (2, 5 + len(dist_params)))
-        J_theta[..., 0, 0] = xd
-        J_theta[..., 1, 1] = yd
-        J_theta[..., 0, 2] = 1.0
-        J_theta[..., 1, 3] = 1.0
-        J_theta[..., 0, 4] = yd
-        for j, (cx_, cy_) in enumerate(Jc):
-            J_theta[..., 0, 5 + j] = fx * cx_ + sk * cy_
-            J_theta[..., 1, 5 + j] = fy * cy_
+        for i in range(2):
+            for j in range(3):
+                J_p[..., i, j] = J_c[i][j]
+        J_theta = np.empty(p.shape[:-1] + (2, len(J_th)))
+        for k, (du, dv) in enumerate(J_th):
+            J_theta[..., 0, k] = du
+            J_theta[..., 1, k] = dv
         return uv, J_p, J_theta
 
     def normalised_from_pixels(self, uv: ArrayLike) -> Array:

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal import geometry as geo
+from rigcal.calib.padded_views import PADDED_CHUNK_POINTS, PaddedViews
 from rigcal.camera import CameraModel
 from rigcal.errors import InputError
 from rigcal.solve.lm import BlockLayout, GroupedJacobian
@@ -104,6 +105,9 @@ class RigProblem:
     image_points: Array                 # (M, 2)
     n_blocks: int
     block_size: int = 6
+    #: one camera: compute residuals and normal equations in the view-padded layout
+    #: (:mod:`rigcal.calib.padded_views`) when the views are of similar size; False keeps the generic path
+    padded: bool = True
 
     #: observations per chunk of :meth:`linearize_chunks`: a chunk's Jacobians (about 5 MB) stay in
     #: cache while its normal equations are summed, which keeps the cost per point flat up to 5000 views
@@ -117,6 +121,10 @@ class RigProblem:
         self.intrinsic_offsets = offsets[:-1]
         self.n_intrinsics = int(offsets[-1])
         self.rig_offsets = self.n_intrinsics + 6 * np.arange(len(self.cameras) - 1)
+        self._padded = None
+        if len(self.cameras) == 1 and self.padded:
+            self._padded = PaddedViews.of(self.cameras[0], self.free_maps[0], self._layout, self.object_points,
+                                          self.image_points, PADDED_CHUNK_POINTS)
         # a rig: camera c's points see only its intrinsics and its rig pose (a GroupedJacobian, O(M Q))
         self._columns = []
         for c, Mf in enumerate(self.free_maps):
@@ -183,7 +191,20 @@ class RigProblem:
         """``p_cam`` of camera c's points (``p0`` in camera-major order)."""
         return p0[sl] if c == 0 else p0[sl] @ state.R_cam_cam0[c].T + state.t_cam_cam0[c]
 
+    def normal_equations(self, state: RigState, weight_fn: Any, weighted: bool
+                         ) -> tuple[Any, Array, Array | None] | None:
+        """The normal equations, residuals and weights in one pass (the view-padded layout), or None
+        when the problem has no such layout (a rig, or views of very different sizes): the solver then
+        linearises chunk by chunk (:meth:`linearize_chunks`)."""
+        if self._padded is None:
+            return None
+        return self._padded.normal_equations(state.theta[0], state.R_cam0_object, state.t_cam0_object,
+                                             state.R_cam_cam0[0], state.t_cam_cam0[0], weight_fn, weighted)
+
     def residuals(self, state: RigState) -> Array:
+        if self._padded is not None:
+            return self._padded.residuals(state.theta[0], state.R_cam0_object, state.t_cam0_object,
+                                          state.R_cam_cam0[0], state.t_cam_cam0[0])
         if len(self.cameras) == 1:
             _, _, p = self._points(state)
             return self.cameras[0].with_params(state.theta[0]).project(p) - self.image_points
@@ -206,10 +227,13 @@ class RigProblem:
             q, _, p = self._points(state)
             cam = self.cameras[0].with_params(state.theta[0])
             uv, J_p, J_th = cam.dx_project(p)
+            # d uv / d p_cam0 = J_p R_cam_cam0 (the identity by the gauge, but any is handled)
+            R0 = state.R_cam_cam0[0]
+            J_p0 = J_p if np.array_equal(R0, np.eye(3)) else _times(J_p, R0)
             Jb = np.empty((len(self.block), 2, 6))
             # d p_cam0 / d (rotation perturbation) = -[q]_x (geometry.chain_left_rotation)
-            Jb[:, :, :3] = geo.chain_left_rotation(J_p, q)
-            Jb[:, :, 3:] = J_p
+            Jb[:, :, :3] = geo.chain_left_rotation(J_p0, q)
+            Jb[:, :, 3:] = J_p0
             return uv - self.image_points, _times(J_th, self.free_maps[0]), Jb
         q, p0 = self._object_in_cam0(state)
         q, p0 = q[self._perm], p0[self._perm]

@@ -96,20 +96,25 @@ def state_from(cameras: list[CameraModel], T_cam_cam0: list[Array], T_cam0_objec
 
 
 def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel], state: RigState,
-                  station_ids: list[int], cache: dict | None = None) -> Array:
+                  station_ids: list[int], solved: tuple[NDArray[np.int64], Array] | None = None) -> Array:
     """Residuals (M, 2) of every observation; NaN for stations not in the solve.
 
-    ``cache`` (a dict kept by the caller) holds the problem of each station set between calls: the
-    residuals depend on the state alone, the problem only on which stations are solved."""
+    ``solved = (idx, r)``: the residuals ``r`` the solver already has for the observations ``idx`` (its
+    problem's); only the other observations of the solved stations (the dropped points) are evaluated."""
     r = np.full((len(obs), 2), np.nan)
-    key = tuple(station_ids)
-    if cache is not None and key in cache:
-        prob, idx = cache[key]
-    else:
-        prob, idx = build_problem(obs, n_stations, cameras, station_ids, IntrinsicsOptions(), None)
-        if cache is not None:
-            cache[key] = (prob, idx)
-    r[idx] = prob.residuals(state)
+    todo = np.isin(obs.station, station_ids)
+    if solved is not None:
+        idx, r_solved = solved
+        r[idx] = r_solved
+        todo[idx] = False
+    if not todo.any():
+        return r
+    block = {s: b for b, s in enumerate(station_ids)}
+    ids = [s for s in station_ids if s in set(np.unique(obs.station[todo]).tolist())]
+    prob, idx = build_problem(obs, n_stations, cameras, ids, IntrinsicsOptions(), todo)
+    sub = [block[s] for s in ids]
+    r[idx] = prob.residuals(RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0,
+                                     state.R_cam0_object[sub], state.t_cam0_object[sub]))
     return r
 
 
@@ -144,7 +149,6 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     in_solve = np.isin(obs.station, located)
 
     phase = ["least squares"]
-    residual_problems: dict = {}            # all_residuals' problems, by the set of solved stations
 
     def on_step(iteration: int, cost: float, step: float) -> None:
         if progress is not None:
@@ -156,7 +160,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         nonlocal theta, T_rig
         counts = np.bincount(obs.station[keep], minlength=dataset.n_stations)
         ids = [s for s in located if counts[s] >= MIN_STATION_POINTS]
-        prob, _ = build_problem(obs, dataset.n_stations, cameras, ids, iopt, keep)
+        prob, idx = build_problem(obs, dataset.n_stations, cameras, ids, iopt, keep)
         if len(prob.block) * 2 <= prob.n_global + 6 * prob.n_blocks:
             raise CalibrationError(f"{len(prob.block)} points cannot determine "
                                    f"{prob.n_global + 6 * prob.n_blocks} parameters")
@@ -166,7 +170,10 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         theta, T_rig = st.theta, list(st.T_cam_cam0())
         for b, T in zip(ids, st.T_cam0_object()):
             poses[b] = T
+        last_solve[0] = (idx, ne.residuals)      # unweighted residuals at the solution, in the problem's order
         return st, rep, ne, prob, ids
+
+    last_solve: list = [None]                 # (observation indices, residuals) of the last solve
 
     keep = in_solve.copy()
     # with rejection, the first solve only has to be good enough for the test (PRE_TEST_COST_TOL)
@@ -174,7 +181,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     converged_fully = not options.reject
     rounds = 0
     if options.reject:
-        r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, residual_problems)
+        r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, last_solve[0])
         norms = np.linalg.norm(r_all, axis=1)
         rms = robust_rms_norm(norms[np.isfinite(norms)])
         rounds = 1                               # this test of the LS solution is the first round
@@ -189,7 +196,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             rounds = 0
         while gross and rounds < options.max_reject_rounds:
             rounds += 1
-            r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, residual_problems)
+            r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, last_solve[0])
             norms = np.linalg.norm(r_all, axis=1)
             solved = np.isfinite(norms)
             thr = options.reject_k * robust_rms_norm(norms[solved & keep])
@@ -214,7 +221,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
                                "matrix): fix some distortion terms or add stations") from e
 
     final_cams = [c.with_params(th) for c, th in zip(cameras, state.theta)]
-    r_all = all_residuals(obs, dataset.n_stations, final_cams, state, station_ids, residual_problems)
+    r_all = all_residuals(obs, dataset.n_stations, final_cams, state, station_ids, last_solve[0])
     T_cam0_object: list[Array | None] = [None] * dataset.n_stations
     station_std: list[Array | None] = [None] * dataset.n_stations
     station_cov: list[Array | None] = [None] * dataset.n_stations

@@ -92,6 +92,9 @@ class NormalEquations:
     e_b: Array      # (nb, B)
     cost: float     # 0.5 * sum r^2 (weighted)
     n_residuals: int = 0   # m, the number of residual components
+    #: the unweighted residuals (M, k) at the linearisation point, where the solver keeps them
+    #: (:func:`levenberg_marquardt`'s final normal equations): the caller need not evaluate them again
+    residuals: Array | None = None
 
 
 @dataclass
@@ -261,10 +264,16 @@ def _normal_equations(problem: Any, state: Any, layout: BlockLayout, weight_fn: 
                       weighted: bool = True) -> tuple[NormalEquations, Array, Array | None]:
     """The normal equations at ``state``, the residuals (M, k) and the weights (M,) or None.
 
-    A problem with ``linearize_chunks`` (observations in consecutive block ranges) is linearised and
+    A problem whose ``normal_equations(state, weight_fn, weighted)`` returns them (not None) computes
+    them itself.  A problem with ``linearize_chunks`` (observations in consecutive block ranges) is linearised and
     summed chunk by chunk, so that each chunk's Jacobians stay in cache (and memory holds one chunk's
     Jacobians, not all of them); otherwise in one piece.
     """
+    direct = getattr(problem, "normal_equations", None)
+    if direct is not None:
+        out = direct(state, weight_fn, weighted)
+        if out is not None:
+            return out
     chunks = getattr(problem, "linearize_chunks", None)
     if chunks is None:
         r, Jg, Jb = problem.linearize(state)
@@ -304,7 +313,7 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
     cost, step)`` is called after each accepted step (the cost 0.5 sum r^2 and the scaled step norm),
     e.g. for a progress line.
     Returns the final state, the report and the undamped normal equations at the final state (for
-    the covariance).
+    the covariance), with the residuals there (``ne.residuals``).
     """
     layout = BlockLayout.of(problem.block_of_obs, problem.n_blocks)
 
@@ -329,12 +338,19 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
             break
         dg, db = solve_damped(ne, ctl.lam)
         new_state = problem.retract(state, dg, db)
-        new_cost = weighted_cost(problem.residuals(new_state), w)
+        if weight_fn is None:
+            # least squares: linearise at the trial state straight away (its cost comes with it).  Near
+            # the optimum nearly every step is accepted, and a separate residual pass would be wasted
+            trial = _normal_equations(problem, new_state, layout, None)
+            new_cost = trial[0].cost
+        else:
+            # IRLS: the trial is judged with the current weights, then re-linearised with new ones
+            new_cost = weighted_cost(problem.residuals(new_state), w)
         step = np.concatenate([dg, db.ravel()])
         if ctl.judge(ne.cost, new_cost, predicted_decrease(step, grad, _apply_JTJ(ne, dg, db))):
             old_cost = ne.cost
             state = new_state
-            ne, r, w = _normal_equations(problem, state, layout, weight_fn)
+            ne, r, w = trial if weight_fn is None else _normal_equations(problem, state, layout, weight_fn)
             step_norm = scaled_step_norm(step, diag)
             if on_step is not None:
                 on_step(ctl.iterations, ne.cost, step_norm)
@@ -345,6 +361,7 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
     # undamped normal equations at the final state, unweighted, for the covariance
     if weight_fn is not None:
         ne, r, _ = _normal_equations(problem, state, layout, weight_fn, weighted=False)
+    ne.residuals = r
     return state, ctl.report(ne.cost, r.size, n_params), ne
 
 
