@@ -207,6 +207,8 @@ def test_function_level_imports_are_only_for_optional_heavy_dependencies_and_say
             if not in_function:
                 continue
             targets = _resolve(node, name, path.name == "__init__.py")
+            if targets and name.startswith("rigcal.cli"):
+                continue            # a command loads its implementation when it runs (cli/app.py: start-up)
             if targets:             # a rigcal module: only one that loads a heavy dependency
                 ok = all(t in heavy for t in targets)
             else:

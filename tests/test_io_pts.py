@@ -578,3 +578,47 @@ def test_stations_of_two_folders_with_the_same_file_names_get_distinct_names(tmp
     assert ds.station_names == ["day1/shot0", "day2/shot0"]
     assert read_pts_folder(tmp_path / "day1").station_names == ["shot0"]      # alone: its own name
 
+
+
+# ----------------------------------------------------------------------------------------------
+# the vectorised point-block path gives exactly what the token path gives, or steps aside
+# ----------------------------------------------------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as hs  # noqa: E402
+
+from rigcal.io.numbers import parse_floats  # noqa: E402
+from rigcal.io.pts import _fast_point_block  # noqa: E402
+
+_FORMATS = (repr, lambda x: f"{x:.17g}", lambda x: f"{x:e}", lambda x: f"{x:+.3f}", lambda x: f"{x:.0f}.")
+
+
+@settings(max_examples=60, deadline=None)
+@given(hs.lists(hs.lists(hs.floats(allow_nan=False, allow_infinity=False, min_value=-1e12, max_value=1e12),
+                         min_size=5, max_size=5), min_size=1, max_size=30),
+       hs.integers(0, len(_FORMATS) - 1), hs.sampled_from([" ", "\t", "   ", " \t "]), hs.booleans())
+def test_fast_point_block_values_equal_the_token_parser_to_the_bit(rows, fmt, sep, with_ids):
+    fmt_fn = _FORMATS[fmt]
+    chunk = [sep + sep.join(fmt_fn(x) for x in row) + (f"  # id {3 * i + 1}" if with_ids else "")
+             for i, row in enumerate(rows)]
+    fast = _fast_point_block(chunk)
+    assert fast is not None
+    values, ids = fast
+    tokens = [t for line in chunk for t in line.partition("#")[0].split()]
+    expected = parse_floats(tokens).reshape(len(rows), 5)
+    assert values.tobytes() == expected.tobytes()
+    if with_ids:
+        assert ids.tolist() == [3 * i + 1 for i in range(len(rows))]
+    else:
+        assert ids is None
+
+
+@pytest.mark.parametrize("chunk", [
+    ["1 2 3 4 nan"], ["1 2 3 4 inf"], ["1 2 3 4 1e999"], ["1,5 2 3 4 5"], ["1 2 3 4"], ["1 2 3 4 5 6"],
+    ["1 2 3 4 5", ""], ["1 2 3 4 5 # id 1", "1 2 3 4 5"], ["1 2 3 4 5 # id 1", "1 2 3 4 5 # id 1"],
+    ["1 2 3 4 5 # id 99999999999"], ["1 2 3 4 5 # note"], ["1 2 3 4 1_0"], ["1 2 3 4 ５"], ["1 2 3 4 e5"],
+    ["1 2 3 4 5.5.5"], ["1 2 3 4 5\x0b"],
+], ids=lambda c: repr(c)[:30])
+def test_fast_point_block_steps_aside_for_anything_unusual(chunk):
+    """The line-by-line parser then reads the block and names what is wrong (or takes it)."""
+    assert _fast_point_block(chunk) is None

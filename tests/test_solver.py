@@ -124,20 +124,22 @@ class Curves:
     """``y_bj = a exp(-k t_j) + c_b + d_b t_j + noise``: global (a, k), one block (c_b, d_b) per curve.
 
     ``jacobian_sign=-1`` reports the negated Jacobian (every step then goes uphill: a stall);
+    ``jacobian_scale`` multiplies the Jacobian (steps too short by that factor: slow, linear convergence);
     ``trial_scale`` multiplies the residuals of trial points only (every evaluation after the solver's
     first), like a round-off that makes every step at the minimum look worse.
     """
 
     n_global, block_size = 2, 2
 
-    def __init__(self, n_blocks=4, n_t=12, noise=0.01, seed=0, jacobian_sign=1.0, trial_scale=1.0):
+    def __init__(self, n_blocks=4, n_t=12, noise=0.01, seed=0, jacobian_sign=1.0, trial_scale=1.0,
+                 jacobian_scale=1.0):
         rng = np.random.default_rng(seed)
         self.n_blocks = n_blocks
         self.t = np.tile(np.linspace(0.0, 3.0, n_t), n_blocks)
         self.block_of_obs = np.repeat(np.arange(n_blocks), n_t)
         self.truth = (np.array([2.0, 1.3]), rng.normal(size=(n_blocks, 2)))
         self.y = self.model(self.truth) + noise * rng.normal(size=self.t.size)
-        self.jacobian_sign, self.trial_scale = jacobian_sign, trial_scale
+        self.jacobian_sign, self.trial_scale = jacobian_sign * jacobian_scale, trial_scale
         self._evaluated = False
 
     def _scale(self, s):
@@ -291,9 +293,27 @@ def test_linear_problem_converges_on_the_gradient_after_one_step(kind):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_cost_termination_after_an_accepted_step(kind):
+def test_cost_termination_before_a_trial_the_model_calls_negligible(kind):
+    """Near the minimum the Gauss-Newton model is exact: once it promises <= cost_tol f (and no single
+    parameter promises more), the solve ends without evaluating the trial."""
     prob = Curves()
     x, rep = solve(kind, prob, FAR, cost_tol=1e-10, initial_lambda=1e-7)
+    assert rep.termination == "converged: cost" and rep.converged and accounting_holds(rep)
+    h = rep.history
+    assert abs(h[-2] - h[-1]) > 1e-10 * h[-2]           # not the accepted-step rule: the model's
+    assert rep.final_cost == h[-1] < rep.initial_cost == h[0]
+    x_ref, _ = solve(kind, prob, FAR, cost_tol=1e-15, initial_lambda=1e-7)
+    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_cost_termination_after_an_accepted_step(kind):
+    """A Jacobian 4x too large: each step is a quarter of the Gauss-Newton one and achieves ~0.44 of
+    the decrease the model predicts, so a step the model still values (> cost_tol f) is accepted with
+    a decrease below the tolerance: the accepted-step rule ends the solve."""
+    prob = Curves(jacobian_scale=4.0)
+    near = (prob.truth[0] + 0.05, prob.truth[1] + 0.05)   # where the model is nearly exact (from FAR: slow)
+    x, rep = solve(kind, prob, near, cost_tol=1e-10, initial_lambda=1e-7)
     assert rep.termination == "converged: cost" and rep.converged and accounting_holds(rep)
     h = rep.history
     assert abs(h[-2] - h[-1]) <= 1e-10 * h[-2] and abs(h[-3] - h[-2]) > 1e-10 * h[-3]
@@ -352,10 +372,10 @@ def test_wrong_jacobian_stalls_and_says_so(kind):
 def test_round_off_rejections_at_the_minimum_converge_on_the_cost_not_a_stall(kind, cost_tol):
     """At a numerical minimum every trial looks worse by round-off (here 2e-14 of the cost): convergence.
 
-    With cost_tol = 1e-12 the remaining one-parameter gain f max cos^2 (~1e-20 f) is below the
-    tolerance: the first rejection ends the solve.  With 1e-25 it is above the tolerance but below the
-    cost's round-off; the damping grows until the step's own prediction is below the tolerance, still
-    far below MAX_LAMBDA.
+    With cost_tol = 1e-12 the step's model gain and the one-parameter gain f max cos^2 (~1e-20 f) are
+    below the tolerance: the solve ends before any trial (the model rule).  With 1e-25 they are above
+    the tolerance but below the cost's round-off; every trial is rejected and the damping grows until
+    the step's own prediction is below the tolerance, still far below MAX_LAMBDA.
     """
     prob = Curves()
     x_min, _ = solve(kind, prob, FAR, cost_tol=1e-15, initial_lambda=1e-7)
@@ -365,7 +385,7 @@ def test_round_off_rejections_at_the_minimum_converge_on_the_cost_not_a_stall(ki
     assert rep.termination == "converged: cost" and rep.converged
     assert rep.rejected == rep.iterations and np.array_equal(x, x_min)
     if cost_tol == 1e-12:
-        assert rep.iterations == 1
+        assert rep.iterations == 0
     else:
         assert 1 < rep.iterations < 12
 

@@ -31,21 +31,50 @@ Conventions (docs/conventions.md): ``T_a_b`` maps points of frame b into frame a
 centre of the upper-left pixel; lengths in the target's units; angles in radians.
 """
 
+import importlib
+
 from rigcal._version import __version__
-from rigcal.analysis.diff import diff_models
-from rigcal.analysis.uncertainty import projection_std
-from rigcal.calib.stage1 import Stage1Options
-from rigcal.calib.stage1 import calibrate_stage1 as calibrate
-from rigcal.camera import CameraModel
-from rigcal.dataset import Dataset, Station, View
-from rigcal.errors import RigcalError
-from rigcal.handeye.calibrate import HandEyeOptions, calibrate_handeye
-from rigcal.io.exporters import export_model as export
-from rigcal.io.importers import load
-from rigcal.pipeline.detection import detect_images
-from rigcal.pipeline.jobs import read_dataset
-from rigcal.result import Calibration, HandEyeResult, ModelSet
-from rigcal.simulate import simulate_scene
+
+#: public name -> (module, attribute): imported on first use (PEP 562), so that ``import rigcal`` and
+#: the command line's start-up load only what a command needs (issue 12: ``rigcal --help`` and a small
+#: calibrate do not import the detectors, the exporters or the analysis)
+_PUBLIC = {
+    "diff_models": ("rigcal.analysis.diff", "diff_models"),
+    "projection_std": ("rigcal.analysis.uncertainty", "projection_std"),
+    "Stage1Options": ("rigcal.calib.stage1", "Stage1Options"),
+    "calibrate": ("rigcal.calib.stage1", "calibrate_stage1"),
+    "CameraModel": ("rigcal.camera", "CameraModel"),
+    "Dataset": ("rigcal.dataset", "Dataset"),
+    "Station": ("rigcal.dataset", "Station"),
+    "View": ("rigcal.dataset", "View"),
+    "RigcalError": ("rigcal.errors", "RigcalError"),
+    "HandEyeOptions": ("rigcal.handeye.calibrate", "HandEyeOptions"),
+    "calibrate_handeye": ("rigcal.handeye.calibrate", "calibrate_handeye"),
+    "export": ("rigcal.io.exporters", "export_model"),
+    "load": ("rigcal.io.importers", "load"),
+    "detect_images": ("rigcal.pipeline.detection", "detect_images"),
+    "read_dataset": ("rigcal.pipeline.jobs", "read_dataset"),
+    "Calibration": ("rigcal.result", "Calibration"),
+    "HandEyeResult": ("rigcal.result", "HandEyeResult"),
+    "ModelSet": ("rigcal.result", "ModelSet"),
+    "simulate_scene": ("rigcal.simulate", "simulate_scene"),
+}
+
+
+def __getattr__(name: str):
+    """The public names of :data:`__all__`, imported from their modules on first access."""
+    try:
+        module, attr = _PUBLIC[name]
+    except KeyError:
+        raise AttributeError(f"module 'rigcal' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value              # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))
+
 
 __all__ = [
     # reading

@@ -745,16 +745,25 @@ def homography_dlt(src: ArrayLike, dst: ArrayLike, mask: ArrayLike | None = None
     Ns, Nd = _normalising_similarity(src, mask), _normalising_similarity(dst, mask)
     xs = src @ np.swapaxes(Ns[..., :2, :2], -1, -2) + Ns[..., None, :2, 2]
     xd = dst @ np.swapaxes(Nd[..., :2, :2], -1, -2) + Nd[..., None, :2, 2]
-    X, Y = xs[..., 0], xs[..., 1]
+    # The DLT rows of a point, with a = (X, Y, 1): [a, 0, -u a] and [0, a, -v a].  The smallest right
+    # singular vector of A is the smallest eigenvector of A^T A (9x9), whose 3x3 blocks are moments
+    # sum_w a a^T for the weights w = 1, u, v, u^2 + v^2 (masked points weigh 0): no (2N, 9) matrix.
     u, v = xd[..., 0], xd[..., 1]
-    one, zero = np.ones_like(X), np.zeros_like(X)
-    r1 = np.stack([X, Y, one, zero, zero, zero, -u * X, -u * Y, -u], axis=-1)
-    r2 = np.stack([zero, zero, zero, X, Y, one, -v * X, -v * Y, -v], axis=-1)
-    m = mask[..., None].astype(float)
-    A = np.concatenate([r1 * m, r2 * m], axis=-2)
-    # smallest right singular vector of A == smallest eigenvector of A^T A (9x9, cheap to batch)
-    _, vecs = np.linalg.eigh(np.swapaxes(A, -1, -2) @ A)
-    Hn = vecs[..., :, 0].reshape(A.shape[:-2] + (3, 3))
+    m = mask.astype(float)
+    a = np.concatenate([xs, np.ones(xs.shape[:-1] + (1,))], axis=-1)          # (..., N, 3)
+    w = np.stack([m, m * u, m * v, m * (u * u + v * v)], axis=-2)               # (..., 4, N)
+    S = (w[..., :, :, None] * a[..., None, :, :]).swapaxes(-1, -2) @ a[..., None, :, :]   # (..., 4, 3, 3)
+    S0, Su, Sv, Suv = S[..., 0, :, :], S[..., 1, :, :], S[..., 2, :, :], S[..., 3, :, :]
+    AtA = np.zeros(xs.shape[:-2] + (9, 9))
+    AtA[..., 0:3, 0:3] = S0
+    AtA[..., 3:6, 3:6] = S0
+    AtA[..., 0:3, 6:9] = -Su
+    AtA[..., 6:9, 0:3] = -Su
+    AtA[..., 3:6, 6:9] = -Sv
+    AtA[..., 6:9, 3:6] = -Sv
+    AtA[..., 6:9, 6:9] = Suv
+    _, vecs = np.linalg.eigh(AtA)
+    Hn = vecs[..., :, 0].reshape(xs.shape[:-2] + (3, 3))
     H = np.linalg.inv(Nd) @ Hn @ Ns
     return H / H[..., 2:3, 2:3]
 

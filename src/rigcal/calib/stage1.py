@@ -110,7 +110,8 @@ def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel]
     if not todo.any():
         return r
     block = {s: b for b, s in enumerate(station_ids)}
-    ids = [s for s in station_ids if s in set(np.unique(obs.station[todo]).tolist())]
+    with_points = set(np.unique(obs.station[todo]).tolist())
+    ids = [s for s in station_ids if s in with_points]
     prob, idx = build_problem(obs, n_stations, cameras, ids, IntrinsicsOptions(), todo)
     sub = [block[s] for s in ids]
     r[idx] = prob.residuals(RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0,

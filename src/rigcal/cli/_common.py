@@ -22,8 +22,6 @@ from rich.console import Console
 from rich.text import Text
 
 from rigcal.errors import ConvergenceError, OutputExistsError, RigcalError
-from rigcal.pipeline.images import parse_camera_option
-from rigcal.report.detection import detection_lines, detection_table
 
 #: width of the tables when the output is not a terminal (a pipe, a file): wide enough that a rig's
 #: tables do not wrap, so that piped output stays one row per line; a terminal's own width, or
@@ -245,6 +243,7 @@ def parse_pair(text: str, what: str, maximum: int = 100_000) -> tuple[int, int]:
 
 def camera_globs(values: Sequence[str]) -> Mapping[str, str] | None:
     """The ``--camera NAME=GLOB`` options as ``{name: glob}`` (None when there are none)."""
+    from rigcal.pipeline.images import parse_camera_option
     with exit_on_error():
         return parse_camera_option(values) or None
 
@@ -256,6 +255,7 @@ def check_workers(workers: int | None) -> None:
 
 def print_detection(report) -> None:
     """A detection's per-image problems (stderr, one line each), its summary table and lines."""
+    from rigcal.report.detection import detection_lines, detection_table
     for line in report.problems():
         warn(line)
     console.print(detection_table(report))

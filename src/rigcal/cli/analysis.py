@@ -16,15 +16,8 @@ import typer
 from rich import box
 from rich.table import Table
 
-from rigcal.analysis.crossvalidate import crossvalidate
-from rigcal.analysis.diff import diff_models
-from rigcal.analysis.uncertainty import NoCovarianceError, projection_std_map
 from rigcal.cli import options as opt
 from rigcal.cli._common import EXIT_FAILED, check_outputs, console, exit_on_error, fail, parse_pair, warn
-from rigcal.io.importers import load_models
-from rigcal.io.pts import find_pts_files, read_pts_folder
-from rigcal.pipeline.jobs import stage1_options
-from rigcal.result import ModelSet
 
 __all__ = ["register", "load_model_set", "diff_table", "uncertainty_table", "uncertainty_tables"]
 
@@ -34,6 +27,7 @@ FRAME_HELP = ("camera: the point held fixed in the camera frame (any model with 
 
 def load_model_set(path: Path):
     """A :class:`rigcal.result.ModelSet` from any supported file (:func:`rigcal.io.importers.load_models`)."""
+    from rigcal.io.importers import load_models
 
     return load_models(path)
 
@@ -138,6 +132,7 @@ def uncertainty_command(
     worst: bool = typer.Option(False, "--worst", help="Show the worst-direction std instead of the RMS per axis."),
 ) -> None:
     """Projection uncertainty: the std (pixels) of the projection of fixed points over the image."""
+    from rigcal.analysis.uncertainty import NoCovarianceError, projection_std_map
 
     models = _models(result)
     c = _camera(models, camera)
@@ -173,6 +168,7 @@ def diff_command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing plot file."),
 ) -> None:
     """Difference of two models of one camera over the image (mrcal-style differencing)."""
+    from rigcal.analysis.diff import diff_models
 
     check_outputs([("--plot", plot)], [a, b], overwrite)
     ma, mb = _models(a), _models(b)
@@ -202,6 +198,11 @@ def crossvalidate_command(
     grid: str = typer.Option("20x15", "--grid", help="Pixels over the image, columns x rows."),
 ) -> None:
     """Calibrate the even and the odd stations separately and difference the two models of each camera."""
+    from rigcal.analysis.crossvalidate import crossvalidate
+    from rigcal.analysis.diff import diff_models
+    from rigcal.io.pts import find_pts_files, read_pts_folder
+    from rigcal.pipeline.jobs import stage1_options
+    from rigcal.result import ModelSet
 
     with exit_on_error():
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,

@@ -4,6 +4,11 @@ Command groups: :mod:`.calibrate` (calibrate, handeye), :mod:`.images` (detect, 
 :mod:`.simulate` (simulate, demo), :mod:`.export`, :mod:`.analysis` (uncertainty, diff,
 crossvalidate), :mod:`.report`.  Every command parses, calls one library function and prints; the
 shared consoles, error lines and exit codes are :mod:`._common`.  Nothing imports the CLI.
+
+Start-up (issue 12): a command imports the library modules it runs inside its function, so that
+``rigcal --help`` or ``rigcal calibrate`` do not load the detectors, exporters, analysis or simulator
+they do not use (the one exception to DESIGN's imports-at-the-top rule, with ``rigcal/__init__``'s
+lazy public names).
 """
 
 from __future__ import annotations

@@ -29,18 +29,6 @@ from rigcal.cli._common import (
     warn,
 )
 from rigcal.errors import RigcalError
-from rigcal.handeye.calibrate import HandEyeOptions
-from rigcal.pipeline.jobs import (
-    OutputPaths,
-    calibrate_images,
-    calibrate_pts,
-    run_handeye,
-    stage1_options,
-    write_outputs,
-)
-from rigcal.report.handeye import handeye_summary
-from rigcal.report.summary import calibration_summary
-from rigcal.result import Calibration
 
 __all__ = ["register"]
 
@@ -67,6 +55,9 @@ HE_NO_CAMCOV = typer.Option(False, "--no-camera-covariance",
 def _handeye(cal, method, eye_to_hand, poses, pose_units, length_unit, angle_units, solver, scale, joint,
              no_camera_covariance) -> None:
     """Run Stage 2/3 on ``cal`` and print the summary; bad input exits 2, non-convergence is a warning."""
+    from rigcal.handeye.calibrate import HandEyeOptions
+    from rigcal.pipeline.jobs import run_handeye
+    from rigcal.report.handeye import handeye_summary
     opts = HandEyeOptions(method=method, eye_to_hand=eye_to_hand, solver=solver, estimate_pattern_scale=scale,
                           joint=joint, camera_covariance=not no_camera_covariance)
     with exit_on_error(), console.status("hand-eye calibration..."):
@@ -91,6 +82,7 @@ def _handeye(cal, method, eye_to_hand, poses, pose_units, length_unit, angle_uni
 def _check_handeye_options(method, eye_to_hand, solver, scale, joint, pose_units, length_unit, angle_units,
                            poses) -> None:
     """Refuse bad hand-eye options before Stage 1 runs (exit 2, the flag named)."""
+    from rigcal.handeye.calibrate import HandEyeOptions
     with exit_on_error():
         HandEyeOptions(method=method, eye_to_hand=eye_to_hand, solver=solver, estimate_pattern_scale=scale,
                        joint=joint).check()
@@ -135,6 +127,8 @@ def calibrate(
     joint: bool = HE_JOINT, no_camera_covariance: bool = HE_NO_CAMCOV,
 ) -> None:
     """Stage 1: calibrate the intrinsics of every camera and the rig extrinsics (with --handeye: Stages 2, 3)."""
+    from rigcal.pipeline.jobs import OutputPaths, calibrate_images, calibrate_pts, stage1_options
+    from rigcal.report.summary import calibration_summary
     outputs = OutputPaths(out, par, matlab)
     check_outputs([("--out", out), ("--par", par), ("--matlab", matlab), ("--report", report)],
                   list(paths) + [poses], overwrite, folders=[("--detections", detections, True)])
@@ -179,6 +173,7 @@ def calibrate(
 
 
 def _write_outputs(cal, outputs, overwrite: bool) -> None:
+    from rigcal.pipeline.jobs import write_outputs
     with exit_on_error():
         for p in write_outputs(cal, outputs, overwrite):
             say(f"wrote {p}")
@@ -201,6 +196,8 @@ def handeye_command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Stages 2 and 3 on an existing calibration: hand-eye transforms and positioning accuracy."""
+    from rigcal.pipeline.jobs import OutputPaths
+    from rigcal.result import Calibration
     outputs = OutputPaths(out, par, None)
     check_outputs([("--out", out), ("--par", par)], [result, poses], overwrite)
     if result.is_dir():

@@ -13,8 +13,6 @@ from typing import Optional
 import typer
 
 from rigcal.cli._common import check_outputs, console, exit_on_error, fail, parse_pair, warn
-from rigcal.io.exporters import FORMATS, export_model
-from rigcal.io.importers import load_models
 
 FORMAT_HELP = "opencv (YAML) | opencv-json | mrcal | kalibr | ros"
 
@@ -45,6 +43,8 @@ def register(app) -> None:
                                                        "extrinsics.yml (R, T)."),
     ) -> None:
         """Export camera models: OpenCV YAML/JSON, mrcal .cameramodel, Kalibr camchain, ROS camera_info."""
+        from rigcal.io.exporters import FORMATS, export_model
+        from rigcal.io.importers import load_models
 
         fmt = fmt.strip().lower()
         if fmt not in FORMATS:

@@ -21,8 +21,6 @@ from rigcal.cli._common import (
     say,
     warn,
 )
-from rigcal.pipeline.jobs import detect_images, refine_pts
-from rigcal.report.detection import batch_line, refine_table
 
 __all__ = ["register", "MULTI_VALUE_OPTIONS"]
 
@@ -46,6 +44,7 @@ def detect(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Detect a calibration pattern in images; write one CalLab .pts file per station."""
+    from rigcal.pipeline.jobs import detect_images
 
     if pattern is None or out is None:
         raise fail("rigcal detect needs --pattern SPEC and --out DIR")
@@ -76,6 +75,8 @@ def refine(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Refine the points of .pts files against their images; report the shift per camera."""
+    from rigcal.pipeline.jobs import refine_pts
+    from rigcal.report.detection import batch_line, refine_table
 
     if not images or out is None:
         raise fail("rigcal refine needs --images IMAGES... and --out DIR")

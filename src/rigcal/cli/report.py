@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import typer
 
 from rigcal.cli._common import check_outputs, exit_on_error, fail, say
 from rigcal.errors import RigcalError
-from rigcal.io.importers import load_models
-from rigcal.result import ModelSet
+
+if TYPE_CHECKING:
+    from rigcal.result import ModelSet
 
 
 def load_source(path: Path) -> ModelSet:
     """A :class:`~rigcal.result.ModelSet` from any supported file (rigcal JSON, OpenCV, mrcal, ROS, ...)."""
+    from rigcal.io.importers import load_models
     return load_models(path)
 
 

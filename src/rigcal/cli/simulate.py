@@ -17,9 +17,6 @@ from rigcal.cli._common import (
     exit_on_error,
     parse_pair,
 )
-from rigcal.cli.demo import run_demo, run_simulated_demo
-from rigcal.pipeline.jobs import parse_terms
-from rigcal.simulate import simulate_scene, write_scene
 
 __all__ = ["register"]
 
@@ -46,6 +43,8 @@ def simulate(
     overwrite: bool = typer.Option(False, "--overwrite"),
 ) -> None:
     """Write a simulated scene with ground truth: .pts files plus truth.json."""
+    from rigcal.pipeline.jobs import parse_terms
+    from rigcal.simulate import simulate_scene, write_scene
 
     check_project(project)
     check_outputs([], [], overwrite, folders=[("OUT_DIR", out_dir, True)])
@@ -69,6 +68,7 @@ def demo(
     simulated stereo rig against its ground truth)."""
 
     check_workers(workers)
+    from rigcal.cli.demo import run_demo, run_simulated_demo
     with exit_on_error(code=EXIT_FAILED):
         code = run_simulated_demo(out_dir, seed, console) if simulated else run_demo(out_dir, console, workers)
     raise typer.Exit(code)

@@ -63,6 +63,7 @@ carry meaning when present, so that what rigcal writes reads back as it was:
 
 from __future__ import annotations
 
+import os
 import re
 from collections import Counter
 from dataclasses import dataclass, field
@@ -116,14 +117,51 @@ def _label(comments: Iterable[str]) -> str:
 
 @dataclass
 class _Points:
-    """The point lines of one camera block: their tokens (5 per line) and 1-based line numbers."""
+    """The point lines of one camera block: their tokens (5 per line) and 1-based line numbers.
+
+    A block read by the vectorised path (:func:`_fast_point_block`) has ``values`` (n, 5) and its
+    ``ids`` (or None) instead of tokens and trailing comments."""
 
     tokens: list[str] = field(default_factory=list)
     lines: list[int] = field(default_factory=list)
     trailing: list[str | None] = field(default_factory=list)   # comment after each point line
+    values: NDArray[np.float64] | None = None
+    ids: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return len(self.lines)
+
+
+#: characters a point block may hold for the vectorised path: digits, signs, '.', exponents, blanks
+_BLOCK_CHARS = str.maketrans("", "", "0123456789+-.eE \t\n")
+#: a point line with a trailing "# id N" comment: (the numbers, the id)
+_LINE_WITH_ID = re.compile(r"^([^#\n]*)#[ \t]*id[ \t]+([0-9]{1,10})[ \t]*$", re.IGNORECASE | re.MULTILINE)
+
+
+def _fast_point_block(chunk: list[str]) -> tuple[NDArray[np.float64], NDArray[np.int64] | None] | None:
+    """The n lines ``chunk`` as an (n, 5) array and their ids, in a few C-level passes, or None when
+    they are anything but plain point lines (5 finite decimal numbers each, and on every line or none a
+    trailing ``# id N`` with distinct N in range): the line-by-line parser then reads them and explains
+    what is wrong.  Values are those ``float()`` gives (numpy's loadtxt rounds correctly)."""
+    text = "\n".join(chunk)
+    ids = None
+    if "#" in text:
+        found = _LINE_WITH_ID.findall(text)
+        if len(found) != len(chunk):
+            return None
+        text = "\n".join(c for c, _ in found)
+        ids = np.array([i for _, i in found], dtype=np.int64)
+        if ids.max(initial=0) > MAX_POINT_ID or np.unique(ids).size != ids.size:
+            return None
+    if text.translate(_BLOCK_CHARS):
+        return None                     # nan, inf, '1_0', ',' or another character: the careful path
+    try:
+        values = np.loadtxt(text.splitlines(), dtype=np.float64, ndmin=2, comments=None)
+    except ValueError:
+        return None
+    if values.shape != (len(chunk), 5) or not np.isfinite(values).all():
+        return None
+    return values, ids
 
 
 class _Parser:
@@ -197,9 +235,16 @@ class _Parser:
             return out
         while self.i < len(self.lines) and not self.lines[self.i].partition("#")[0].strip():
             self.i += 1                 # the column-header comments before the points
-        # fast path: the next n lines are exactly the points (no comment or blank line among them)
+        # fast paths: the next n lines are exactly the points (no comment or blank line among them)
         chunk = self.lines[self.i:self.i + n]
         if len(chunk) == n:
+            fast = _fast_point_block(chunk)
+            if fast is not None:
+                out.values, out.ids = fast
+                out.lines = list(range(self.i + 1, self.i + n + 1))
+                out.trailing = [None] * n
+                self.i += n
+                return out
             if "#" not in "".join(chunk):
                 split, trailing = list(map(str.split, chunk)), [None] * n
             else:                       # e.g. point lines with a trailing "# id N"
@@ -233,6 +278,8 @@ class _Parser:
 
     def point_ids(self, pts: _Points, name: str) -> NDArray[np.int64] | None:
         """The ids of a block's ``# id N`` comments: None when no line has one; all lines or none."""
+        if pts.values is not None:      # read (and checked) by the vectorised path
+            return pts.ids
         if all(c is None for c in pts.trailing):
             return None
         # fast path: every comment is exactly "id N" and the ids are distinct and in range (one regex
@@ -339,14 +386,18 @@ def _parse(path: Path) -> PtsFile:
 
     if not blocks:
         raise parser.error(parser.last_line, "no camera block after the world->TCP line")
-    # one vectorised conversion for the points of all cameras
-    values = parser.floats([t for _, p, _ in blocks for t in p.tokens],
-                           [ln for _, p, _ in blocks for ln in p.lines], 5, "point line")
+    # one vectorised conversion for the points of all cameras the fast path did not read
+    slow = [p for _, p, _ in blocks if p.values is None]
+    values = parser.floats([t for p in slow for t in p.tokens], [ln for p in slow for ln in p.lines], 5,
+                           "point line")
     views: list[View] = []
     offset = 0
     for size, pts, ids in blocks:
-        block = values[offset:offset + len(pts)]
-        offset += len(pts)
+        if pts.values is not None:
+            block = pts.values
+        else:
+            block = values[offset:offset + len(pts)]
+            offset += len(pts)
         views.append(View(object_points=block[:, :3], image_points=block[:, 3:], image_size=size, point_ids=ids))
     keys = [c[len(STATION_COMMENT):].strip() for c in header if c.startswith(STATION_COMMENT)]
     name = keys[0] if keys and keys[0] else path.stem
@@ -408,17 +459,22 @@ def find_pts_files(paths: PathArg | Sequence[PathArg]) -> list[Path]:
     found: dict[Path, Path] = {}
     for p in paths:
         if p.is_dir():
-            candidates = [q for q in p.iterdir() if q.suffix.lower() == ".pts"]
-            for q in candidates:
-                if not q.is_file():         # a folder, a dangling link or a link loop named *.pts
-                    raise FormatError(q, None, "named like a point file but not a readable file "
-                                               "(a folder, or a link to nothing)")
+            # one scan of the folder: its entries know whether they are files or links without a stat each
+            real_folder = p.resolve()
+            with os.scandir(p) as entries:
+                for e in sorted(entries, key=lambda e: e.name):
+                    if not e.name.lower().endswith(".pts") or e.name.lower() == ".pts":
+                        continue
+                    q = p / e.name
+                    if not e.is_file():     # a folder, a dangling link or a link loop named *.pts
+                        raise FormatError(q, None, "named like a point file but not a readable file "
+                                                   "(a folder, or a link to nothing)")
+                    # a link is known by its target (two names of one file are one station)
+                    found.setdefault(q.resolve() if e.is_symlink() else real_folder / e.name, q)
         elif p.is_file():
-            candidates = [p]
+            found.setdefault(p.resolve(), p)
         else:
             raise FormatError(p, None, "no such file or folder")
-        for q in candidates:
-            found.setdefault(q.resolve(), q)
     if not found:
         raise FormatError(", ".join(map(str, paths)), None, "no .pts files found")
     return sorted(found.values(), key=_natural_key)

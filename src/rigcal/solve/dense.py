@@ -56,10 +56,13 @@ def dense_levenberg_marquardt(linearize: Callable[[Any], tuple[Array, Array]],
         except np.linalg.LinAlgError:
             ctl.reject()
             continue
+        pred = predicted_decrease(dx, g, A @ dx)
+        if ctl.model_converged(cost, pred):
+            break
         new_state = retract(state, dx)
         r_new = residuals(new_state)
         new_cost = 0.5 * float(r_new @ r_new)
-        if ctl.judge(cost, new_cost, predicted_decrease(dx, g, A @ dx)):
+        if ctl.judge(cost, new_cost, pred):
             old_cost = cost
             state = new_state
             r, J = linearize(state)

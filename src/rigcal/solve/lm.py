@@ -337,6 +337,10 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
         if ctl.gradient_converged(grad, diag, ne.cost):
             break
         dg, db = solve_damped(ne, ctl.lam)
+        step = np.concatenate([dg, db.ravel()])
+        pred = predicted_decrease(step, grad, _apply_JTJ(ne, dg, db))
+        if ctl.model_converged(ne.cost, pred):
+            break
         new_state = problem.retract(state, dg, db)
         if weight_fn is None:
             # least squares: linearise at the trial state straight away (its cost comes with it).  Near
@@ -346,8 +350,7 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
         else:
             # IRLS: the trial is judged with the current weights, then re-linearised with new ones
             new_cost = weighted_cost(problem.residuals(new_state), w)
-        step = np.concatenate([dg, db.ravel()])
-        if ctl.judge(ne.cost, new_cost, predicted_decrease(step, grad, _apply_JTJ(ne, dg, db))):
+        if ctl.judge(ne.cost, new_cost, pred):
             old_cost = ne.cost
             state = new_state
             ne, r, w = trial if weight_fn is None else _normal_equations(problem, state, layout, weight_fn)

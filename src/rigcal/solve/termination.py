@@ -18,7 +18,10 @@ Termination, tested in this order:
 
 * ``"converged: gradient"`` — before a step, the scaled gradient (the cosine between the residual
   vector and each Jacobian column) ``max_i |g_i| / sqrt(D_ii * 2 f) < gradient_tol``;
-* ``"converged: cost"`` — after an accepted step, ``|f_old - f_new| <= cost_tol * f_old``; or after a
+* ``"converged: cost"`` — before a trial step, when its model promises no more than the tolerance
+  and neither does any one parameter, ``pred <= cost_tol * f`` and ``f * max_i cos_i^2 <= cost_tol *
+  f`` (the trial is then not evaluated: it could not change the answer beyond the tolerance); after an
+  accepted step, ``|f_old - f_new| <= cost_tol * f_old``; or after a
   *rejected* step (trial cost ``f'``) when the model has nothing left to offer:
   ``pred <= cost_tol * f`` and ``f * max_i cos_i^2 <= max(cost_tol * f, |f' - f|)``.
   ``g_i^2 / (2 D_ii) = f cos_i^2`` is the decrease of the model's minimum along parameter i alone,
@@ -148,6 +151,8 @@ class LMControl:
             if ctl.gradient_converged(g, D, cost):
                 break
             dx = solve (A + ctl.lam D) dx = -g          # on a singular system: ctl.reject(); continue
+            if ctl.model_converged(cost, pred):          # nothing left to gain: no trial
+                break
             if ctl.judge(cost, new_cost, pred):          # accepted: damping decreased
                 old, cost = cost, <cost after relinearising at x + dx>
                 if ctl.accepted(old, cost, scaled_step_norm(dx, D)):
@@ -193,6 +198,17 @@ class LMControl:
         if cos_max < self.gradient_tol:
             self._finish(GRADIENT, True)
             self.iterations -= 1                # the test ran before any step of this iteration
+            return True
+        return False
+
+    def model_converged(self, cost: float, predicted: float) -> bool:
+        """Before evaluating a trial step: True (converged on the cost) when the step's model decrease
+        and every one-parameter decrease are within the tolerance (module docstring).  Like the
+        gradient test, this ends the iteration before a trial, which is not counted."""
+        tol = self.cost_tol * max(cost, 1e-300)
+        if 0.0 <= predicted <= tol and self._max_cos2 * cost <= tol:
+            self._finish(COST, True)
+            self.iterations -= 1
             return True
         return False
 
