@@ -209,8 +209,10 @@ def test_function_level_imports_are_only_for_optional_heavy_dependencies_and_say
             targets = _resolve(node, name, path.name == "__init__.py")
             if targets and name.startswith("rigcal.cli"):
                 continue            # a command loads its implementation when it runs (cli/app.py: start-up)
-            if targets:             # a rigcal module: only one that loads a heavy dependency
-                ok = all(t in heavy for t in targets)
+            line = lines[node.lineno - 1]
+            if targets:             # a rigcal module: only one that loads a heavy dependency, or (start-up,
+                # issue 12) a sub-pipeline the common path never needs, said so in its comment
+                ok = all(t in heavy for t in targets) or "start-up" in line
             else:
                 roots = [a.name.split(".")[0] for a in node.names] if isinstance(node, ast.Import) else \
                     [(node.module or "").split(".")[0]]

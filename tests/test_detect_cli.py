@@ -165,7 +165,7 @@ def test_refine_already_refined_points_barely_move(rigcal_process, detected, tmp
 
 
 def test_refine_pulls_perturbed_points_back(detected, tmp_path):
-    from rigcal.pipeline.jobs import refine_pts
+    from rigcal.pipeline.refinement import refine_pts
 
     d, _ = detected
     moved = tmp_path / "moved"

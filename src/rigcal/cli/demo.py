@@ -29,11 +29,11 @@ from rigcal.data.references import (
     opencv_left_reference,
 )
 from rigcal.dataset import Dataset, Station
+from rigcal.pipeline.detection import detect_images
 from rigcal.pipeline.jobs import (
     OutputPaths,
     calibrate_pts,
     compare_with_truth,
-    detect_images,
     stage1_options,
     write_outputs,
 )

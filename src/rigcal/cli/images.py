@@ -44,7 +44,7 @@ def detect(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Detect a calibration pattern in images; write one CalLab .pts file per station."""
-    from rigcal.pipeline.jobs import detect_images
+    from rigcal.pipeline.detection import detect_images
 
     if pattern is None or out is None:
         raise fail("rigcal detect needs --pattern SPEC and --out DIR")
@@ -75,7 +75,7 @@ def refine(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Refine the points of .pts files against their images; report the shift per camera."""
-    from rigcal.pipeline.jobs import refine_pts
+    from rigcal.pipeline.refinement import refine_pts
     from rigcal.report.detection import batch_line, refine_table
 
     if not images or out is None:

@@ -5,7 +5,8 @@ This module sits above ``io``, ``detect``, ``calib`` and ``handeye`` and joins t
 imports it.  The image jobs are :func:`detect_images` (:mod:`rigcal.pipeline.detection`),
 :func:`refine_pts` (:mod:`rigcal.pipeline.refinement`) and :func:`calibrate_images`, which hands the
 detected :class:`~rigcal.dataset.Dataset` to Stage 1 in memory.  OpenCV and Dask are loaded only by
-the tasks that need them, so a calibration from ``.pts`` files loads neither.
+the tasks that need them, and the image pipeline only by :func:`calibrate_images` (start-up), so a
+calibration from ``.pts`` files loads none of them.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,13 +32,13 @@ from rigcal.io.par import format_par
 from rigcal.io.poses import read_poses
 from rigcal.io.pts import find_pts_files, read_pts_folder
 from rigcal.io.textfile import write_texts_atomic
-from rigcal.pipeline.detection import DetectReport, detect_images, write_detections
-from rigcal.pipeline.refinement import RefineReport, refine_pts
 from rigcal.result import Calibration, HandEyeResult, calibration_json_text
 
-__all__ = ["read_dataset", "calibrate_pts", "calibrate_images", "detect_images", "write_detections", "refine_pts",
-           "run_handeye", "robot_poses_for", "OutputPaths", "write_outputs", "stage1_options", "parse_terms",
-           "compare_with_truth", "DetectReport", "RefineReport"]
+if TYPE_CHECKING:
+    from rigcal.pipeline.detection import DetectReport
+
+__all__ = ["read_dataset", "calibrate_pts", "calibrate_images", "run_handeye", "robot_poses_for", "OutputPaths",
+           "write_outputs", "stage1_options", "parse_terms", "compare_with_truth"]
 
 Array = NDArray[np.float64]
 PathArg = str | os.PathLike
@@ -308,6 +309,8 @@ def calibrate_images(paths: Sequence[PathArg], spec: Any, options: Stage1Options
     their names.  Raises :class:`rigcal.errors.DegenerateDataError` when no station is usable, and
     what :func:`detect_images` and :func:`rigcal.calib.stage1.calibrate_stage1` raise.
     """
+    from rigcal.pipeline.detection import detect_images  # start-up: the image pipeline only for images
+
     report = detect_images(paths, spec, detections_dir, camera_globs, scheduler, workers, refine=refine,
                            overwrite=overwrite, progress=progress, dashboard=dashboard)
     if on_detection is not None:
