@@ -208,7 +208,8 @@ def test_symlink_loop_as_output_is_one_line(tmp_path):
 def test_signal_during_calibrate_leaves_no_temp_and_all_or_no_outputs(sig, code, word, tmp_path):
     import signal
 
-    data, truth = simulate_scene(n_stations=800, seed=3)
+    # big enough that the command is still running 1.5 s after its start (about 3 s on 2 cores)
+    data, truth = simulate_scene(n_stations=1500, seed=3)
     write_scene(tmp_path / "big", data, truth)
     outs = [tmp_path / "r.json", tmp_path / "r.par", tmp_path / "r.m"]
     p = subprocess.Popen([sys.executable, "-m", "rigcal.cli", "calibrate", str(tmp_path / "big"), "--out", str(outs[0]),

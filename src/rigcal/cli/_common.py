@@ -169,9 +169,12 @@ def _input_files(paths: Sequence[Path]) -> dict[Path, Path]:
     for p in paths:
         try:
             if p.is_dir():
-                out[p.resolve()] = p
-                for q in p.iterdir():
-                    out.setdefault(q.resolve(), q)
+                real = p.resolve()
+                out[real] = p
+                with os.scandir(p) as entries:       # only links need a realpath (start-up: 1000 files)
+                    for e in entries:
+                        q = p / e.name
+                        out.setdefault(q.resolve() if e.is_symlink() else real / e.name, q)
             elif p.exists():
                 out[p.resolve()] = p
         except (OSError, RuntimeError):

@@ -457,6 +457,17 @@ def find_pts_files(paths: PathArg | Sequence[PathArg]) -> list[Path]:
     if not paths:
         raise FormatError("<no path>", None, "no .pts file or folder given")
     found: dict[Path, Path] = {}
+    real_parents: dict[Path, Path] = {}
+
+    def real_path(q: Path) -> Path:
+        """``q.resolve()``, with one resolve per folder: a file that is no link is its folder's real
+        path plus its name (a thousand files need one realpath, not a thousand)."""
+        if q.is_symlink():
+            return q.resolve()
+        if q.parent not in real_parents:
+            real_parents[q.parent] = q.parent.resolve()
+        return real_parents[q.parent] / q.name
+
     for p in paths:
         if p.is_dir():
             # one scan of the folder: its entries know whether they are files or links without a stat each
@@ -472,7 +483,7 @@ def find_pts_files(paths: PathArg | Sequence[PathArg]) -> list[Path]:
                     # a link is known by its target (two names of one file are one station)
                     found.setdefault(q.resolve() if e.is_symlink() else real_folder / e.name, q)
         elif p.is_file():
-            found.setdefault(p.resolve(), p)
+            found.setdefault(real_path(p), p)
         else:
             raise FormatError(p, None, "no such file or folder")
     if not found:
