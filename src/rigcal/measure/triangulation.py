@@ -1,0 +1,223 @@
+"""Triangulation of points seen by N >= 2 calibrated cameras of a rigcal calibration, with covariance.
+
+A point ``X`` (in the *measurement frame*: the object frame of a station of the calibration, e.g. the
+robot's world of a volumetric calibration, or the rig frame cam0) projects into camera c as
+``uv_c = project_c(R_c X + t_c)`` with ``[R_c | t_c] = T_cam_cam0[c] @ T_cam0_frame``.  Distortion is
+handled exactly: pixels are undistorted iteratively into rays for the linear start, and the
+maximum-likelihood refinement projects through the full model.
+
+* ``"linear"``: the DLT of the point (Hartley & Zisserman, MVG section 12.2) on the undistorted
+  normalised rays: two rows ``x_n P3 - P1``, ``y_n P3 - P2`` per camera, the smallest right singular
+  vector of the stacked (2N, 4) system (batched over points).
+* ``"ml"``: Gauss-Newton on the pixel reprojection error from the linear point (batched; a few
+  iterations).
+
+Covariance (first order at the solution, H_X = d r / d X (2N, 3)): from the pixel noise
+``sigma^2 (H_X^T H_X)^-1``; with the calibration's own covariance Sigma_theta (its free intrinsics and
+rig parameters, and the pose of the frame's station, in the solver's perturbation coordinates) also
+``G Sigma_theta G^T``, ``G = (H_X^T H_X)^-1 H_X^T H_theta`` (the point's sensitivity to the
+calibration parameters).  Points seen by fewer than 2 cameras, or whose rays are nearly parallel
+(``H_X^T H_X`` near singular), are reported (``status``), never guessed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rigcal.errors import InputError
+from rigcal.geometry import chain_left_rotation
+from rigcal.result import Calibration
+
+Array = NDArray[np.float64]
+
+METHODS = ("linear", "ml")
+ML_ITERATIONS = 20
+#: rays nearly parallel: the condition number of H_X^T H_X above this
+PARALLEL_COND = 1e12
+
+OK, TOO_FEW, PARALLEL = "ok", "seen by fewer than 2 cameras", "rays nearly parallel"
+
+
+@dataclass
+class Triangulation:
+    """Points ``X`` (M, 3) in the measurement frame, their covariance ``cov`` (M, 3, 3), the pixel RMS of
+    their reprojection ``rms_px`` (M,), the number of cameras ``n_cameras`` (M,) and ``status`` (M,)
+    (:data:`OK`, :data:`TOO_FEW`, :data:`PARALLEL`); X and cov are NaN where status is not OK."""
+
+    X: Array
+    cov: Array
+    rms_px: Array
+    n_cameras: NDArray[np.int64]
+    status: NDArray[np.str_]
+
+    @property
+    def std(self) -> Array:
+        """(M, 3) standard deviations of X, Y, Z."""
+        return np.sqrt(np.maximum(np.einsum("mii->mi", self.cov), 0.0))
+
+
+def _frame_poses(cal: Calibration, station: int | None) -> tuple[Array, Array]:
+    """``R_c`` (C, 3, 3), ``t_c`` (C, 3) of ``T_cam_cam0[c] @ T_cam0_frame``."""
+    T0 = np.eye(4)
+    if station is not None:
+        T = cal.T_cam0_object[station] if 0 <= station < len(cal.T_cam0_object) else None
+        if T is None:
+            raise InputError(f"station {station} has no solved pose in the calibration: no measurement frame")
+        T0 = np.asarray(T, dtype=float)
+    T = np.stack([np.asarray(Tc, dtype=float) @ T0 for Tc in cal.T_cam_cam0])
+    return T[:, :3, :3], T[:, :3, 3]
+
+
+def _linear(rays: Array, seen: NDArray[np.bool_], R: Array, t: Array) -> Array:
+    """Linear triangulation (M, 3) of normalised rays (C, M, 2), masked by ``seen`` (C, M)."""
+    C, M = seen.shape
+    P = np.concatenate([R, t[:, :, None]], axis=2)                     # (C, 3, 4)
+    A = np.zeros((M, 2 * C, 4))
+    w = seen.T[:, :, None].astype(float)                              # (M, C, 1)
+    x, y = rays[..., 0].T[:, :, None], rays[..., 1].T[:, :, None]     # (M, C, 1)
+    A[:, 0::2] = (x * P[None, :, 2] - P[None, :, 0]) * w
+    A[:, 1::2] = (y * P[None, :, 2] - P[None, :, 1]) * w
+    # scale rows for conditioning: each row to unit norm (a zero row stays zero)
+    A = A / np.maximum(np.linalg.norm(A, axis=2, keepdims=True), 1e-300)
+    _, _, Vt = np.linalg.svd(A)
+    Xh = Vt[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return Xh[:, :3] / Xh[:, 3:]
+
+
+def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, method: str = "ml",
+                pixel_sigma: float | None = None, with_calibration_covariance: bool = False) -> Triangulation:
+    """Triangulate points from their pixels ``uv`` (C, M, 2) in the C cameras of ``cal`` (NaN: not seen).
+
+    ``station`` picks the measurement frame (the object frame of that station; None: the rig frame
+    cam0).  ``pixel_sigma`` (pixels) defaults to the calibration's residual sigma.  See the module
+    docstring for the methods and the covariance.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown triangulation method {method!r}; the methods are {', '.join(METHODS)}")
+    uv = np.asarray(uv, dtype=float)
+    C = len(cal.cameras)
+    if uv.ndim != 3 or uv.shape[0] != C or uv.shape[2] != 2:
+        raise InputError(f"triangulate: pixels must have shape ({C}, M, 2) (one row per camera), got {uv.shape}")
+    M = uv.shape[1]
+    seen = np.isfinite(uv).all(axis=2)                                 # (C, M)
+    n_cam = seen.sum(axis=0)
+    R, t = _frame_poses(cal, station)
+    rays = np.full((C, M, 2), np.nan)
+    for c, cam in enumerate(cal.cameras):
+        if seen[c].any():
+            rays[c, seen[c]] = cam.unproject(uv[c, seen[c]])[:, :2]
+    seen &= np.isfinite(rays).all(axis=2)
+    n_cam = seen.sum(axis=0)
+    good = n_cam >= 2
+    X = np.full((M, 3), np.nan)
+    if good.any():
+        X[good] = _linear(np.where(seen[..., None], rays, 0.0)[:, good], seen[:, good], R, t)
+    if method == "ml":
+        for _ in range(ML_ITERATIONS):
+            N, g = _normal_terms(cal, X, uv, seen, R, t, good)
+            delta = np.zeros_like(X)
+            ok = good & (np.abs(np.linalg.det(N)) > 0)
+            delta[ok] = -np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
+            X = X + delta
+            if not np.any(np.abs(delta[ok]) > 1e-12 * (1.0 + np.abs(X[ok]))):
+                break
+    N, _ = _normal_terms(cal, X, uv, seen, R, t, good)
+    r = _residuals(cal, X, uv, seen, R, t)
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(np.sum(np.where(seen[..., None], r, 0.0) ** 2, axis=(0, 2)) / np.maximum(n_cam, 1))
+    status = np.full(M, OK, dtype=object)
+    status[~good] = TOO_FEW
+    cond = np.full(M, np.inf)
+    if good.any():
+        cond[good] = np.linalg.cond(N[good])
+    parallel = good & ~(cond < PARALLEL_COND)
+    status[parallel] = PARALLEL
+    valid = good & ~parallel
+    sigma2 = float(cal.covariance.sigma2) if pixel_sigma is None else float(pixel_sigma) ** 2
+    cov = np.full((M, 3, 3), np.nan)
+    if valid.any():
+        Ninv = np.linalg.inv(N[valid])
+        cov[valid] = sigma2 * Ninv
+        if with_calibration_covariance:
+            cov[valid] += _calibration_part(cal, X[valid], seen[:, valid], R, t, station, Ninv)
+    X[~valid] = np.nan
+    rms[~valid] = np.nan
+    return Triangulation(X, cov, rms, n_cam.astype(np.int64), status.astype(str))
+
+
+def _residuals(cal: Calibration, X: Array, uv: Array, seen: NDArray[np.bool_], R: Array, t: Array) -> Array:
+    """Reprojection residuals (C, M, 2), zero where not seen."""
+    r = np.zeros(uv.shape)
+    for c, cam in enumerate(cal.cameras):
+        m = seen[c] & np.isfinite(X).all(axis=1)
+        if m.any():
+            r[c, m] = cam.project(X[m] @ R[c].T + t[c]) - uv[c, m]
+    return r
+
+
+def _normal_terms(cal: Calibration, X: Array, uv: Array, seen: NDArray[np.bool_], R: Array, t: Array,
+                  good: NDArray[np.bool_]) -> tuple[Array, Array]:
+    """``H_X^T H_X`` (M, 3, 3) and ``H_X^T r`` (M, 3) summed over the cameras that see each point."""
+    M = X.shape[0]
+    N = np.zeros((M, 3, 3))
+    g = np.zeros((M, 3))
+    for c, cam in enumerate(cal.cameras):
+        m = seen[c] & good
+        if not m.any():
+            continue
+        pred, J_p, _ = cam.dx_project(X[m] @ R[c].T + t[c])
+        H = J_p @ R[c]                                                  # (m, 2, 3)
+        r = pred - uv[c, m]
+        N[m] += np.swapaxes(H, 1, 2) @ H
+        g[m] += np.einsum("mki,mk->mi", H, r)
+    return N, g
+
+
+def _calibration_part(cal: Calibration, X: Array, seen: NDArray[np.bool_], R: Array, t: Array,
+                      station: int | None, Ninv: Array) -> Array:
+    """``G Sigma_theta G^T`` (m, 3, 3) of the points X (m, 3) (module docstring)."""
+    cov = cal.covariance
+    if cov is None or cov.matrix is None:
+        raise InputError("the calibration has no covariance (--with-calibration-covariance needs one)")
+    names = cov.names
+    Pg = len(names)
+    Sigma = np.asarray(cov.matrix, dtype=float)
+    n_pose = 0
+    if station is not None:
+        sc = cov.station_cov[station] if cov.station_cov else None
+        cross = cov.station_cross[station] if cov.station_cross else None
+        if sc is None or cross is None:
+            raise InputError(f"the calibration lacks the covariance of station {station}'s pose")
+        Sigma = np.block([[Sigma, np.asarray(cross)], [np.asarray(cross).T, np.asarray(sc)]])
+        n_pose = 6
+    T0 = np.eye(4) if station is None else np.asarray(cal.T_cam0_object[station], dtype=float)
+    m = len(X)
+    G = np.zeros((m, 3, Pg + n_pose))
+    p0 = X @ T0[:3, :3].T + T0[:3, 3]                                 # points in cam0
+    for c, cam in enumerate(cal.cameras):
+        s = seen[c]
+        if not s.any():
+            continue
+        p = X[s] @ R[c].T + t[c]
+        _, J_p, J_th = cam.dx_project(p)
+        H_X = J_p @ R[c]
+        H_th = np.zeros((int(s.sum()), 2, Pg + n_pose))
+        prefix = f"{cal.camera_names[c]}."
+        intr = [i for i, n in enumerate(names) if n.startswith(prefix) and ".rig." not in n]
+        H_th[:, :, intr] = J_th @ cal.free_maps[c]
+        Tr = np.asarray(cal.T_cam_cam0[c], dtype=float)
+        if c > 0:
+            rig = [names.index(f"{prefix}rig.{k}") for k in ("rx", "ry", "rz", "tx", "ty", "tz")]
+            H_th[:, :, rig[:3]] = chain_left_rotation(J_p, p0[s] @ Tr[:3, :3].T)
+            H_th[:, :, rig[3:]] = J_p
+        if n_pose:
+            JR = J_p @ Tr[:3, :3]
+            H_th[:, :, Pg:Pg + 3] = chain_left_rotation(JR, X[s] @ T0[:3, :3].T)
+            H_th[:, :, Pg + 3:] = JR
+        G[s] += np.swapaxes(H_X, 1, 2) @ H_th
+    G = -(Ninv @ G)
+    return G @ Sigma @ np.swapaxes(G, 1, 2)
