@@ -181,7 +181,7 @@ def _dlt(X, uv, Xh, uvh, view: View, ref_name: str) -> MethodResult:
 def _tsai(X, uv, Xh, uvh, sensor: SensorData | None, ref_name: str) -> MethodResult:
     row = MethodResult("tsai", ref_name)
     if sensor is None:
-        row.note = "not run: Tsai's method needs the sensor data (--sensor sensor.toml)"
+        row.note = "not run: Tsai's method needs the camera's sensor data (dx, dy, Ncx, Nfx, Cx, Cy)"
         return row
     try:
         res = tsai_calibrate(X, uv, sensor)

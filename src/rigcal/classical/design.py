@@ -227,7 +227,7 @@ def _uniform(volume: Array, n: int, rng: np.random.Generator, P: Array, sizes, s
         out = np.concatenate([out, cand[_visible(P, sizes, cand)]])
         if len(out) >= total:
             return out[:total].reshape(size + (n, 3))
-    raise DegenerateDataError("design: the cameras see (almost) none of the volume: check --volume and the "
+    raise DegenerateDataError("design: the cameras see (almost) none of the volume: check the volume and the "
                               "calibration's frame")
 
 
@@ -258,7 +258,7 @@ def design_study(cal: Calibration, volume, n_values, strategy: str = "grid", pix
     lattice = lattice[_visible(P, sizes, lattice)]
     if len(lattice) < max(n_values):
         raise DegenerateDataError(f"design: the cameras see {len(lattice)} of the volume's 343 lattice points, fewer "
-                                  f"than {max(n_values)}: check --volume")
+                                  f"than {max(n_values)}: check the volume")
     # corner-first farthest-point order of the visible lattice: the grid design of any n is its prefix
     order = _farthest(lattice[np.argsort(np.linalg.norm(lattice - lattice.mean(0), axis=1))[::-1]], len(lattice))
     rows, designed = [], {}

@@ -56,7 +56,7 @@ def volumetric_dataset(tables: Sequence[PointTable], names: Sequence[str] | None
     declared = {t.units for t in tables if t.units is not None}
     if units is None and len(declared) > 1:
         raise InputError(f"volumetric: the CSVs declare different units ({', '.join(sorted(declared))}); give "
-                         f"--units or make them agree")
+                         f"the length unit or make them agree", option="units")
     target = units or next((t.units for t in tables if t.units is not None), None)
 
     def scale_of(t: PointTable) -> float:
@@ -78,7 +78,8 @@ def volumetric_dataset(tables: Sequence[PointTable], names: Sequence[str] | None
                              f"{ref.X[row].tolist()}: the CSVs must share the world frame and the row order")
         size = (image_sizes[i] if image_sizes is not None and image_sizes[i] is not None else t.image_size)
         if size is None:
-            raise InputError(f"{where}: no image size: give '# image size: W H' in the file or --image-size")
+            raise InputError(f"{where}: no image size: give '# image size: W H' in the file, or the image size",
+                                 option="image_size")
         seen = t.seen
         if seen.sum() < 6:
             raise DegenerateDataError(f"{where}: the camera saw {int(seen.sum())} point positions; a camera needs at "

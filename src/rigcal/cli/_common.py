@@ -96,6 +96,9 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "skew": "--skew",
     "max_iterations": "--max-iterations",
     "fixed": "--fix",
+    "units": "give it with --units",
+    "holdout": "--holdout",
+    "alpha": "--alpha",
 }
 
 

@@ -201,7 +201,7 @@ def undistort_command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output images."),
 ) -> None:
     """Undistort images with a calibrated model (exact inverse remap) into an ideal pinhole camera."""
-    import cv2
+    import cv2  # image reading, resampling and writing
 
     from rigcal.classical.undistortion import new_camera_matrix, undistortion_maps
     from rigcal.io.importers import load_models
@@ -223,10 +223,11 @@ def undistort_command(
     targets = [out / f.name for f in files]
     if len({t.name for t in targets}) != len(targets):
         raise fail("two images have the same file name: they would overwrite each other in --out")
-    check_outputs([("--out", t) for t in targets[:1]], [calibration] + files, True, folders=[("--out", out, False)])
-    clash = [t for t in targets if t.exists()]
-    if clash and not overwrite:
-        raise fail(f"{clash[0]} exists (use --overwrite to replace it)")
+    if out.is_dir():        # every target is checked: none may be an input, none replaced without --overwrite
+        check_outputs([(f"--out ({t.name})", t) for t in targets], [calibration] + files, overwrite,
+                      folders=[("--out", out, False)])
+    elif not out.parent.is_dir():
+        raise fail(f"{out.parent}: no such folder (for --out {out})")
     with exit_on_error():
         models = load_models(calibration)
         idx = models.camera_index(camera) if camera is not None else 0

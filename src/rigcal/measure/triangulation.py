@@ -117,13 +117,26 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
     if good.any():
         X[good] = _linear(np.where(seen[..., None], rays, 0.0)[:, good], seen[:, good], R, t)
     if method == "ml":
+        cost = _point_cost(cal, X, uv, seen, R, t)
         for _ in range(ML_ITERATIONS):
             N, g = _normal_terms(cal, X, uv, seen, R, t, good)
             delta = np.zeros_like(X)
-            ok = good & (np.abs(np.linalg.det(N)) > 0)
+            with np.errstate(invalid="ignore"):
+                ok = good & np.isfinite(N).all(axis=(1, 2)) & (np.abs(np.linalg.det(np.nan_to_num(N))) > 0)
             delta[ok] = -np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
-            X = X + delta
-            if not np.any(np.abs(delta[ok]) > 1e-12 * (1.0 + np.abs(X[ok]))):
+            # a Gauss-Newton step is kept only where it lowers the point's cost (else halved, up to 8 times)
+            step = delta
+            for _ in range(8):
+                trial = X + step
+                new = _point_cost(cal, trial, uv, seen, R, t)
+                better = ok & (new <= cost)
+                X = np.where(better[:, None], trial, X)
+                cost = np.where(better, new, cost)
+                ok &= ~better
+                if not ok.any():
+                    break
+                step = 0.5 * step
+            if not np.any(np.abs(delta[good]) > 1e-12 * (1.0 + np.abs(X[good]))):
                 break
     N, _ = _normal_terms(cal, X, uv, seen, R, t, good)
     r = _residuals(cal, X, uv, seen, R, t)
@@ -132,8 +145,9 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
     status = np.full(M, OK, dtype=object)
     status[~good] = TOO_FEW
     cond = np.full(M, np.inf)
-    if good.any():
-        cond[good] = np.linalg.cond(N[good])
+    finite = good & np.isfinite(N).all(axis=(1, 2))
+    if finite.any():
+        cond[finite] = np.linalg.cond(N[finite])
     parallel = good & ~(cond < PARALLEL_COND)
     status[parallel] = PARALLEL
     valid = good & ~parallel
@@ -147,6 +161,13 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
     X[~valid] = np.nan
     rms[~valid] = np.nan
     return Triangulation(X, cov, rms, n_cam.astype(np.int64), status.astype(str))
+
+
+def _point_cost(cal: Calibration, X: Array, uv: Array, seen: NDArray[np.bool_], R: Array, t: Array) -> Array:
+    """Sum of squared residuals (M,) over the cameras that see each point (inf where not finite)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        c = np.sum(_residuals(cal, X, uv, seen, R, t) ** 2, axis=(0, 2))
+    return np.where(np.isfinite(c), c, np.inf)
 
 
 def _residuals(cal: Calibration, X: Array, uv: Array, seen: NDArray[np.bool_], R: Array, t: Array) -> Array:
@@ -182,7 +203,7 @@ def _calibration_part(cal: Calibration, X: Array, seen: NDArray[np.bool_], R: Ar
     """``G Sigma_theta G^T`` (m, 3, 3) of the points X (m, 3) (module docstring)."""
     cov = cal.covariance
     if cov is None or cov.matrix is None:
-        raise InputError("the calibration has no covariance (--with-calibration-covariance needs one)")
+        raise InputError("the calibration has no covariance: the calibration part of the point covariance needs one")
     names = cov.names
     Pg = len(names)
     Sigma = np.asarray(cov.matrix, dtype=float)
