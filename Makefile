@@ -15,12 +15,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/rigcal demo
 
+# two pytest workers (pytest-xdist): the suite is CPU-bound and CI has 2 cores; TEST_WORKERS=0 runs it serially.
+# The timing tests (speed against OpenCV, time budgets) run afterwards, alone, so that no other test skews them.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) -m "not timing"
+	$(VENV)/bin/python -m pytest -q -m timing
 
 # the edit loop: everything but the tests marked slow (statistics over many seeds, subprocesses, real data)
 test-fast: $(STAMP)
-	$(VENV)/bin/python -m pytest -q -m "not slow"
+	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) -m "not slow"
 
 # every reader fed mutated files for about five minutes (make test runs 40 examples per reader)
 fuzz: $(STAMP)

@@ -104,5 +104,6 @@ def test_corpus_case(case: Case, pristine: Path, tmp_path: Path):
         assert not unexpected, f"changed {sorted(unexpected)}, expected only {case.writes}"
         for w in case.writes:
             assert any(fnmatch.fnmatch(k, w) for k in changed), f"nothing written for {w}"
+        flat = " ".join(r.output.split())           # a console narrower than the line wraps it
         for s in case.warns:
-            assert s in r.output, f"the output does not say {s!r}: {r.output[-2000:]}"
+            assert " ".join(s.split()) in flat, f"the output does not say {s!r}: {r.output[-2000:]}"

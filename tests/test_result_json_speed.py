@@ -10,7 +10,7 @@ from rigcal import simulate_scene
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.result import Calibration
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.timing]   # timing: run alone (make test runs them after the parallel part)
 
 
 def _same(a: Calibration, b: Calibration) -> None:
