@@ -28,7 +28,7 @@ from rigcal.detect import detect_file, load_image, parse_pattern
 from rigcal.detect.circles import blob_detector, finish_grid
 from rigcal.detect.image import to_float, to_uint8
 
-pytestmark = [pytest.mark.slow, pytest.mark.timing]   # timing: run alone (make test runs them after the parallel part)
+pytestmark = [pytest.mark.slow, pytest.mark.timing]   # timing: run alone (make test runs them first, before the parallel part)
 
 MAX_FINISH_RATIO = 0.75   # finish_grid (refine, order, check the dots) / OpenCV reference
 MAX_TOTAL_RATIO = 2.5     # detect_file / OpenCV reference: catches e.g. needless extra detector attempts

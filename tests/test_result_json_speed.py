@@ -10,7 +10,7 @@ from rigcal import simulate_scene
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.result import Calibration
 
-pytestmark = [pytest.mark.slow, pytest.mark.timing]   # timing: run alone (make test runs them after the parallel part)
+pytestmark = [pytest.mark.slow, pytest.mark.timing]   # timing: run alone (make test runs them first, before the parallel part)
 
 
 def _same(a: Calibration, b: Calibration) -> None:
@@ -28,7 +28,7 @@ def test_a_1000_station_result_is_written_and_read_in_under_0_3_s_each_exactly(t
     cal = calibrate_stage1(data, Stage1Options(reject=False, max_iterations=2))
     path = tmp_path / "r.json"
     write, read = [], []
-    for _ in range(3):
+    for _ in range(5):
         t = time.perf_counter()
         cal.save_json(path, overwrite=True)
         write.append(time.perf_counter() - t)
