@@ -10,7 +10,10 @@ dx = dy = 0.0067 mm, radial distortion k1 = 0.0015 mm^-2 in Tsai's model, f = 16
 * Tsai (non-coplanar) on the first view, with the sensor data perturbed by ``error`` (2 sigma);
 * the DLT (linear) on the first view: it takes no sensor data, so its error is the pixel noise and
   the distortion it ignores;
-* Zhang: rigcal's Stage 1 on all six views (radial terms to the 7th order): nothing is taken as known.
+* Zhang: rigcal's Stage 1 on all six views (radial terms to the 7th order).  Nothing is taken as
+  known, unless ``zhang_distortion_error`` (the seed's protocol for Zhang: "a radial lens distortion"
+  error): the radial coefficients are then held fixed at their true values times ``1 + e`` (e Gaussian,
+  ``error`` at 2 sigma), as a Zhang calibration given a wrong distortion would be.
 
 Returns the errors (estimate - truth) of the first view's pose per method, (trials, 6): translation
 (target units) then the rotation vector of ``R_est R_true^T`` in degrees.  docs/classical.md shows the
@@ -23,7 +26,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal import geometry as geo
+from rigcal.calib.bundle import IntrinsicsOptions
+from rigcal.calib.init import initialise
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.camera import CameraModel
 from rigcal.classical.dlt import dlt_calibrate
 from rigcal.classical.tsai import SensorData, _distort, tsai_calibrate
 from rigcal.dataset import Dataset, Station, View
@@ -33,6 +39,9 @@ Array = NDArray[np.float64]
 SEED_SENSOR = SensorData(dx=0.0067, dy=0.0067, Ncx=1280, Nfx=1280, Cx=640, Cy=512)
 SEED_F_MM = 16.0
 SEED_K1 = 0.0015
+#: rigcal's radial coefficients of that lens (the series of the inverse of Tsai's model, TsaiResult.camera)
+_KF = SEED_K1 * SEED_F_MM ** 2
+TRUE_RADIAL = {"k1": -_KF, "k2": 3 * _KF ** 2, "k3": -12 * _KF ** 3}
 
 
 def _target() -> Array:
@@ -50,7 +59,7 @@ def _pixels(X: Array, T: Array) -> Array:
 
 
 def sensor_error_monte_carlo(trials: int = 200, error: float = 0.05, pixel_sigma: float = 0.2,
-                             seed: int = 0) -> dict[str, Array]:
+                             seed: int = 0, zhang_distortion_error: bool = False) -> dict[str, Array]:
     """The experiment of the module docstring: ``{"dlt", "tsai", "zhang"}`` -> (trials, 6) pose errors."""
     rng = np.random.default_rng(seed)
     X = _target()
@@ -69,7 +78,18 @@ def sensor_error_monte_carlo(trials: int = 200, error: float = 0.05, pixel_sigma
         out["tsai"].append(pose_error(tsai_calibrate(X, uvs[0], sensor).T_cam_world))
         out["dlt"].append(pose_error(dlt_calibrate(X, uvs[0]).T_cam_world))
         data = Dataset([Station([View(X, uv, (1280, 1024))], name=f"v{i}") for i, uv in enumerate(uvs)], ["cam0"])
-        cal = calibrate_stage1(data, Stage1Options(terms=("radial3", "radial5", "radial7"), reject=False))
+        terms = ("radial3", "radial5", "radial7")
+        if zhang_distortion_error:
+            guess = initialise(data, terms)
+            cam = guess.cameras[0]
+            wrong = {k: v * (1 + rng.normal(0, sd)) for k, v in TRUE_RADIAL.items()}
+            guess.cameras[0] = CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, terms=terms,
+                                           distortion=wrong, name=cam.name)
+            cal = calibrate_stage1(data, Stage1Options(terms=terms, reject=False,
+                                                       intrinsics=IntrinsicsOptions(fixed=tuple(TRUE_RADIAL))),
+                                   initial=guess)
+        else:
+            cal = calibrate_stage1(data, Stage1Options(terms=terms, reject=False))
         out["zhang"].append(pose_error(cal.T_cam0_object[0]))
     return {m: np.array(v) for m, v in out.items()}
 
