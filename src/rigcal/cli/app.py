@@ -3,7 +3,7 @@
 Command groups: :mod:`.calibrate` (calibrate, handeye), :mod:`.images` (detect, refine),
 :mod:`.simulate` (simulate, demo), :mod:`.export`, :mod:`.analysis` (uncertainty, diff,
 crossvalidate), :mod:`.report`, :mod:`.classical` (compare-methods, volumetric, design, undistort,
-fit-undistortion).  Every command parses, calls one library function and prints; the
+fit-undistortion), :mod:`.measure` (triangulate, accuracy).  Every command parses, calls one library function and prints; the
 shared consoles, error lines and exit codes are :mod:`._common`.  Nothing imports the CLI.
 
 Start-up (issue 12): a command imports the library modules it runs inside its function, so that
@@ -25,7 +25,7 @@ import typer
 import typer.core
 from rich.text import Text
 
-from rigcal.cli import analysis, calibrate, classical, export, images, report, simulate
+from rigcal.cli import analysis, calibrate, classical, export, images, measure, report, simulate
 from rigcal.cli._common import err_console
 
 try:                                   # typer >= 0.2x carries its own copy of click
@@ -59,7 +59,7 @@ class RigcalGroup(typer.core.TyperGroup):
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=RigcalGroup,
                   help="rigcal: calibrate cameras and camera rigs, then measure with them.")
 
-for _group in (calibrate, images, simulate, export, analysis, report, classical):
+for _group in (calibrate, images, simulate, export, analysis, report, classical, measure):
     _group.register(app)
 
 #: per command, the options that take every value up to the next option

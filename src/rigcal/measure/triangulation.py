@@ -9,8 +9,13 @@ maximum-likelihood refinement projects through the full model.
 * ``"linear"``: the DLT of the point (Hartley & Zisserman, MVG section 12.2) on the undistorted
   normalised rays: two rows ``x_n P3 - P1``, ``y_n P3 - P2`` per camera, the smallest right singular
   vector of the stacked (2N, 4) system (batched over points).
+* ``"iterative"``: Hartley & Sturm's iterative linear method ("Triangulation", CVIU 1997): the linear
+  system reweighted by ``1 / (P3 . X)`` of the previous solution, so that each row's algebraic error
+  becomes the (normalised) image error; a few rounds.
+* ``"midpoint"``: the point closest to all the rays in the least-squares sense,
+  ``sum_c (I - d_c d_c^T) (X - o_c) = 0`` (camera centres ``o_c``, unit ray directions ``d_c``).
 * ``"ml"``: Gauss-Newton on the pixel reprojection error from the linear point (batched; a few
-  iterations).
+  iterations; a step is kept only where it lowers the point's cost).
 
 Covariance (first order at the solution, H_X = d r / d X (2N, 3)): from the pixel noise
 ``sigma^2 (H_X^T H_X)^-1``; with the calibration's own covariance Sigma_theta (its free intrinsics and
@@ -33,7 +38,8 @@ from rigcal.result import Calibration
 
 Array = NDArray[np.float64]
 
-METHODS = ("linear", "ml")
+METHODS = ("linear", "iterative", "midpoint", "ml")
+ITERATIVE_ROUNDS = 5
 ML_ITERATIONS = 20
 #: rays nearly parallel: the condition number of H_X^T H_X above this
 PARALLEL_COND = 1e12
@@ -71,21 +77,51 @@ def _frame_poses(cal: Calibration, station: int | None) -> tuple[Array, Array]:
     return T[:, :3, :3], T[:, :3, 3]
 
 
-def _linear(rays: Array, seen: NDArray[np.bool_], R: Array, t: Array) -> Array:
-    """Linear triangulation (M, 3) of normalised rays (C, M, 2), masked by ``seen`` (C, M)."""
+def _linear(rays: Array, seen: NDArray[np.bool_], R: Array, t: Array, rounds: int = 1) -> Array:
+    """Linear (rounds = 1) or Hartley-Sturm iterative triangulation (M, 3) of normalised rays (C, M, 2),
+    masked by ``seen`` (C, M): the smallest eigenvector of ``A^T A`` (M, 4, 4), A the 2C DLT rows."""
     C, M = seen.shape
     P = np.concatenate([R, t[:, :, None]], axis=2)                     # (C, 3, 4)
-    A = np.zeros((M, 2 * C, 4))
     w = seen.T[:, :, None].astype(float)                              # (M, C, 1)
     x, y = rays[..., 0].T[:, :, None], rays[..., 1].T[:, :, None]     # (M, C, 1)
-    A[:, 0::2] = (x * P[None, :, 2] - P[None, :, 0]) * w
-    A[:, 1::2] = (y * P[None, :, 2] - P[None, :, 1]) * w
-    # scale rows for conditioning: each row to unit norm (a zero row stays zero)
-    A = A / np.maximum(np.linalg.norm(A, axis=2, keepdims=True), 1e-300)
-    _, _, Vt = np.linalg.svd(A)
-    Xh = Vt[:, -1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return Xh[:, :3] / Xh[:, 3:]
+    rows_u = (x * P[None, :, 2] - P[None, :, 0]) * w                  # (M, C, 4)
+    rows_v = (y * P[None, :, 2] - P[None, :, 1]) * w
+    scale = np.ones((M, C, 1))
+    X = np.full((M, 3), np.nan)
+    for _ in range(rounds):
+        A = np.concatenate([rows_u / scale, rows_v / scale], axis=1)  # (M, 2C, 4)
+        _, vecs = np.linalg.eigh(np.swapaxes(A, 1, 2) @ A)
+        Xh = vecs[:, :, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            X = Xh[:, :3] / Xh[:, 3:]
+            # Hartley-Sturm: weight each camera's rows by the depth P3 . X of the current solution
+            depth = (X @ P[:, 2, :3].T + P[:, 2, 3])[:, :, None]        # (M, C, 1)
+        ok = np.isfinite(depth) & (np.abs(depth) > 0)
+        scale = np.where(ok, np.abs(depth), 1.0)
+    return X
+
+
+def _midpoint(rays: Array, seen: NDArray[np.bool_], R: Array, t: Array) -> Array:
+    """The least-squares closest point (M, 3) to the rays of the cameras that see each point."""
+    C, M = seen.shape
+    A = np.zeros((M, 3, 3))
+    b = np.zeros((M, 3))
+    for c in range(C):
+        m = seen[c]
+        if not m.any():
+            continue
+        d = np.concatenate([rays[c, m], np.ones((int(m.sum()), 1))], axis=1) @ R[c]     # R^T (x, y, 1)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        o = -R[c].T @ t[c]                                             # camera centre in the frame
+        Pm = np.eye(3)[None] - d[:, :, None] * d[:, None, :]          # (m, 3, 3) projector off the ray
+        A[m] += Pm
+        b[m] += Pm @ o
+    with np.errstate(invalid="ignore"):
+        det = np.linalg.det(A)
+    X = np.full((M, 3), np.nan)
+    ok = np.abs(det) > 1e-300
+    X[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    return X
 
 
 def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, method: str = "ml",
@@ -115,7 +151,11 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
     good = n_cam >= 2
     X = np.full((M, 3), np.nan)
     if good.any():
-        X[good] = _linear(np.where(seen[..., None], rays, 0.0)[:, good], seen[:, good], R, t)
+        r0 = np.where(seen[..., None], rays, 0.0)[:, good]
+        if method == "midpoint":
+            X[good] = _midpoint(r0, seen[:, good], R, t)
+        else:
+            X[good] = _linear(r0, seen[:, good], R, t, ITERATIVE_ROUNDS if method == "iterative" else 1)
     if method == "ml":
         cost = _point_cost(cal, X, uv, seen, R, t)
         for _ in range(ML_ITERATIONS):

@@ -1,0 +1,130 @@
+"""``rigcal triangulate`` and ``rigcal accuracy``: measuring with a calibration (:mod:`rigcal.measure`)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich import box
+from rich.table import Table
+
+from rigcal.cli._common import check_outputs, console, exit_on_error, fail, say, warn
+
+METHOD_HELP = "ml | linear | iterative | midpoint"
+
+
+def _load(calib: Path, obs: Path):
+    from rigcal.io.measurements import read_observations
+    from rigcal.result import Calibration
+
+    with exit_on_error():
+        cal = Calibration.load_json(calib)
+        labels, uv = read_observations(obs, cal.camera_names)
+    return cal, labels, uv
+
+
+def triangulate_command(
+    calib: Path = typer.Argument(..., help="A rigcal JSON calibration of the rig."),
+    obs: Path = typer.Argument(..., help="Observations CSV: point,camera,u,v (one row per observation)."),
+    method: str = typer.Option("ml", "--method", help=METHOD_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", help="points.csv: point,X,Y,Z,std_X,std_Y,std_Z,rms_px,n_cameras."),
+    ply: Optional[Path] = typer.Option(None, "--ply", help="Also write the measured points as a PLY file."),
+    with_calibration_covariance: bool = typer.Option(False, "--with-calibration-covariance",
+                                                     help="Add the calibration's own uncertainty to the std."),
+    pixel_sigma: Optional[float] = typer.Option(None, "--pixel-sigma",
+                                                help="Pixel noise of the observations (default: the calibration's)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
+) -> None:
+    """Triangulate points seen by 2+ cameras (rig frame cam0), with their std and reprojection RMS."""
+    from rigcal.io.measurements import format_ply, format_points, write_points
+    from rigcal.measure.triangulation import METHODS, OK, triangulate
+
+    if method not in METHODS:
+        raise fail(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    if pixel_sigma is not None and not (pixel_sigma > 0 and math.isfinite(pixel_sigma)):
+        raise fail(f"--pixel-sigma must be > 0, got {pixel_sigma!r}")
+    check_outputs([("--out", out), ("--ply", ply)], [calib, obs], overwrite)
+    cal, labels, uv = _load(calib, obs)
+    with exit_on_error():
+        tri = triangulate(cal, uv, method=method, pixel_sigma=pixel_sigma,
+                          with_calibration_covariance=with_calibration_covariance)
+    bad = [(lab, s) for lab, s in zip(labels, tri.status) if s != OK]
+    for lab, s in bad[:20]:
+        warn(f"point {lab}: {s}: not measured")
+    if len(bad) > 20:
+        warn(f"... and {len(bad) - 20} more points not measured")
+    ok = tri.status == OK
+    std = tri.std
+    say(f"{int(ok.sum())} of {len(labels)} points measured ({method}); median std "
+        f"{np.nanmedian(np.linalg.norm(std, axis=1)) if ok.any() else float('nan'):.4g}, median reprojection RMS "
+        f"{np.nanmedian(tri.rms_px) if ok.any() else float('nan'):.3g} px")
+    with exit_on_error():
+        if out is not None:
+            write_points(out, format_points(labels, tri.X, std, tri.rms_px, tri.n_cameras), overwrite)
+            say(f"wrote {out}")
+        if ply is not None:
+            write_points(ply, format_ply(tri.X[ok], comment=f"rigcal triangulate {method}"), overwrite)
+            say(f"wrote {ply}")
+    if out is None and ply is None:
+        table = Table(box=box.SIMPLE_HEAVY)
+        for col in ("point", "X", "Y", "Z", "std", "rms [px]", "cameras"):
+            table.add_column(col, justify="right")
+        for i in range(min(len(labels), 30)):
+            x = tri.X[i]
+            table.add_row(labels[i], *[f"{v:.5g}" for v in x], f"{np.linalg.norm(std[i]):.3g}",
+                          f"{tri.rms_px[i]:.3g}", str(tri.n_cameras[i]))
+        console.print(table)
+
+
+def accuracy_command(
+    calib: Path = typer.Argument(..., help="A rigcal JSON calibration of the rig."),
+    obs: Path = typer.Argument(..., help="Observations CSV: point,camera,u,v."),
+    truth: Path = typer.Option(..., "--truth", help="TRUTH.csv: point,X,Y,Z (rig frame cam0)."),
+    method: str = typer.Option("ml", "--method", help=METHOD_HELP),
+) -> None:
+    """Error statistics of triangulated points against the truth for every camera subset (all, N-1, pairs)."""
+    from rigcal.io.measurements import read_truth
+    from rigcal.measure.triangulation import METHODS, OK, triangulate
+
+    if method not in METHODS:
+        raise fail(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    cal, labels, uv = _load(calib, obs)
+    with exit_on_error():
+        ref = read_truth(truth)
+    known = [i for i, lab in enumerate(labels) if lab in ref]
+    if not known:
+        raise fail(f"{truth}: none of the observed points has a true position")
+    X_true = np.array([ref[labels[i]] for i in known])
+    C = len(cal.cameras)
+    subsets = [tuple(range(C))]
+    if C > 2:
+        subsets += list(itertools.combinations(range(C), C - 1))
+    if C > 3:
+        subsets += list(itertools.combinations(range(C), 2))
+    table = Table(title=f"3-D error against {truth.name} ({len(known)} points, {method})", box=box.SIMPLE_HEAVY)
+    for col in ("cameras", "points", "mean", "std", "max", "RMS"):
+        table.add_column(col, justify="right" if col != "cameras" else "left")
+    for sub in subsets:
+        part = np.full_like(uv[:, known], np.nan)
+        part[list(sub)] = uv[list(sub)][:, known]
+        with exit_on_error():
+            tri = triangulate(cal, part, method=method)
+        ok = tri.status == OK
+        e = np.linalg.norm(tri.X[ok] - X_true[ok], axis=1)
+        name = "+".join(cal.camera_names[c] for c in sub)
+        if not len(e):
+            table.add_row(name, "0", "-", "-", "-", "-")
+            continue
+        table.add_row(name, str(len(e)), f"{e.mean():.4g}", f"{e.std():.4g}", f"{e.max():.4g}",
+                      f"{np.sqrt(np.mean(e ** 2)):.4g}")
+    console.print(table)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``rigcal triangulate`` and ``rigcal accuracy`` to the Typer app."""
+    app.command("triangulate")(triangulate_command)
+    app.command("accuracy")(accuracy_command)
