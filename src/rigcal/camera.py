@@ -309,22 +309,32 @@ def undistort(xy_d: ArrayLike, coeffs: Mapping[str, float], max_iterations: int 
     (array([[0.1, 0.2]]), array([ True]))
     """
     xy_d = check_shape(xy_d, (2,), "xy_d", "undistort")
-    xy = xy_d.copy()
-    for _ in range(max_iterations):
-        f, J, _ = dx_distort(xy, coeffs)
-        err = f - xy_d
-        if np.max(np.sum(err * err, axis=-1), initial=0.0) < tol:
-            break
-        step = np.linalg.solve(J, err[..., None])[..., 0]
-        xy = xy - step
-    f, J, _ = dx_distort(xy, coeffs)
-    conv = np.sum((f - xy_d) ** 2, axis=-1) < 1e6 * tol
-    conv &= np.all(np.isfinite(xy), axis=-1)
-    with np.errstate(invalid="ignore"):
-        conv &= np.linalg.det(J) > 0           # on the invertible branch, before the fold
-        conv &= np.sum(xy * xy, axis=-1) < radial_fold_radius(coeffs) ** 2
-    xy[~conv] = np.nan
-    return xy, conv
+    shape = xy_d.shape[:-1]
+    tx, ty = xy_d[..., 0].ravel(), xy_d[..., 1].ravel()
+    x, y = tx.copy(), ty.copy()
+    # Newton on the points still above the tolerance only (most converge in 3 or 4 steps); the 2x2
+    # Jacobian of the distortion solved in closed form, on component arrays
+    active = np.arange(x.size)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(max_iterations):
+            xa, ya = x[active], y[active]
+            fx, fy, j00, j01, j10, j11, _ = _distortion_components(xa, ya, coeffs, (), True)
+            ex, ey = fx - tx[active], fy - ty[active]
+            todo = ~(ex * ex + ey * ey < tol)
+            if not todo.any():
+                break
+            det = j00 * j11 - j01 * j10
+            x[active] = np.where(todo, xa - (j11 * ex - j01 * ey) / det, xa)
+            y[active] = np.where(todo, ya - (j00 * ey - j10 * ex) / det, ya)
+            active = active[todo]
+        fx, fy, j00, j01, j10, j11, _ = _distortion_components(x, y, coeffs, (), True)
+        conv = (fx - tx) ** 2 + (fy - ty) ** 2 < 1e6 * tol
+        conv &= np.isfinite(x) & np.isfinite(y)
+        conv &= j00 * j11 - j01 * j10 > 0           # on the invertible branch, before the fold
+        conv &= x * x + y * y < radial_fold_radius(coeffs) ** 2
+    x[~conv] = np.nan
+    y[~conv] = np.nan
+    return np.stack([x, y], axis=-1).reshape(shape + (2,)), conv.reshape(shape)
 
 
 # --------------------------------------------------------------------------------------------

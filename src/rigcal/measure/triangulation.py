@@ -77,6 +77,20 @@ def _frame_poses(cal: Calibration, station: int | None) -> tuple[Array, Array]:
     return T[:, :3, :3], T[:, :3, 3]
 
 
+def inverse_3x3(A: Array) -> tuple[Array, Array]:
+    """``(A^-1, det A)`` of a stack of 3x3 matrices (M, 3, 3) by the adjugate (vectorised; NaN where det = 0)."""
+    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
+    d, e, f = A[:, 1, 0], A[:, 1, 1], A[:, 1, 2]
+    g, h, i = A[:, 2, 0], A[:, 2, 1], A[:, 2, 2]
+    co = np.empty_like(A)
+    co[:, 0, 0], co[:, 0, 1], co[:, 0, 2] = e * i - f * h, c * h - b * i, b * f - c * e
+    co[:, 1, 0], co[:, 1, 1], co[:, 1, 2] = f * g - d * i, a * i - c * g, c * d - a * f
+    co[:, 2, 0], co[:, 2, 1], co[:, 2, 2] = d * h - e * g, b * g - a * h, a * e - b * d
+    det = a * co[:, 0, 0] + b * co[:, 1, 0] + c * co[:, 2, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return co / det[:, None, None], det
+
+
 def _linear(rays: Array, seen: NDArray[np.bool_], R: Array, t: Array, rounds: int = 1) -> Array:
     """Linear (rounds = 1) or Hartley-Sturm iterative triangulation (M, 3) of normalised rays (C, M, 2),
     masked by ``seen`` (C, M): the smallest eigenvector of ``A^T A`` (M, 4, 4), A the 2C DLT rows."""
@@ -90,10 +104,12 @@ def _linear(rays: Array, seen: NDArray[np.bool_], R: Array, t: Array, rounds: in
     X = np.full((M, 3), np.nan)
     for _ in range(rounds):
         A = np.concatenate([rows_u / scale, rows_v / scale], axis=1)  # (M, 2C, 4)
-        _, vecs = np.linalg.eigh(np.swapaxes(A, 1, 2) @ A)
-        Xh = vecs[:, :, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            X = Xh[:, :3] / Xh[:, 3:]
+        # the point is finite (in front of the cameras): X solves A[:, :3] X = -A[:, 3] in least squares,
+        # the 3x3 normal equations by the adjugate (the homogeneous eigenvector costs 10x more per point)
+        At = np.swapaxes(A[:, :, :3], 1, 2)
+        Ninv, _ = inverse_3x3(At @ A[:, :, :3])
+        X = (Ninv @ (At @ -A[:, :, 3:]))[..., 0]
+        with np.errstate(invalid="ignore"):
             # Hartley-Sturm: weight each camera's rows by the depth P3 . X of the current solution
             depth = (X @ P[:, 2, :3].T + P[:, 2, 3])[:, :, None]        # (M, C, 1)
         ok = np.isfinite(depth) & (np.abs(depth) > 0)
@@ -116,11 +132,9 @@ def _midpoint(rays: Array, seen: NDArray[np.bool_], R: Array, t: Array) -> Array
         Pm = np.eye(3)[None] - d[:, :, None] * d[:, None, :]          # (m, 3, 3) projector off the ray
         A[m] += Pm
         b[m] += Pm @ o
-    with np.errstate(invalid="ignore"):
-        det = np.linalg.det(A)
-    X = np.full((M, 3), np.nan)
-    ok = np.abs(det) > 1e-300
-    X[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    Ainv, det = inverse_3x3(A)
+    X = (Ainv @ b[..., None])[..., 0]
+    X[~(np.abs(det) > 1e-300)] = np.nan
     return X
 
 
@@ -161,9 +175,9 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
         for _ in range(ML_ITERATIONS):
             N, g = _normal_terms(cal, X, uv, seen, R, t, good)
             delta = np.zeros_like(X)
-            with np.errstate(invalid="ignore"):
-                ok = good & np.isfinite(N).all(axis=(1, 2)) & (np.abs(np.linalg.det(np.nan_to_num(N))) > 0)
-            delta[ok] = -np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
+            Ninv, det = inverse_3x3(N)
+            ok = good & np.isfinite(det) & (np.abs(det) > 0)
+            delta[ok] = -(Ninv[ok] @ g[ok][..., None])[..., 0]
             # a Gauss-Newton step is kept only where it lowers the point's cost (else halved, up to 8 times)
             step = delta
             for _ in range(8):
@@ -184,17 +198,18 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
         rms = np.sqrt(np.sum(np.where(seen[..., None], r, 0.0) ** 2, axis=(0, 2)) / np.maximum(n_cam, 1))
     status = np.full(M, OK, dtype=object)
     status[~good] = TOO_FEW
-    cond = np.full(M, np.inf)
-    finite = good & np.isfinite(N).all(axis=(1, 2))
-    if finite.any():
-        cond[finite] = np.linalg.cond(N[finite])
+    Ninv_all, _ = inverse_3x3(N)
+    with np.errstate(invalid="ignore", over="ignore"):
+        # ||N||_F ||N^-1||_F >= the 2-norm condition number: the same test, without an SVD per point
+        cond = np.linalg.norm(N, axis=(1, 2)) * np.linalg.norm(Ninv_all, axis=(1, 2))
+    cond = np.where(good & np.isfinite(cond), cond, np.inf)
     parallel = good & ~(cond < PARALLEL_COND)
     status[parallel] = PARALLEL
     valid = good & ~parallel
     sigma2 = float(cal.covariance.sigma2) if pixel_sigma is None else float(pixel_sigma) ** 2
     cov = np.full((M, 3, 3), np.nan)
     if valid.any():
-        Ninv = np.linalg.inv(N[valid])
+        Ninv = Ninv_all[valid]
         cov[valid] = sigma2 * Ninv
         if with_calibration_covariance:
             cov[valid] += _calibration_part(cal, X[valid], seen[:, valid], R, t, station, Ninv)
