@@ -1,4 +1,5 @@
-"""``rigcal triangulate`` and ``rigcal accuracy``: measuring with a calibration (:mod:`rigcal.measure`)."""
+"""``rigcal triangulate``, ``rigcal accuracy`` and ``rigcal track``: measuring with a calibration
+(:mod:`rigcal.measure`, :mod:`rigcal.pipeline.tracking`)."""
 
 from __future__ import annotations
 
@@ -128,3 +129,50 @@ def register(app: typer.Typer) -> None:
     """Add ``rigcal triangulate`` and ``rigcal accuracy`` to the Typer app."""
     app.command("triangulate")(triangulate_command)
     app.command("accuracy")(accuracy_command)
+    app.command("track")(track_command)
+
+
+def track_command(
+    calib: Path = typer.Argument(..., help="A rigcal JSON calibration of the rig."),
+    frames: Optional[Path] = typer.Option(None, "--frames", help="Folder with one subfolder per camera name, images "
+                                                                 "named by frame number (000123.png)."),
+    detections: Optional[Path] = typer.Option(None, "--detections", help="Detections CSV: frame,camera,u,v."),
+    pattern: str = typer.Option("ball", "--pattern", help="The target: ball:DIAMETER or spot."),
+    out: Optional[Path] = typer.Option(None, "--out", help="track.csv: frame,t,X,Y,Z,vX,vY,vZ,std_X,std_Y,std_Z,"
+                                                           "rms_px,cameras."),
+    fps: float = typer.Option(30.0, "--fps", help="Frames per second of the frame numbers."),
+    pixel_sigma: Optional[float] = typer.Option(None, "--pixel-sigma", help="Detection noise [px] (default: "
+                                                                           "the calibration's)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local detection worker processes."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
+) -> None:
+    """Track a ball or bright spot in 3-D from N cameras: detection on Dask, triangulation, a Kalman filter."""
+    from rigcal.measure.tracking import TrackerOptions
+    from rigcal.pipeline.tracking import format_track, parse_target, track_job, write_points_text
+    from rigcal.result import Calibration
+
+    if (frames is None) == (detections is None):
+        raise fail("give --frames DIR or --detections DET.csv (one of them)")
+    if not (fps > 0 and math.isfinite(fps)):
+        raise fail(f"--fps must be > 0, got {fps!r}")
+    if workers is not None and workers < 1:
+        raise fail(f"--workers must be at least 1, got {workers}")
+    check_outputs([("--out", out)], [calib, frames, detections], overwrite)
+    with exit_on_error():
+        parse_target(pattern)
+        cal = Calibration.load_json(calib)
+        points, report = track_job(cal, frames, detections, pattern, TrackerOptions(fps=fps, pixel_sigma=pixel_sigma),
+                                   workers, scheduler)
+    for name, lost in report.missing.items():
+        warn(f"camera {name}: {len(lost)} frame(s) missing (e.g. {lost[0]}): not detected there")
+    for line in report.failures[:10]:
+        warn(line)
+    measured = sum(p.status == "measured" for p in points)
+    lost = sum(p.status == "lost" for p in points)
+    say(f"{len(points)} frames in {report.seconds:.2f} s ({report.fps:.1f} frames/s): {measured} measured, "
+        f"{len(points) - measured - lost} predicted, {lost} lost")
+    if out is not None:
+        with exit_on_error():
+            write_points_text(out, format_track(points), overwrite)
+        say(f"wrote {out}")

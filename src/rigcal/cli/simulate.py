@@ -40,12 +40,28 @@ def simulate(
     tcp_sigma_deg: float = typer.Option(0.0, "--tcp-sigma-deg"),
     seed: int = typer.Option(0, "--seed"),
     project: str = typer.Option("shot", "--project", help="File name prefix: <project><i>.pts."),
+    track: bool = typer.Option(False, "--track", help="Instead: a ball on a 3-D path rendered in the cameras "
+                                                      "(frames/, calibration.json, path.csv)."),
+    frames: int = typer.Option(1000, "--frames", help="With --track: the number of frames."),
+    path: str = typer.Option("helix", "--path", help="With --track: helix | line | scurve."),
+    fps: float = typer.Option(30.0, "--fps", help="With --track: frames per second."),
+    ball_diameter: float = typer.Option(10.0, "--ball-diameter", help="With --track: the ball's diameter (mm)."),
     overwrite: bool = typer.Option(False, "--overwrite"),
 ) -> None:
-    """Write a simulated scene with ground truth: .pts files plus truth.json."""
+    """Write a simulated scene with ground truth: .pts files plus truth.json (--track: a tracking scene)."""
     from rigcal.pipeline.jobs import parse_terms
     from rigcal.simulate import simulate_scene, write_scene
 
+    if track:
+        from rigcal.pipeline.tracking import write_track_scene
+
+        n_cam = cameras if cameras > 1 else 4
+        check_outputs([], [], overwrite, folders=[("OUT_DIR", out_dir, True)])
+        with exit_on_error(), console.status(f"rendering {frames} frames x {n_cam} cameras..."):
+            written = write_track_scene(out_dir, n_cam, frames, path, fps, ball_diameter, seed, overwrite)
+        console.print(f"wrote {written['frames']} ({n_cam} cameras x {frames} frames), {written['calibration']} and "
+                      f"{written['path']}")
+        return
     check_project(project)
     check_outputs([], [], overwrite, folders=[("OUT_DIR", out_dir, True)])
     with exit_on_error():
