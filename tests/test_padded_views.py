@@ -108,3 +108,33 @@ def test_padded_gradient_matches_finite_differences_of_the_cost():
         num[i] = (cost(e[:P], e[P:].reshape(nb, 6)) - cost(-e[:P], -e[P:].reshape(nb, 6))) / (2 * h)
     ana = np.r_[ne.e_g, ne.e_b.ravel()]
     np.testing.assert_allclose(ana, num, rtol=1e-5, atol=1e-6 * np.max(np.abs(ana)))
+
+
+def test_normal_equations_updated_for_a_rejection_round_equal_a_fresh_build():
+    """Stage 1 takes the dropped points' terms out of the previous normal equations (and puts the
+    re-admitted ones back) instead of re-linearising every point."""
+    from rigcal.calib.stage1 import _updated_normal_equations, all_residuals
+    ds, _ = simulate_scene(n_stations=10, pixel_sigma=0.3, outlier_fraction=0.03, seed=5)
+    init = initialise(ds, ("radial3", "radial5"))
+    obs = ds.observations()
+    ids = [s for s, T in enumerate(init.T_cam0_object) if T is not None]
+    state = s1.state_from(init.cameras, init.T_cam_cam0, [init.T_cam0_object[s] for s in ids])
+    rng = np.random.default_rng(0)
+    keep_old = rng.random(len(obs)) > 0.05
+    keep_new = keep_old.copy()
+    keep_new[rng.choice(len(obs), 20, replace=False)] ^= True          # some dropped, some taken back
+    iopt = IntrinsicsOptions()
+
+    def fresh(keep):
+        prob, _ = s1.build_problem(obs, ds.n_stations, init.cameras, ids, iopt, keep)
+        return _normal_equations(prob, state, BlockLayout.of(prob.block, prob.n_blocks), None)[0]
+
+    r_all = all_residuals(obs, ds.n_stations, init.cameras, state, ids)
+    got_ids, got, r = _updated_normal_equations(obs, ds.n_stations, init.cameras, iopt, state, ids, fresh(keep_old),
+                                                keep_old, keep_new, r_all)
+    want = fresh(keep_new)
+    assert got_ids == ids and got.n_residuals == want.n_residuals and r is r_all
+    for name in ("U", "V", "W", "e_g", "e_b"):
+        y = getattr(want, name)
+        np.testing.assert_allclose(getattr(got, name), y, rtol=0, atol=1e-9 * np.max(np.abs(y)), err_msg=name)
+    assert got.cost == pytest.approx(want.cost, rel=1e-9)

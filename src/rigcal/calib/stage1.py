@@ -26,6 +26,8 @@ from rigcal.dataset import Dataset, Observations
 from rigcal.errors import ConvergenceError, InputError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
 from rigcal.solve import cauchy_weights, covariance_after_solve, levenberg_marquardt, robust_rms_norm
+from rigcal.solve.lm import BlockLayout, NormalEquations
+from rigcal.solve.lm import _normal_equations as lm_normal_equations
 
 Array = NDArray[np.float64]
 
@@ -119,6 +121,38 @@ def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel]
     return r
 
 
+def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[CameraModel],
+                              iopt: IntrinsicsOptions, state: RigState, ids: list[int], ne, keep_old, keep_new,
+                              r_all: Array):
+    """``(ids, normal equations, r_all)`` of the solve over ``keep_new`` at ``state``, from those over
+    ``keep_old`` (``ne``, at the same state): the terms of the points the test dropped taken out and of
+    those it took back put in, each a sum over its observations (a rejection round changes a few points;
+    re-linearising every point would cost a full pass).  The solve uses them only when its stations are
+    ``ids`` (no station left with fewer than MIN_STATION_POINTS, none added): the blocks are then the same."""
+    in_ids = np.isin(obs.station, ids)
+    out = NormalEquations(ne.U.copy(), ne.V.copy(), ne.W.copy(), ne.e_g.copy(), ne.e_b.copy(), ne.cost,
+                          ne.n_residuals)
+    block = {s: b for b, s in enumerate(ids)}
+    for mask, sign in ((keep_old & ~keep_new & in_ids, -1.0), (keep_new & ~keep_old & in_ids, 1.0)):
+        if not mask.any():
+            continue
+        with_points = set(np.unique(obs.station[mask]).tolist())
+        sub_ids = [s for s in ids if s in with_points]
+        sub = [block[s] for s in sub_ids]
+        prob, _ = build_problem(obs, n_stations, cameras, sub_ids, iopt, mask)
+        st = RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0, state.R_cam0_object[sub],
+                      state.t_cam0_object[sub])
+        part, _, _ = lm_normal_equations(prob, st, BlockLayout.of(prob.block, prob.n_blocks), None)
+        out.U += sign * part.U
+        out.e_g += sign * part.e_g
+        out.V[sub] += sign * part.V
+        out.W[sub] += sign * part.W
+        out.e_b[sub] += sign * part.e_b
+        out.cost += sign * part.cost
+        out.n_residuals += int(sign) * part.n_residuals
+    return list(ids), out, r_all
+
+
 def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
                      initial: InitialGuess | None = None,
                      progress: Callable[[str], None] | None = None) -> Calibration:
@@ -156,8 +190,10 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             progress(f"{phase[0]}: iteration {iteration}, cost {cost:.4g}, step {step:.2g}")
 
     def solve(keep: NDArray[np.bool_], weight_fn=None, max_iterations: int = options.max_iterations,
-              cost_tol: float = 1e-12):
-        """One LM solve over the kept points; stations left with < 4 points drop out of it."""
+              cost_tol: float = 1e-12, warm=None):
+        """One LM solve over the kept points; stations left with < 4 points drop out of it.  ``warm =
+        (station ids, normal equations, all residuals)`` at the current state, for these ids: the solve
+        starts from them (no linearisation)."""
         nonlocal theta, T_rig
         counts = np.bincount(obs.station[keep], minlength=dataset.n_stations)
         ids = [s for s in located if counts[s] >= MIN_STATION_POINTS]
@@ -166,8 +202,11 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             raise CalibrationError(f"{len(prob.block)} points cannot determine "
                                    f"{prob.n_global + 6 * prob.n_blocks} parameters")
         start = state_from([c.with_params(t) for c, t in zip(cameras, theta)], T_rig, [poses[s] for s in ids])
+        given = None
+        if warm is not None and warm[0] == ids:
+            given = (warm[1], warm[2][idx])
         st, rep, ne = levenberg_marquardt(prob, start, max_iterations=max_iterations, weight_fn=weight_fn,
-                                          on_step=on_step, cost_tol=cost_tol)
+                                          on_step=on_step, cost_tol=cost_tol, start=given)
         theta, T_rig = st.theta, list(st.T_cam_cam0())
         for b, T in zip(ids, st.T_cam0_object()):
             poses[b] = T
@@ -192,7 +231,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             # gross errors present: a few Cauchy-weighted iterations take the fit off them before
             # the hard test (the pre-solve only needs to be close; the final solve is plain LS)
             phase[0] = "robust pre-solve"
-            state, _, _, _, station_ids = solve(keep, cauchy_weights(max(rms, 1e-6)), ROBUST_ITERATIONS)
+            state, _, ne, _, station_ids = solve(keep, cauchy_weights(max(rms, 1e-6)), ROBUST_ITERATIONS)
             converged_fully = False
             rounds = 0
         while gross and rounds < options.max_reject_rounds:
@@ -205,9 +244,11 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             new_keep = in_solve & (~solved | (norms <= thr))
             if rounds > 1 and np.array_equal(new_keep, keep):
                 break
+            warm = _updated_normal_equations(obs, dataset.n_stations, cameras, iopt, state, station_ids, ne,
+                                             keep, new_keep, r_all)
             keep = new_keep
             phase[0] = f"rejection round {rounds}"
-            state, report, ne, prob, station_ids = solve(keep)
+            state, report, ne, prob, station_ids = solve(keep, warm=warm)
             converged_fully = True
     if not converged_fully:                      # nothing was rejected: finish the first solve
         phase[0] = "least squares"

@@ -304,14 +304,16 @@ def _normal_equations(problem: Any, state: Any, layout: BlockLayout, weight_fn: 
 def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: int = 100,
                         cost_tol: float = 1e-12, step_tol: float = 1e-12, gradient_tol: float = 1e-10,
                         weight_fn: WeightFn | None = None, initial_lambda: float = 1e-7,
-                        on_step: Callable[[int, float, float], None] | None = None
+                        on_step: Callable[[int, float, float], None] | None = None,
+                        start: tuple[NormalEquations, Array] | None = None
                         ) -> tuple[Any, SolverReport, NormalEquations]:
     """Minimise ``0.5 * sum ||r_m||^2`` (optionally IRLS-weighted) over the problem's parameters.
 
     ``weight_fn`` maps residuals (M, k) to per-observation weights (M,) for a robust loss; it is
     re-evaluated at each linearisation (iteratively re-weighted least squares).  ``on_step(iteration,
     cost, step)`` is called after each accepted step (the cost 0.5 sum r^2 and the scaled step norm),
-    e.g. for a progress line.
+    e.g. for a progress line.  ``start = (ne, r)``: the normal equations and residuals at ``state``,
+    when the caller has them (least squares only): the solve then begins without linearising.
     Returns the final state, the report and the undamped normal equations at the final state (for
     the covariance), with the residuals there (``ne.residuals``).
     """
@@ -321,7 +323,14 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
         s = np.sum(r * r, axis=1)
         return 0.5 * float(np.sum(s if w is None else w * s))
 
-    ne, r, w = _normal_equations(problem, state, layout, weight_fn)
+    if start is not None:
+        # the caller already has the undamped normal equations and residuals at ``state`` (e.g. after a
+        # rejection round: the previous ones with the dropped points taken out); least squares only
+        if weight_fn is not None:
+            raise ValueError("a start with normal equations is for least squares (no weight_fn)")
+        (ne, r), w = start, None
+    else:
+        ne, r, w = _normal_equations(problem, state, layout, weight_fn)
     if not (np.isfinite(ne.cost) and np.all(np.isfinite(ne.e_g)) and np.all(np.isfinite(ne.e_b))):
         # never "converged" on NaN: a non-finite residual or Jacobian at the start (an absurd value in
         # the data or in the initial guess) has no least-squares answer
