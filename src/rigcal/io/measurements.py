@@ -33,7 +33,7 @@ PathArg = str | PathLike[str]
 POINTS_HEADER = ("point", "X", "Y", "Z", "std_X", "std_Y", "std_Z", "rms_px", "n_cameras")
 
 
-def _rows(path: Path, columns: Sequence[str]) -> list[tuple[int, list[str]]]:
+def csv_rows(path: Path, columns: Sequence[str]) -> list[tuple[int, list[str]]]:
     """(line, fields in ``columns`` order) of a CSV whose header names exactly ``columns`` (any order)."""
     header, out = None, []
     for i, raw in enumerate(read_lines(path), start=1):
@@ -69,7 +69,7 @@ def read_observations(path: PathArg, camera_names: Sequence[str]) -> tuple[list[
     index = {n: c for c, n in enumerate(camera_names)}
     labels: dict[str, int] = {}
     entries = []
-    for line, (point, camera, u, v) in _rows(p, ("point", "camera", "u", "v")):
+    for line, (point, camera, u, v) in csv_rows(p, ("point", "camera", "u", "v")):
         if not point:
             raise FormatError(p, line, "empty point label")
         if camera not in index:
@@ -96,7 +96,7 @@ def read_truth(path: PathArg) -> dict[str, NDArray[np.float64]]:
     """``label -> (3,)`` of a truth CSV ``point,X,Y,Z``."""
     p = Path(path)
     out: dict[str, NDArray[np.float64]] = {}
-    for line, (point, *xyz) in _rows(p, ("point", "X", "Y", "Z")):
+    for line, (point, *xyz) in csv_rows(p, ("point", "X", "Y", "Z")):
         if point in out:
             raise FormatError(p, line, f"point {point!r} again")
         try:

@@ -26,6 +26,7 @@ from rigcal import geometry as geo
 from rigcal.calib.stage1 import calibrate_stage1
 from rigcal.detect.blobs import detect_ball, detect_spot
 from rigcal.errors import FormatError, InputError
+from rigcal.io.measurements import csv_rows
 from rigcal.io.numbers import NumberError, parse_floats
 from rigcal.io.textfile import write_text_atomic
 from rigcal.measure.tracking import TrackerOptions, TrackPoint, track
@@ -33,7 +34,6 @@ from rigcal.pipeline.batch import TaskFailure, run_batch
 from rigcal.result import Calibration
 from rigcal.simulate import simulate_scene
 from rigcal.simulate.track import PATHS, path_positions, render_ball
-from rigcal.textread import read_lines
 
 Array = NDArray[np.float64]
 
@@ -111,20 +111,8 @@ def detect_item(item: tuple[str, str]) -> tuple[float, float] | None:
 def read_detections(path: Path, camera_names: Sequence[str]) -> tuple[list[int], Array]:
     """Frames and detections (F, C, 2) of a CSV ``frame,camera,u,v`` (NaN: not detected)."""
     index = {n: c for c, n in enumerate(camera_names)}
-    rows, header = [], None
-    for i, raw in enumerate(read_lines(path), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        fields = [f.strip() for f in line.split(",")]
-        if header is None:
-            if sorted(f.lower() for f in fields) != ["camera", "frame", "u", "v"]:
-                raise FormatError(path, i, "the header must name the columns frame,camera,u,v")
-            header = [[f.lower() for f in fields].index(k) for k in ("frame", "camera", "u", "v")]
-            continue
-        if len(fields) != 4:
-            raise FormatError(path, i, f"a row needs 4 fields frame,camera,u,v, found {len(fields)}")
-        frame, cam, u, v = (fields[k] for k in header)
+    rows = []
+    for i, (frame, cam, u, v) in csv_rows(path, ("frame", "camera", "u", "v")):
         if not re.fullmatch(r"\d+", frame):
             raise FormatError(path, i, f"frame must be a whole number, got {frame!r}")
         if cam not in index:
@@ -134,8 +122,6 @@ def read_detections(path: Path, camera_names: Sequence[str]) -> tuple[list[int],
         except NumberError as e:
             raise FormatError(path, i, f"{'uv'[e.index]}: {e.reason}") from None
         rows.append((int(frame), index[cam], uv, i))
-    if header is None or not rows:
-        raise FormatError(path, None, "no detections (a header frame,camera,u,v and rows)")
     frames = sorted({r[0] for r in rows})
     pos = {f: k for k, f in enumerate(frames)}
     out = np.full((len(frames), len(camera_names), 2), np.nan)
