@@ -113,3 +113,19 @@ def test_accuracy_reports_every_camera_subset(rig, tmp_path):
     for sub in ["+".join(names)] + ["+".join(p) for p in ([names[0], names[1]], [names[0], names[2]],
                                                           [names[1], names[2]])]:
         assert sub in r.output, sub
+
+
+def test_a_measured_surface_patch_is_meshed_into_the_ply(rig, tmp_path):
+    g = np.stack(np.meshgrid(np.linspace(-100, 100, 8), np.linspace(-80, 80, 6)), -1).reshape(-1, 2)
+    X = np.column_stack([g, 1000 + 0.001 * (g ** 2).sum(1)])            # a gently curved sheet
+    rig.save_json(tmp_path / "rig.json")
+    _write_obs(tmp_path / "obs.csv", rig, X, _pixels(rig, X))
+    r = CliRunner().invoke(app, ["triangulate", str(tmp_path / "rig.json"), str(tmp_path / "obs.csv"), "--ply",
+                                 str(tmp_path / "s.ply"), "--mesh"])
+    assert r.exit_code == 0, r.output
+    lines = (tmp_path / "s.ply").read_text().splitlines()
+    assert "element vertex 48" in lines and "element face 70" in lines        # 7 x 5 cells, 2 triangles each
+    faces = np.array([[int(v) for v in ln.split()[1:]] for ln in lines if ln.startswith("3 ")])
+    assert faces.min() == 0 and faces.max() == 47
+    r = CliRunner().invoke(app, ["triangulate", str(tmp_path / "rig.json"), str(tmp_path / "obs.csv"), "--mesh"])
+    assert r.exit_code == 2 and "--ply" in r.output

@@ -34,6 +34,8 @@ def triangulate_command(
     method: str = typer.Option("ml", "--method", help=METHOD_HELP),
     out: Optional[Path] = typer.Option(None, "--out", help="points.csv: point,X,Y,Z,std_X,std_Y,std_Z,rms_px,n_cameras."),
     ply: Optional[Path] = typer.Option(None, "--ply", help="Also write the measured points as a PLY file."),
+    mesh: bool = typer.Option(False, "--mesh", help="With --ply: also a triangle mesh of the points as a surface "
+                                                    "patch (Delaunay in their fitted plane)."),
     with_calibration_covariance: bool = typer.Option(False, "--with-calibration-covariance",
                                                      help="Add the calibration's own uncertainty to the std."),
     pixel_sigma: Optional[float] = typer.Option(None, "--pixel-sigma",
@@ -48,6 +50,8 @@ def triangulate_command(
         raise fail(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
     if pixel_sigma is not None and not (pixel_sigma > 0 and math.isfinite(pixel_sigma)):
         raise fail(f"--pixel-sigma must be > 0, got {pixel_sigma!r}")
+    if mesh and ply is None:
+        raise fail("--mesh needs --ply FILE (the mesh is written there)")
     check_outputs([("--out", out), ("--ply", ply)], [calib, obs], overwrite)
     cal, labels, uv = _load(calib, obs)
     with exit_on_error():
@@ -68,8 +72,12 @@ def triangulate_command(
             write_points(out, format_points(labels, tri.X, std, tri.rms_px, tri.n_cameras), overwrite)
             say(f"wrote {out}")
         if ply is not None:
-            write_points(ply, format_ply(tri.X[ok], comment=f"rigcal triangulate {method}"), overwrite)
-            say(f"wrote {ply}")
+            faces = None
+            if mesh:
+                from rigcal.measure.surface import mesh_surface
+                faces = np.searchsorted(np.flatnonzero(ok), mesh_surface(tri.X))   # indices among the written points
+            write_points(ply, format_ply(tri.X[ok], faces, comment=f"rigcal triangulate {method}"), overwrite)
+            say(f"wrote {ply}" + (f" ({len(faces)} triangles)" if faces is not None else ""))
     if out is None and ply is None:
         table = Table(box=box.SIMPLE_HEAVY)
         for col in ("point", "X", "Y", "Z", "std", "rms [px]", "cameras"):
