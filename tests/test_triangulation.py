@@ -124,8 +124,15 @@ def test_a_measured_surface_patch_is_meshed_into_the_ply(rig, tmp_path):
                                  str(tmp_path / "s.ply"), "--mesh"])
     assert r.exit_code == 0, r.output
     lines = (tmp_path / "s.ply").read_text().splitlines()
-    assert "element vertex 48" in lines and "element face 70" in lines        # 7 x 5 cells, 2 triangles each
-    faces = np.array([[int(v) for v in ln.split()[1:]] for ln in lines if ln.startswith("3 ")])
-    assert faces.min() == 0 and faces.max() == 47
+    assert "element vertex 48" in lines
+    n_faces = int(next(ln for ln in lines if ln.startswith("element face")).split()[-1])
+    end = lines.index("end_header")
+    V = np.array([[float(v) for v in ln.split()] for ln in lines[end + 1:end + 49]])
+    F = np.array([[int(v) for v in ln.split()[1:]] for ln in lines[end + 49:]])
+    assert len(F) == n_faces and F.min() == 0 and F.max() == 47
+    # the triangles tile the 200 x 160 patch (its projection on x, y), none folded over
+    a = np.cross(V[F[:, 1], :2] - V[F[:, 0], :2], V[F[:, 2], :2] - V[F[:, 0], :2])
+    assert abs(np.abs(a).sum() / 2 - 200 * 160) < 1e-6 * 200 * 160
+    assert np.all(np.sign(a) == np.sign(a[0]))
     r = CliRunner().invoke(app, ["triangulate", str(tmp_path / "rig.json"), str(tmp_path / "obs.csv"), "--mesh"])
     assert r.exit_code == 2 and "--ply" in r.output

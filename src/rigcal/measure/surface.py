@@ -3,7 +3,8 @@
 The points (n, 3) of a patch that is a graph over some plane — a part, a sheet, a face seen from the
 cameras — are meshed by the Delaunay triangulation of their projections into their least-squares
 plane (the plane through the centroid normal to the smallest principal direction); triangles whose
-longest edge exceeds ``max_edge`` (default: 3x the median edge) are dropped, so that holes and the
+longest edge exceeds ``max_edge`` (default: 3x the median edge) are dropped, as are flat ones (three
+points on a line of the outline), so that holes and the
 concave outline are not bridged.  Faces index the points, oriented so that their normals point along
 the plane's normal.
 """
@@ -36,8 +37,10 @@ def mesh_surface(points: ArrayLike, max_edge: float | None = None) -> NDArray[np
         raise DegenerateDataError("the points do not span a surface patch (Delaunay failed)") from None
     edges = np.stack([np.linalg.norm(P[tri[:, i]] - P[tri[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=1)
     limit = 3.0 * float(np.median(edges)) if max_edge is None else float(max_edge)
-    tri = tri[edges.max(axis=1) <= limit]
     n = np.cross(P[tri[:, 1]] - P[tri[:, 0]], P[tri[:, 2]] - P[tri[:, 0]])
+    area = 0.5 * np.linalg.norm(n, axis=1)
+    keep = (edges.max(axis=1) <= limit) & (area > 1e-9 * float(np.median(edges)) ** 2)   # no slivers
+    tri, n = tri[keep], n[keep]
     flip = n @ Vt[2] < 0
     tri[flip] = tri[flip][:, ::-1]
     return ok[tri].astype(np.int64)

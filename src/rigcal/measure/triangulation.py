@@ -171,27 +171,34 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
         else:
             X[good] = _linear(r0, seen[:, good], R, t, ITERATIVE_ROUNDS if method == "iterative" else 1)
     if method == "ml":
-        cost = _point_cost(cal, X, uv, seen, R, t)
+        # Gauss-Newton on the points still moving only (most settle in two or three steps)
+        active = np.flatnonzero(good & np.isfinite(X).all(axis=1))
+        cost = _point_cost(cal, X[active], uv[:, active], seen[:, active], R, t)
         for _ in range(ML_ITERATIONS):
-            N, g = _normal_terms(cal, X, uv, seen, R, t, good)
-            delta = np.zeros_like(X)
+            if active.size == 0:
+                break
+            Xa, uva, seena = X[active], uv[:, active], seen[:, active]
+            N, g = _normal_terms(cal, Xa, uva, seena, R, t, np.ones(active.size, bool))
             Ninv, det = inverse_3x3(N)
-            ok = good & np.isfinite(det) & (np.abs(det) > 0)
+            ok = np.isfinite(det) & (np.abs(det) > 0)
+            delta = np.zeros_like(Xa)
             delta[ok] = -(Ninv[ok] @ g[ok][..., None])[..., 0]
-            # a Gauss-Newton step is kept only where it lowers the point's cost (else halved, up to 8 times)
-            step = delta
+            # a step is kept only where it lowers the point's cost (else halved, up to 8 times)
+            step, todo, accepted = delta, ok.copy(), np.zeros(active.size, bool)
             for _ in range(8):
-                trial = X + step
-                new = _point_cost(cal, trial, uv, seen, R, t)
-                better = ok & (new <= cost)
-                X = np.where(better[:, None], trial, X)
+                trial = Xa + step
+                new = _point_cost(cal, trial, uva, seena, R, t)
+                better = todo & (new <= cost)
+                Xa = np.where(better[:, None], trial, Xa)
                 cost = np.where(better, new, cost)
-                ok &= ~better
-                if not ok.any():
+                accepted |= better
+                todo &= ~better
+                if not todo.any():
                     break
                 step = 0.5 * step
-            if not np.any(np.abs(delta[good]) > 1e-12 * (1.0 + np.abs(X[good]))):
-                break
+            X[active] = Xa
+            moving = accepted & np.any(np.abs(delta) > 1e-12 * (1.0 + np.abs(Xa)), axis=1)
+            active, cost = active[moving], cost[moving]
     N, _ = _normal_terms(cal, X, uv, seen, R, t, good)
     r = _residuals(cal, X, uv, seen, R, t)
     with np.errstate(invalid="ignore"):
