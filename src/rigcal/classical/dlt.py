@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rigcal import geometry as geo
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.init import InitialGuess
+from rigcal.calib.init import decompose_projection as init_decompose_projection
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import CameraModel
 from rigcal.dataset import Dataset, Station, View
@@ -161,15 +161,13 @@ def decompose_projection(P: ArrayLike) -> tuple[Array, Array]:
     projection matrix ``P ~ K [R | t]``, by the RQ decomposition of ``P[:, :3]``.
 
     >>> K = np.array([[800.0, 2.0, 320], [0, 790, 240], [0, 0, 1]])
-    >>> T = geo.transform_from_Rt(geo.matrix_from_rotvec([0.1, -0.2, 0.05]), [0.1, 0.2, 3.0])
+    >>> from rigcal.geometry import matrix_from_rotvec, transform_from_Rt
+    >>> T = transform_from_Rt(matrix_from_rotvec([0.1, -0.2, 0.05]), [0.1, 0.2, 3.0])
     >>> K2, T2 = decompose_projection(3.0 * K @ T[:3])
     >>> bool(np.allclose(K2, K) and np.allclose(T2, T))
     True
     """
-    P = normalise_projection(P)
-    Kp, R = geo.rq(P[:, :3])
-    t = np.linalg.solve(Kp, P[:, 3])
-    return Kp / Kp[2, 2], geo.transform_from_Rt(R, t)
+    return init_decompose_projection(normalise_projection(P))   # Stage 1's RQ split (calib/init.py)
 
 
 def project_with_matrix(P: ArrayLike, X: ArrayLike) -> Array:

@@ -156,8 +156,9 @@ def track_command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
 ) -> None:
     """Track a ball or bright spot in 3-D from N cameras: detection on Dask, triangulation, a Kalman filter."""
+    from rigcal.io.measurements import write_points
     from rigcal.measure.tracking import TrackerOptions
-    from rigcal.pipeline.tracking import format_track, parse_target, track_job, write_points_text
+    from rigcal.pipeline.tracking import format_track, parse_target, track_job
     from rigcal.result import Calibration
 
     if (frames is None) == (detections is None):
@@ -182,5 +183,5 @@ def track_command(
         f"{len(points) - measured - lost} predicted, {lost} lost")
     if out is not None:
         with exit_on_error():
-            write_points_text(out, format_track(points), overwrite)
+            write_points(out, format_track(points), overwrite)
         say(f"wrote {out}")

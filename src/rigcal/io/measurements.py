@@ -133,5 +133,5 @@ def format_ply(X: ArrayLike, faces: ArrayLike | None = None, comment: str = "rig
 
 
 def write_points(path: PathArg, text: str, overwrite: bool = False) -> Path:
-    """Write a points CSV or PLY text atomically (an existing file only with ``overwrite``)."""
+    """Write a points or track CSV, or a PLY text, atomically (an existing file only with ``overwrite``)."""
     return write_text_atomic(path, text, overwrite=overwrite)

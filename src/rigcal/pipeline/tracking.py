@@ -28,7 +28,6 @@ from rigcal.detect.blobs import detect_ball, detect_spot
 from rigcal.errors import FormatError, InputError
 from rigcal.io.measurements import csv_rows
 from rigcal.io.numbers import NumberError, parse_floats
-from rigcal.io.textfile import write_text_atomic
 from rigcal.measure.tracking import TrackerOptions, TrackPoint, track
 from rigcal.pipeline.batch import TaskFailure, run_batch
 from rigcal.result import Calibration
@@ -168,11 +167,6 @@ def format_track(points: Sequence[TrackPoint]) -> str:
         vals = [*p.X, *p.V, *p.std_X]
         lines.append(",".join([str(p.frame), repr(float(p.t)), *map(num, vals), num(p.rms_px), "+".join(p.cameras)]))
     return "\n".join(lines) + "\n"
-
-
-def write_points_text(path: Path, text: str, overwrite: bool = False) -> Path:
-    """Write a track CSV atomically (an existing file only with ``overwrite``)."""
-    return write_text_atomic(path, text, overwrite=overwrite)
 
 
 def track_job(cal: Calibration, frames_dir: Path | None = None, detections: Path | None = None,

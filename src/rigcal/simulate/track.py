@@ -12,8 +12,6 @@ Gaussian noise of ``noise`` grey levels.  Paths (cam0 frame, about the middle of
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -78,15 +76,3 @@ def render_ball(camera: CameraModel, C: Array, radius: float, background: float 
             img[v0:v1 + 1, u0:u1 + 1] = background + (ball - background) * cover
     img = img + rng.normal(0, noise, img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
-
-
-@dataclass
-class TrackScene:
-    """The true path (cam0 frame), the true cameras and rig, and the frames' fps."""
-
-    positions: Array
-    velocities: Array
-    cameras: list[CameraModel]
-    T_cam_cam0: list[Array]
-    fps: float
-    diameter: float
