@@ -2,16 +2,17 @@
 one process, and the tracking job's frames per second.
 
 * Triangulation: M points seen by 2 cameras of a simulated, calibrated rig (radial k1, k2); rigcal's
-  ``linear`` (distortion handled exactly: iterative undistortion, then the linear solve, with the
-  covariance) and ``ml`` against ``cv2.triangulatePoints`` (which ignores distortion: its error is
-  shown too). 4-view ML of M points.
-* Undistortion: M pixels, rigcal's exact Newton undistortion (``CameraModel.unproject``) against
-  ``cv2.undistortPoints`` (its default iterations), and the largest difference between them.
+  ``linear`` and ``ml`` (distortion handled: iterative undistortion, or the inverse model for the
+  back-projection; every row with the covariance and reprojection RMS of each point) against
+  ``cv2.triangulatePoints`` (which ignores distortion: its error is shown too). 4-view ML of M points.
+* Undistortion: M pixels, rigcal's exact Newton undistortion (``CameraModel.unproject``) and its inverse
+  model (``CameraModel.unproject_components``) against ``cv2.undistortPoints`` (its default
+  iterations), and the largest reprojection error of each.
 * Tracking: ``rigcal simulate --track`` (4 cameras, 640x480) then the tracking job in this process:
   frames per second with detection included, the position error against the true path and the
   reported std.
 
-Median of 3 runs (one for the triangulations of 1e6 points: tens of seconds each); writes its section to BENCHMARKS.md (``--out``).
+Median of 3 runs; writes its section to BENCHMARKS.md (``--out``).
 
 Run: ``python benchmarks/bench_measure.py [--quick] [--out BENCHMARKS.md]``
 """
@@ -57,11 +58,15 @@ def triangulation_rows(M: int, rounds: int) -> list[str]:
         cal = calibrate_stage1(ds)
         X = np.random.default_rng(0).uniform([-250, -150, 700], [250, 150, 1300], (M, 3))
         uv = np.stack([c.project(geo.transform_points(T, X)) for c, T in zip(cal.cameras, cal.T_cam_cam0)])
+        cal.cameras = [c.fit_inverse_model() for c in cal.cameras]     # what calibrate --inverse-model stores
         methods = ("linear", "ml") if n_cam == 2 else ("ml",)
         for m in methods:
-            t = _median_time(lambda: triangulate(cal, uv, method=m), rounds)
-            err = np.nanmax(np.abs(triangulate(cal, uv, method=m).X - X))
-            rows.append(f"| {n_cam} | {M} | rigcal {m} (distortion exact) | {t:.3g} | {err:.2g} |")
+            for inverse in (False, True):
+                label = "inverse model, then " + ("ML on the exact model" if m == "ml" else "the linear solve") \
+                    if inverse else "iterative undistortion, exact"
+                t = _median_time(lambda: triangulate(cal, uv, method=m, inverse_model=inverse), rounds)
+                err = np.nanmax(np.abs(triangulate(cal, uv, method=m, inverse_model=inverse).X - X))
+                rows.append(f"| {n_cam} | {M} | rigcal {m} ({label}) | {t:.3g} | {err:.2g} |")
         if n_cam == 2:
             P = [c.K @ T[:3] for c, T in zip(cal.cameras, cal.T_cam_cam0)]
             t = _median_time(lambda: cv2.triangulatePoints(P[0], P[1], uv[0].T, uv[1].T), rounds)
@@ -80,14 +85,20 @@ def undistortion_rows(M: int, rounds: int) -> list[str]:
                       distortion={"k1": -0.2, "k2": 0.1, "p1": 0.001, "p2": -0.0005})
     uv = np.random.default_rng(1).uniform([0, 0], [1279, 959], (M, 2))
     D = np.array([cam.distortion[k] if k in cam.distortion else 0.0 for k in ("k1", "k2", "p1", "p2")] + [0.0])
+    t_fit = time.perf_counter()
+    cam = cam.fit_inverse_model()
+    t_fit = time.perf_counter() - t_fit
     t_r = _median_time(lambda: cam.unproject(uv), rounds)
+    t_i = _median_time(lambda: cam.unproject_components(uv[:, 0], uv[:, 1]), rounds)
     t_c = _median_time(lambda: cv2.undistortPoints(uv.reshape(-1, 1, 2), cam.K, D), rounds)
     r = cam.unproject(uv)[:, :2]
+    i = np.column_stack(cam.unproject_components(uv[:, 0], uv[:, 1]))
     c = cv2.undistortPoints(uv.reshape(-1, 1, 2), cam.K, D).reshape(-1, 2)
-    back_r = np.max(np.linalg.norm(cam.project(np.column_stack([r, np.ones(M)])) - uv, axis=1))
-    back_c = np.max(np.linalg.norm(cam.project(np.column_stack([c, np.ones(M)])) - uv, axis=1))
-    return [f"| rigcal unproject (Newton, exact) | {M} | {t_r:.3g} | {back_r:.2g} |",
-            f"| cv2.undistortPoints (default iterations) | {M} | {t_c:.3g} | {back_c:.2g} |"]
+    back = [np.max(np.linalg.norm(cam.project(np.column_stack([xy, np.ones(M)])) - uv, axis=1)) for xy in (r, i, c)]
+    return [f"| rigcal unproject (Newton, exact) | {M} | {t_r:.3g} | {back[0]:.2g} |",
+            f"| rigcal inverse model (closed form; fitted in {t_fit:.2g} s, step {cam.inverse.step_px:g} px) "
+            f"| {M} | {t_i:.3g} | {back[1]:.2g} |",
+            f"| cv2.undistortPoints (default iterations) | {M} | {t_c:.3g} | {back[2]:.2g} |"]
 
 
 def tracking_row(frames: int) -> str:
@@ -117,15 +128,15 @@ def tracking_row(frames: int) -> str:
 def run(quick: bool, out: Path | None) -> str:
     M = 100_000 if quick else 1_000_000
     rounds = 1 if quick else 3
-    tri = triangulation_rows(M, 1)          # one run each: 1e6 points take tens of seconds per method
+    tri = triangulation_rows(M, rounds)
     und = undistortion_rows(M, rounds)
     trk = tracking_row(60 if quick else 300)
     section = "\n".join([
         "## Measuring: triangulation, undistortion, tracking",
         "",
         f"Generated {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC by `benchmarks/bench_measure.py`"
-        f"{' --quick (not acceptance figures)' if quick else ''}. One run per triangulation, median of {rounds} for the "
-        "undistortion; one process, 2 cores.",
+        f"{' --quick (not acceptance figures)' if quick else ''}. Median of {rounds} runs of each row; one process, "
+        "2 cores. The inverse model is fitted as `calibrate --inverse-model` does (tolerance 1e-4 px).",
         "Issue 14 b): 2-view linear of 1e6 points faster than cv2.triangulatePoints, 4-view ML of 1e6 under 5 s;",
         "c): back-projection faster than cv2.undistortPoints below 1e-3 px; d): >= 30 frames/s with detection.",
         "",

@@ -25,7 +25,8 @@ FLOORS = {
     "geometry": {"errors"},
     "solve": {"errors", "solve"},
     "errors": set(),
-    "camera": {"errors", "geometry"},
+    "camera": {"errors", "geometry", "inverse_model"},
+    "inverse_model": {"errors"},
     "dataset": {"errors", "geometry"},
 }
 #: optional heavy dependencies: the only imports allowed inside functions (each with a one-line why)

@@ -106,6 +106,48 @@ def test_track_from_a_detections_csv_and_its_bad_input(scene, tmp_path):
         assert r.exit_code == 2 and words in r.output and len(r.output.strip().splitlines()) == 1, (args, r.output)
 
 
+def test_detect_writes_the_ball_detections_that_track_reads(scene, tmp_path):
+    """`rigcal detect --pattern ball` on the frames folder: detections.csv (frame,camera,u,v), the same
+    track as `rigcal track --frames`; the existing file is kept without --overwrite."""
+    runner = CliRunner()
+    r = runner.invoke(app, ["detect", str(scene / "frames"), "--pattern", "ball:10", "--out", str(tmp_path / "det")])
+    assert r.exit_code == 0, r.output
+    det = tmp_path / "det" / "detections.csv"
+    lines = det.read_text().splitlines()
+    assert lines[0] == "frame,camera,u,v" and len(lines) == 1 + 4 * 90
+    assert "camera cam3: target found in 90 of 90 images" in r.output
+    args = ["track", str(scene / "calibration.json"), "--fps", "60"]
+    r1 = runner.invoke(app, args + ["--detections", str(det), "--out", str(tmp_path / "a.csv")])
+    r2 = runner.invoke(app, args + ["--frames", str(scene / "frames"), "--out", str(tmp_path / "b.csv")])
+    assert r1.exit_code == 0 and r2.exit_code == 0, (r1.output, r2.output)
+    assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
+    r = runner.invoke(app, ["detect", str(scene / "frames"), "--pattern", "ball", "--out", str(tmp_path / "det")])
+    assert r.exit_code == 2 and "exists" in r.output and "--overwrite" in r.output
+    r = runner.invoke(app, ["detect", str(scene / "frames" / "cam0"), "--pattern", "spot", "--out",
+                            str(tmp_path / "one"), "--overlays", str(tmp_path / "ov")])
+    assert r.exit_code == 2 and "apply to calibration patterns" in r.output
+
+
+def test_the_filter_restarts_on_a_manoeuvre_the_cameras_agree_on():
+    """A target that jumps 50 units between two frames (far outside the filter's gate) and stays there:
+    every camera agrees on it, so after ``reacquire_after`` frames the track follows it again."""
+    from rigcal import geometry as geo
+    from rigcal.calib.stage1 import calibrate_stage1
+    from rigcal.measure.tracking import TrackerOptions, track
+    from rigcal.simulate import simulate_scene
+
+    ds, _ = simulate_scene(n_stations=8, n_cameras=3, pixel_sigma=0.2, seed=3)
+    cal = calibrate_stage1(ds)
+    n = 40
+    P = np.column_stack([np.linspace(-50, 50, n), np.zeros(n), np.full(n, 1000.0)])
+    P[20:, 1] += 50.0
+    uv = np.stack([c.project(geo.transform_points(T, P)) for c, T in zip(cal.cameras, cal.T_cam_cam0)], axis=1)
+    pts = track(cal, list(range(n)), uv, TrackerOptions(fps=30.0))
+    X = np.array([p.X for p in pts])
+    assert [p.status for p in pts[20:22]] == ["predicted", "measured"]
+    assert np.max(np.abs(X[22:] - P[22:])) < 1.0
+
+
 @pytest.mark.slow
 def test_two_local_workers_give_the_in_process_track(scene, tmp_path):
     runner = CliRunner()

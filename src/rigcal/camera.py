@@ -54,6 +54,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rigcal.errors import InputError, shown
 from rigcal.geometry import check_shape
+from rigcal.inverse_model import DEFAULT_TOL_PX, InverseModel, fit_inverse_model
 
 Array = NDArray[np.float64]
 
@@ -292,6 +293,23 @@ def radial_fold_radius(coeffs: Mapping[str, float]) -> float:
     return float(np.sqrt(min(s))) if s else float("inf")
 
 
+#: points per chunk of :func:`undistort`
+UNDISTORT_CHUNK = 16384
+
+
+def radial_slope_radius(coeffs: Mapping[str, float], slope: float) -> float:
+    """Smallest undistorted radius where the slope of the radial map ``d r_d / d r`` falls to ``slope``
+    (``1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 = slope``, s = r^2; inf when it never does).  ``slope = 0`` is
+    :func:`radial_fold_radius`."""
+    k1, k2, k3 = (float(coeffs.get(k, 0.0)) for k in ("k1", "k2", "k3"))
+    coeffs_s = np.trim_zeros([7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0 - slope], "f")
+    if len(coeffs_s) < 2:
+        return float("inf")
+    roots = np.roots(coeffs_s)
+    s = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and r.real > 0]
+    return float(np.sqrt(min(s))) if s else float("inf")
+
+
 def undistort(xy_d: ArrayLike, coeffs: Mapping[str, float], max_iterations: int = 50,
               tol: float = 1e-26) -> tuple[Array, Array]:
     """Invert :func:`distort` by Newton's method on all points at once.
@@ -310,6 +328,13 @@ def undistort(xy_d: ArrayLike, coeffs: Mapping[str, float], max_iterations: int 
     """
     xy_d = check_shape(xy_d, (2,), "xy_d", "undistort")
     shape = xy_d.shape[:-1]
+    flat = xy_d.reshape(-1, 2)
+    if flat.shape[0] > UNDISTORT_CHUNK:
+        # chunks whose temporaries stay in the CPU cache: 2-3x faster on large batches, same values
+        parts = [undistort(flat[a:a + UNDISTORT_CHUNK], coeffs, max_iterations, tol)
+                 for a in range(0, flat.shape[0], UNDISTORT_CHUNK)]
+        return (np.concatenate([p[0] for p in parts]).reshape(shape + (2,)),
+                np.concatenate([p[1] for p in parts]).reshape(shape))
     tx, ty = xy_d[..., 0].ravel(), xy_d[..., 1].ravel()
     x, y = tx.copy(), ty.copy()
     # Newton on the points still above the tolerance only (most converge in 3 or 4 steps); the 2x2
@@ -342,6 +367,8 @@ def undistort(xy_d: ArrayLike, coeffs: Mapping[str, float], max_iterations: int 
 # --------------------------------------------------------------------------------------------
 
 MAX_IMAGE_SIDE = 100_000   # px: larger than any sensor; a bigger value is a typo or a hostile file
+#: the inverse model covers the image up to the radius where the radial map's slope falls to this
+INVERSE_MIN_SLOPE = 0.25
 
 
 def check_camera(camera: "CameraModel", where: str = "camera") -> "CameraModel":
@@ -390,6 +417,8 @@ class CameraModel:
     terms: tuple[str, ...] = DEFAULT_TERMS
     distortion: dict[str, float] = field(default_factory=dict)
     name: str = "cam0"
+    #: the fitted inverse model (:meth:`fit_inverse_model`), or None
+    inverse: InverseModel | None = None
 
     def __post_init__(self) -> None:
         self.terms = check_terms(self.terms)
@@ -418,8 +447,9 @@ class CameraModel:
         if params.shape != (len(names),):
             raise InputError(f"with_params: expected {len(names)} parameters, got shape {params.shape}")
         d = dict(zip(names, params.tolist()))
+        # new parameters: an inverse model fitted to the old ones no longer applies
         return dataclasses.replace(self, fx=d["fx"], fy=d["fy"], cx=d["cx"], cy=d["cy"], skew=d["skew"],
-                                   distortion={p: d[p] for p in params_of_terms(self.terms)})
+                                   distortion={p: d[p] for p in params_of_terms(self.terms)}, inverse=None)
 
     @property
     def K(self) -> Array:
@@ -525,10 +555,12 @@ class CameraModel:
         xd = (uv[..., 0] - self.cx - self.skew * yd) / self.fx
         return np.stack([xd, yd], axis=-1)
 
-    def unproject(self, uv: ArrayLike) -> Array:
+    def unproject(self, uv: ArrayLike, inverse_model: bool = False) -> Array:
         """Rays ``(..., 3)`` in the camera frame, with z = 1, through pixels ``uv`` (..., 2).
 
-        Iterative undistortion (:func:`undistort`); NaN where it does not converge.
+        Iterative undistortion (:func:`undistort`, to about 1e-7 px); NaN where it does not converge.
+        ``inverse_model=True`` back-projects in closed form with the fitted inverse model
+        (:attr:`inverse`, accurate to its ``max_error_px``; NaN beyond its fitted radius).
 
         >>> cam = CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5, terms=("radial3",), distortion={"k1": -0.1})
         >>> cam.unproject([[319.5, 239.5]])
@@ -539,8 +571,68 @@ class CameraModel:
         rigcal.errors.InputError: unproject: pixels must have shape (..., 2), got (5, 3)
         """
         uv = check_shape(uv, (2,), "pixels", "unproject")
-        xy, _ = undistort(self.normalised_from_pixels(uv), self.distortion)
-        return np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+        ray = np.empty(uv.shape[:-1] + (3,))
+        if inverse_model:
+            x, y = self.unproject_components(uv[..., 0], uv[..., 1])
+            ray[..., 0], ray[..., 1] = x, y
+        else:
+            ray[..., :2] = undistort(self.normalised_from_pixels(uv), self.distortion)[0]
+        ray[..., 2] = 1.0
+        return ray
+
+    def unproject_components(self, u: Array, v: Array) -> tuple[Array, Array]:
+        """Undistorted normalised ``(x, y)`` (1-D) of pixel components ``u, v`` by the inverse model (closed form).
+
+        Raises :class:`InputError` when the camera has no inverse model or one fitted to other parameters."""
+        inv = self.inverse
+        if inv is None:
+            raise InputError(f"camera {self.name}: no inverse model (fit one at calibration time)")
+        inv.check_fits(self.params, f"camera {self.name}")
+        return inv.unproject_components(u, v)
+
+    def fit_inverse_model(self, tol_px: float = DEFAULT_TOL_PX) -> "CameraModel":
+        """This camera with :attr:`inverse` fitted over the whole image (:mod:`rigcal.inverse_model`).
+
+        The tables are filled from the exact undistortion; the forward check (``|project(unproject(uv))
+        - uv|``) runs on a grid of 257 x 257 pixels offset from the tables' nodes, plus the image border.
+        Read ``inverse.max_error_px`` for what was reached (the finest tables when ``tol_px`` is not)."""
+        w, h = self.width, self.height
+        corners = self.normalised_from_pixels([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+        s_max = float(np.max(np.sum(corners ** 2, axis=1))) * (1.0 + 1e-9)
+        radial = {k: self.distortion[k] for k in ("k1", "k2", "k3") if k in self.distortion}
+        # the model stops where the radial map flattens (slope d r_d / d r_u below INVERSE_MIN_SLOPE, before
+        # its fold): there one pixel spans many undistorted ones and no calibration constrains the lens
+        r_slope = radial_slope_radius(radial, INVERSE_MIN_SLOPE)
+        if np.isfinite(r_slope):
+            r_d = float(distort([[r_slope, 0.0]], radial)[0, 0])
+            s_max = min(s_max, r_d * r_d)
+
+        def radial_inverse(r_d: Array) -> Array:
+            xy, _ = undistort(np.stack([r_d, np.zeros_like(r_d)], axis=-1), radial)
+            return xy[:, 0]
+
+        def undistort_exact(u: Array, v: Array) -> tuple[Array, Array]:
+            xy, _ = undistort(self.normalised_from_pixels(np.stack([u, v], axis=-1)), self.distortion)
+            return xy[:, 0], xy[:, 1]
+
+        n = 257
+        t = (np.arange(n) + 0.37) / n
+        uc, vc = np.meshgrid(-0.5 + t * w, -0.5 + t * h)
+        edge = np.linspace(0.0, 1.0, 4 * n)
+        uc = np.concatenate([uc.ravel(), -0.5 + edge * w, -0.5 + edge * w, np.full(4 * n, -0.5), np.full(4 * n, w - 0.5)])
+        vc = np.concatenate([vc.ravel(), np.full(4 * n, -0.5), np.full(4 * n, h - 0.5), -0.5 + edge * h, -0.5 + edge * h])
+        uv_check = np.stack([uc, vc], axis=-1)
+
+        def forward_error_px(model: InverseModel) -> Array:
+            x, y = model.unproject_components(uc, vc)
+            back = self.project(np.stack([x, y, np.ones_like(x)], axis=-1))
+            return np.linalg.norm(back - uv_check, axis=1)
+
+        has_grid = any(t.startswith(("decentering", "thinprism")) for t in self.terms) and any(
+            self.distortion.get(k, 0.0) != 0.0 for k in ("p1", "p2", "p3", "s1", "s2", "s3", "s4"))
+        model = fit_inverse_model(self.params, (w, h), radial_inverse, undistort_exact, forward_error_px, s_max,
+                                  has_grid, tol_px)
+        return dataclasses.replace(self, inverse=model)
 
     def undistort_points(self, uv: ArrayLike) -> Array:
         """Pixels (..., 2) of an ideal (distortion-free) camera with the same ``K`` seeing the rays of ``uv`` (..., 2).
@@ -572,9 +664,12 @@ class CameraModel:
 
     # ----- serialisation -----
     def to_dict(self) -> dict:
-        return {"name": self.name, "model": "callab", "width": int(self.width), "height": int(self.height),
-                "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "skew": self.skew,
-                "terms": list(self.terms), "distortion": dict(self.distortion)}
+        d = {"name": self.name, "model": "callab", "width": int(self.width), "height": int(self.height),
+             "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "skew": self.skew,
+             "terms": list(self.terms), "distortion": dict(self.distortion)}
+        if self.inverse is not None:
+            d["inverse_model"] = self.inverse.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping, where: str | None = None) -> "CameraModel":
@@ -618,6 +713,8 @@ class CameraModel:
         name = d.get("name", "cam0")
         if not isinstance(name, str):
             raise InputError(f"{where}: name must be a string, got {shown(name)}")
+        inverse = d.get("inverse_model")
         return cls(width=int(d["width"]), height=int(d["height"]), fx=float(d["fx"]), fy=float(d["fy"]),
                    cx=float(d["cx"]), cy=float(d["cy"]), skew=float(d.get("skew", 0.0)),
-                   terms=tuple(terms), distortion={k: float(v) for k, v in dist.items()}, name=name)
+                   terms=tuple(terms), distortion={k: float(v) for k, v in dist.items()}, name=name,
+                   inverse=None if inverse is None else InverseModel.from_dict(inverse, f"{where}: inverse_model"))

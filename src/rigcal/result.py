@@ -686,12 +686,24 @@ def calibration_json_bytes(cal: "Calibration") -> bytes:
         if key == "observations":
             body = b"{\n" + b",\n".join(b'  "' + k.encode() + b'": ' + _dumps(np.ascontiguousarray(v))
                                         for k, v in value.items()) + b"\n }"
+        elif key == "cameras":
+            body = b"[\n" + b",\n".join(b"  " + _camera_json(cam) for cam in value) + b"\n ]" if value else b"[]"
         elif key == "stations":
             body = (b"[\n" + b",\n".join(b"  " + _dumps(st) for st in value) + b"\n ]") if value else b"[]"
         else:
             body = _dumps(value, indent=True).replace(b"\n", b"\n ")
         parts.append(b' "' + key.encode() + b'": ' + body)
     return b"{\n" + b",\n".join(parts) + b"\n}\n"
+
+
+def _camera_json(cam: dict[str, Any]) -> bytes:
+    """One camera's JSON, indented, with its inverse model's tables (if any) on one line."""
+    cam = dict(cam)
+    inverse = cam.pop("inverse_model", None)
+    body = _dumps(cam, indent=True).replace(b"\n", b"\n   ")
+    if inverse is not None:
+        body = body[:-1].rstrip() + b',\n    "inverse_model": ' + _dumps(inverse) + b"\n   }"
+    return body
 
 
 def _umask() -> int:

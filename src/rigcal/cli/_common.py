@@ -99,6 +99,8 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "units": "give it with --units",
     "holdout": "--holdout",
     "alpha": "--alpha",
+    "inverse_model": "calibrate with --inverse-model first",
+    "target": "--pattern ball:DIAMETER or --pattern spot",
 }
 
 

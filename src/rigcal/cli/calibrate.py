@@ -125,6 +125,9 @@ def calibrate(
     pose_units: Optional[str] = HE_POSE_UNITS, length_unit: str = HE_LENGTH_UNIT,
     angle_units: str = HE_ANGLE_UNITS, solver: str = HE_SOLVER, estimate_pattern_scale: bool = HE_SCALE,
     joint: bool = HE_JOINT, no_camera_covariance: bool = HE_NO_CAMCOV,
+    inverse_model: bool = typer.Option(False, "--inverse-model",
+                                       help="Also fit each camera's inverse (undistortion) model and store it in "
+                                            "the result: closed-form back-projection (triangulate --inverse-model)."),
 ) -> None:
     """Stage 1: calibrate the intrinsics of every camera and the rig extrinsics (with --handeye: Stages 2, 3)."""
     from rigcal.pipeline.jobs import OutputPaths, calibrate_images, calibrate_pts, stage1_options
@@ -152,7 +155,16 @@ def calibrate(
         else:
             cal, _ = calibrate_images(paths, pattern, options, globs, detections, scheduler, workers,
                                       overwrite=overwrite, on_detection=print_detection, dashboard=dashboard)
+    if inverse_model:
+        from rigcal.pipeline.jobs import fit_inverse_models
+        with exit_on_error():
+            for line in fit_inverse_models(cal):
+                warn(line)
     console.print(calibration_summary(cal))
+    if inverse_model:
+        reached = cal.settings["inverse_model"]["max_error_px"]
+        say("inverse model: " + ", ".join(f"{name} {err:.2g} px" for name, err in reached.items())
+            + " (largest forward error over the image)")
     if handeye or poses is not None:
         try:
             _handeye(cal, method, eye_to_hand, poses, pose_units, length_unit, angle_units, solver,

@@ -43,11 +43,17 @@ def detect(
     project: str = typer.Option("shot", "--project", help="File name prefix: <project><i>.pts."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
-    """Detect a calibration pattern in images; write one CalLab .pts file per station."""
+    """Detect a calibration pattern in images; write one CalLab .pts file per station.
+
+    With --pattern ball[:DIAMETER] or spot: the measuring target's centre in every image, written to
+    OUT/detections.csv (frame,camera,u,v), the input of `rigcal track --detections`."""
     from rigcal.pipeline.detection import detect_images
 
     if pattern is None or out is None:
         raise fail("rigcal detect needs --pattern SPEC and --out DIR")
+    if pattern.strip().partition(":")[0].lower() in ("ball", "spot"):
+        _detect_targets(images, pattern, out, camera, scheduler, workers, overlays, no_refine, overwrite)
+        return
     check_project(project)
     # .pts files may go beside the images; overlays (<stem>.png) could replace a .png image
     check_outputs([], images, overwrite, folders=[("--out", out, True), ("--overlays", overlays, False)])
@@ -59,6 +65,28 @@ def detect(
     print_detection(report)
     if report.n_usable_stations == 0:
         raise fail("no image gave usable points; nothing written")
+
+
+def _detect_targets(images, pattern, out, camera, scheduler, workers, overlays, no_refine, overwrite) -> None:
+    """``rigcal detect`` for the measuring targets (ball, spot): one detections CSV."""
+    from rigcal.pipeline.tracking import detect_targets
+
+    if overlays is not None or no_refine:
+        raise fail("--overlays and --no-refine apply to calibration patterns, not to ball or spot")
+    check_outputs([], images, overwrite, folders=[("--out", out, True)])
+    check_workers(workers)
+    globs = camera_globs(camera)
+    with exit_on_error():
+        report = detect_targets(images, pattern, out, globs, scheduler, workers, overwrite)
+    for line in report.failures:
+        warn(line)
+    for name in report.camera_names:
+        n, d = report.images.get(name, 0), report.detected.get(name, 0)
+        say(f"camera {name}: target found in {d} of {n} images")
+    total = sum(report.detected.values())
+    if total == 0:
+        raise fail("the target was found in no image; nothing written")
+    say(f"wrote {report.written} ({total} detections, {report.seconds:.1f} s)")
 
 
 def refine(

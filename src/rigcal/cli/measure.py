@@ -40,6 +40,9 @@ def triangulate_command(
                                                      help="Add the calibration's own uncertainty to the std."),
     pixel_sigma: Optional[float] = typer.Option(None, "--pixel-sigma",
                                                 help="Pixel noise of the observations (default: the calibration's)."),
+    inverse_model: bool = typer.Option(False, "--inverse-model",
+                                       help="Back-project with the inverse models stored by calibrate "
+                                            "--inverse-model (closed form) instead of iterative undistortion."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Triangulate points seen by 2+ cameras (rig frame cam0), with their std and reprojection RMS."""
@@ -56,7 +59,7 @@ def triangulate_command(
     cal, labels, uv = _load(calib, obs)
     with exit_on_error():
         tri = triangulate(cal, uv, method=method, pixel_sigma=pixel_sigma,
-                          with_calibration_covariance=with_calibration_covariance)
+                          with_calibration_covariance=with_calibration_covariance, inverse_model=inverse_model)
     bad = [(lab, s) for lab, s in zip(labels, tri.status) if s != OK]
     for lab, s in bad[:20]:
         warn(f"point {lab}: {s}: not measured")

@@ -10,7 +10,10 @@ camera is dropped).  The filter (state ``(X, V)``, 6) predicts with ``dt = 1 / f
 acceleration noise of spectral density ``q`` (target units^2 / s^3; Bar-Shalom, *Estimation with
 Applications to Tracking and Navigation*, 6.3.2); a gated measurement updates it.  A frame without a
 measurement is a prediction only; after ``max_missing`` such frames the track is lost and restarts at
-the next measurement (re-acquisition, velocity unknown).
+the next measurement (re-acquisition, velocity unknown).  A measurement that passes the pixel gate but
+not the filter's for ``reacquire_after`` frames in a row is a manoeuvre the constant-velocity model did
+not foresee (a false detection in one camera fails the pixel gate, not only the filter's): the filter
+restarts at it rather than coasting on a prediction that has left the target.
 
 The filter runs on the pixel-noise covariance of each measurement, which is independent from frame to
 frame; the calibration's own error is the same in every frame, so the reported position std adds its
@@ -53,6 +56,7 @@ class TrackerOptions:
     gate_px: float = 3.0
     gate_chi2: float = 16.27          # 99.9 % of chi^2 with 3 dof
     max_missing: int = 15
+    reacquire_after: int = 2          # frames in a row of pixel-consistent measurements the filter rejects
     pixel_sigma: float | None = None  # default: the calibration's
     #: report the position std with the calibration's own uncertainty (which filtering cannot reduce:
     #: it is the same in every frame), beside the filtered pixel noise
@@ -96,6 +100,14 @@ def _candidates(cal: Calibration, uv: Array, opts: TrackerOptions):
             cal_part)
 
 
+def _least_rms(k_order, rms, usable):
+    """The usable subset of least reprojection RMS (all cameras first when usable), or None."""
+    if usable[0]:
+        return 0
+    ks = [k for k in k_order if usable[k]]
+    return min(ks, key=lambda k: rms[k]) if ks else None
+
+
 def _choose(k_order, X, cov, rms, usable, x_pred, P_pred, gate):
     """The measurement of one frame: all cameras if usable and gated, else the gated subset of least rms."""
     best = None
@@ -124,7 +136,7 @@ def track(cal: Calibration, frames: list[int], uv: Array, opts: TrackerOptions |
     cal_part = np.zeros((3, 3))
     order = list(range(len(subs)))
     x = P = None
-    missing = 0
+    missing = rejected = 0
     out: list[TrackPoint] = []
     prev_frame = None
     for i, frame in enumerate(frames):
@@ -136,6 +148,13 @@ def track(cal: Calibration, frames: list[int], uv: Array, opts: TrackerOptions |
                 P = F @ P @ F.T + Q
         k = _choose(order, Xs[i], covs[i], rmss[i], usable[i], x, P, opts.gate_chi2)
         status = "measured"
+        if k is None and x is not None and usable[i].any():
+            rejected += 1
+            if rejected >= opts.reacquire_after:          # the model lost the target, the cameras did not
+                k = _least_rms(order, rmss[i], usable[i])
+                x = P = None
+        else:
+            rejected = 0
         if k is None:
             missing += 1
             if x is None or missing > opts.max_missing:

@@ -27,6 +27,7 @@ from rigcal.camera import check_terms
 from rigcal.dataset import Dataset
 from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye
+from rigcal.inverse_model import DEFAULT_TOL_PX
 from rigcal.io.bouguet import calibration_stds, format_bouguet_m, station_observations
 from rigcal.io.par import format_par
 from rigcal.io.poses import read_poses
@@ -255,6 +256,23 @@ def write_outputs(cal: Calibration, outputs: OutputPaths, overwrite: bool = Fals
                                                        observations=station_observations(cal))))
     # all or nothing: every file goes to a temporary first, then all are moved into place
     return write_texts_atomic(files, overwrite)
+
+
+#: the accuracy issue 14 asks of the inverse model over the image (px); a fit that misses it is warned of
+INVERSE_MODEL_LIMIT_PX = 1e-3
+
+
+def fit_inverse_models(cal: Calibration, tol_px: float | None = None) -> list[str]:
+    """Fit every camera's inverse model (``CameraModel.fit_inverse_model``) in place and record it in
+    ``cal.settings["inverse_model"]``; returns one line per camera that misses
+    :data:`INVERSE_MODEL_LIMIT_PX` (the model is kept: back-projection with it stays optional)."""
+    tol = DEFAULT_TOL_PX if tol_px is None else float(tol_px)
+    cal.cameras = [cam.fit_inverse_model(tol) for cam in cal.cameras]
+    reached = {name: cam.inverse.max_error_px for name, cam in zip(cal.camera_names, cal.cameras)}
+    cal.settings["inverse_model"] = {"tol_px": tol, "max_error_px": reached}
+    return [f"camera {name}: the inverse model reaches {err:.2g} px over the image, not "
+            f"{INVERSE_MODEL_LIMIT_PX:g} px (back-projection by it is approximate)"
+            for name, err in reached.items() if not err <= INVERSE_MODEL_LIMIT_PX]
 
 
 def stage1_options(distortion: str = "radial3,radial5", skew: bool = False, reject: bool = True,

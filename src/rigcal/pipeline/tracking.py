@@ -25,11 +25,13 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.stage1 import calibrate_stage1
 from rigcal.detect.blobs import detect_ball, detect_spot
-from rigcal.errors import FormatError, InputError
+from rigcal.errors import FormatError, InputError, OutputExistsError
 from rigcal.io.measurements import csv_rows
 from rigcal.io.numbers import NumberError, parse_floats
+from rigcal.io.textfile import write_texts_atomic
 from rigcal.measure.tracking import TrackerOptions, TrackPoint, track
 from rigcal.pipeline.batch import TaskFailure, run_batch
+from rigcal.pipeline.images import group_images
 from rigcal.result import Calibration
 from rigcal.simulate import simulate_scene
 from rigcal.simulate.track import PATHS, path_positions, render_ball
@@ -61,17 +63,17 @@ def parse_target(spec: str) -> tuple[str, float | None]:
     kind, _, arg = spec.strip().partition(":")
     kind = kind.lower()
     if kind not in ("ball", "spot"):
-        raise InputError(f"unknown target {spec!r}: give ball:DIAMETER or spot", option="pattern")
+        raise InputError(f"unknown target {spec!r}: give ball:DIAMETER or spot", option="target")
     if kind == "spot" and arg:
-        raise InputError(f"spot takes no size, got {spec!r}", option="pattern")
+        raise InputError(f"spot takes no size, got {spec!r}", option="target")
     d = None
     if arg:
         try:
             d = float(arg)
         except ValueError:
-            raise InputError(f"ball:DIAMETER needs a number, got {arg!r}", option="pattern") from None
+            raise InputError(f"ball:DIAMETER needs a number, got {arg!r}", option="target") from None
         if not d > 0:
-            raise InputError(f"the ball's diameter must be > 0, got {arg!r}", option="pattern")
+            raise InputError(f"the ball's diameter must be > 0, got {arg!r}", option="target")
     return kind, d
 
 
@@ -155,6 +157,81 @@ def detect_frames(cal: Calibration, folder: Path, kind: str, workers: int | None
             report.undetected[name] = n
     report.seconds = time.perf_counter() - t0
     return frames, uv, report
+
+
+TARGET_KINDS = ("ball", "spot")
+DETECTIONS_HEADER = ("frame", "camera", "u", "v")
+DETECTIONS_FILE = "detections.csv"
+
+
+@dataclass
+class TargetDetectionReport:
+    """What :func:`detect_targets` did: per camera the images and the detections, the failures."""
+
+    camera_names: list[str]
+    images: dict[str, int] = field(default_factory=dict)
+    detected: dict[str, int] = field(default_factory=dict)
+    failures: list[str] = field(default_factory=list)
+    written: Path | None = None
+    seconds: float = 0.0
+
+
+def _frame_camera_images(paths: Sequence[Path], camera_globs: dict[str, str] | None
+                         ) -> tuple[list[str], list[tuple[int, int, Path]]]:
+    """Camera names and ``(frame, camera index, image)`` of the inputs: a frames folder (one subfolder per
+    camera, images named by frame number, as ``rigcal track --frames``), or images grouped as for
+    calibration (``--camera NAME=GLOB``, CalLab names, or one camera); the frame is the last number in
+    the image's station name, else its position."""
+    if camera_globs is None and len(paths) == 1 and paths[0].is_dir():
+        subs = sorted(d for d in paths[0].iterdir() if d.is_dir())
+        direct = [p for p in paths[0].iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
+        if subs and not direct:
+            names = [d.name for d in subs]
+            frames, files, _ = list_frames(paths[0], names)
+            return names, [(f, c, files[(c, f)]) for (c, f) in sorted(files, key=lambda k: (k[1], k[0]))]
+    imgs = group_images(paths, camera_globs)
+    items = []
+    for k, (key, per_camera) in enumerate(imgs.stations):
+        m = re.search(r"(\d+)(?!.*\d)", key)
+        frame = int(m.group(1)) if m else k
+        items += [(frame, c, p) for c, p in enumerate(per_camera) if p is not None]
+    return list(imgs.camera_names), items
+
+
+def detect_targets(paths: Sequence[Path], pattern: str, out: Path, camera_globs: dict[str, str] | None = None,
+                   scheduler: str | None = None, workers: int | None = None, overwrite: bool = False,
+                   progress: bool = True) -> TargetDetectionReport:
+    """``rigcal detect --pattern ball[:D]|spot``: the target's sub-pixel centre in every image (Dask tasks,
+    :func:`detect_item`), written to ``out/detections.csv`` (``frame,camera,u,v``, one row per detection,
+    in frame then camera order): the ``--detections`` input of ``rigcal track``."""
+    t0 = time.perf_counter()
+    kind, _ = parse_target(pattern)
+    target = out / DETECTIONS_FILE
+    if target.exists() and not overwrite:
+        raise OutputExistsError(target)
+    names, items = _frame_camera_images([Path(p) for p in paths], camera_globs)
+    seen: dict[tuple[int, int], Path] = {}
+    for f, c, p in items:
+        if (f, c) in seen:
+            raise InputError(f"{p}: frame {f} of camera {names[c]} again (also {seen[(f, c)]}); name the images "
+                             "by frame number")
+        seen[(f, c)] = p
+    result = run_batch(detect_item, [(str(p), kind) for _, _, p in items], scheduler=scheduler, workers=workers,
+                       progress=progress, description=f"detecting the {kind}")
+    report = TargetDetectionReport(names)
+    rows = [",".join(DETECTIONS_HEADER)]
+    for (f, c, p), r in zip(items, result.results):
+        report.images[names[c]] = report.images.get(names[c], 0) + 1
+        if isinstance(r, TaskFailure):
+            report.failures.append(f"{p}: {r.message}")
+        elif r is not None:
+            report.detected[names[c]] = report.detected.get(names[c], 0) + 1
+            rows.append(f"{f},{names[c]},{r[0]!r},{r[1]!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    write_texts_atomic([(target, "\n".join(rows) + "\n")], overwrite=overwrite)
+    report.written = target
+    report.seconds = time.perf_counter() - t0
+    return report
 
 
 def format_track(points: Sequence[TrackPoint]) -> str:
