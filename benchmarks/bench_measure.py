@@ -122,7 +122,14 @@ def tracking_row(frames: int) -> str:
         S = np.array([p.std_X for p in points])
         err = np.sqrt(np.mean((X - P) ** 2))
         std = np.sqrt(np.mean(S ** 2))
-    return f"| 4 | {frames} | {report.fps:.1f} | {err:.3g} | {std:.3g} |"
+        # velocity after the filter's first second (it starts with the velocity unknown)
+        V = np.array([p.V for p in points])[30:]
+        PV = np.stack([path["vX"], path["vY"], path["vZ"]], 1)[30:]
+        v_err = np.sqrt(np.mean((V - PV) ** 2))
+        v_std = np.sqrt(np.mean(np.array([p.std_V for p in points])[30:] ** 2))
+        speed = np.sqrt(np.mean(np.sum(PV ** 2, axis=1)))
+    return (f"| 4 | {frames} | {report.fps:.1f} | {err:.3g} | {std:.3g} | {v_err:.3g} | {v_std:.3g} "
+            f"| {speed:.3g} |")
 
 
 def run(quick: bool, out: Path | None) -> str:
@@ -130,7 +137,7 @@ def run(quick: bool, out: Path | None) -> str:
     rounds = 1 if quick else 3
     tri = triangulation_rows(M, rounds)
     und = undistortion_rows(M, rounds)
-    trk = tracking_row(60 if quick else 300)
+    trk = tracking_row(60 if quick else 1000)
     section = "\n".join([
         "## Measuring: triangulation, undistortion, tracking",
         "",
@@ -148,8 +155,9 @@ def run(quick: bool, out: Path | None) -> str:
         "| --- | --- | --- | --- |",
         *und,
         "",
-        "| cameras | frames | frames/s (detection included, 1 process) | position RMS error | reported std RMS |",
-        "| --- | --- | --- | --- | --- |",
+        "| cameras | frames | frames/s (detection included, 1 process) | position RMS error | reported std RMS "
+        "| velocity RMS error (per axis, after 1 s) | reported velocity std RMS | RMS speed |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
         trk,
         "",
     ])

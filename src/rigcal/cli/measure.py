@@ -156,6 +156,9 @@ def track_command(
                                                                            "the calibration's)."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local detection worker processes."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+    process_noise: Optional[float] = typer.Option(None, "--process-noise",
+                                                  help="The filter's white acceleration noise q [units^2/s^3] "
+                                                       "(default: estimated from the track by maximum likelihood)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
 ) -> None:
     """Track a ball or bright spot in 3-D from N cameras: detection on Dask, triangulation, a Kalman filter."""
@@ -170,12 +173,14 @@ def track_command(
         raise fail(f"--fps must be > 0, got {fps!r}")
     if workers is not None and workers < 1:
         raise fail(f"--workers must be at least 1, got {workers}")
+    if process_noise is not None and not (process_noise > 0 and math.isfinite(process_noise)):
+        raise fail(f"--process-noise must be > 0, got {process_noise!r}")
     check_outputs([("--out", out)], [calib, frames, detections], overwrite)
     with exit_on_error():
         parse_target(pattern)
         cal = Calibration.load_json(calib)
-        points, report = track_job(cal, frames, detections, pattern, TrackerOptions(fps=fps, pixel_sigma=pixel_sigma),
-                                   workers, scheduler)
+        points, report = track_job(cal, frames, detections, pattern,
+                                   TrackerOptions(fps=fps, pixel_sigma=pixel_sigma, q=process_noise), workers, scheduler)
     for name, lost in report.missing.items():
         warn(f"camera {name}: {len(lost)} frame(s) missing (e.g. {lost[0]}): not detected there")
     for line in report.failures[:10]:
@@ -183,7 +188,8 @@ def track_command(
     measured = sum(p.status == "measured" for p in points)
     lost = sum(p.status == "lost" for p in points)
     say(f"{len(points)} frames in {report.seconds:.2f} s ({report.fps:.1f} frames/s): {measured} measured, "
-        f"{len(points) - measured - lost} predicted, {lost} lost")
+        f"{len(points) - measured - lost} predicted, {lost} lost; process noise q = {report.q:.3g} units^2/s^3"
+        + (" (estimated)" if report.q_estimated else ""))
     if out is not None:
         with exit_on_error():
             write_points(out, format_track(points), overwrite)

@@ -8,7 +8,9 @@ innovation's squared Mahalanobis distance at most ``gate_chi2`` (3 degrees of fr
 measurement of all cameras fails, the subsets without one camera are tried (a false detection in one
 camera is dropped).  The filter (state ``(X, V)``, 6) predicts with ``dt = 1 / fps`` and white
 acceleration noise of spectral density ``q`` (target units^2 / s^3; Bar-Shalom, *Estimation with
-Applications to Tracking and Navigation*, 6.3.2); a gated measurement updates it.  A frame without a
+Applications to Tracking and Navigation*, 6.3.2; when not given, ``q`` is the value of a grid of decades
+that maximises the innovations' likelihood, so that the reported velocity std fits the target's actual
+motion); a gated measurement updates it.  A frame without a
 measurement is a prediction only; after ``max_missing`` such frames the track is lost and restarts at
 the next measurement (re-acquisition, velocity unknown).  A measurement that passes the pixel gate but
 not the filter's for ``reacquire_after`` frames in a row is a manoeuvre the constant-velocity model did
@@ -52,7 +54,8 @@ class TrackPoint:
 @dataclass
 class TrackerOptions:
     fps: float = 30.0
-    q: float = 1e5                    # white acceleration noise spectral density (units^2 / s^3)
+    #: white acceleration noise spectral density (units^2 / s^3); None: estimated from the data
+    q: float | None = None
     gate_px: float = 3.0
     gate_chi2: float = 16.27          # 99.9 % of chi^2 with 3 dof
     max_missing: int = 15
@@ -61,6 +64,11 @@ class TrackerOptions:
     #: report the position std with the calibration's own uncertainty (which filtering cannot reduce:
     #: it is the same in every frame), beside the filtered pixel noise
     with_calibration_covariance: bool = True
+
+
+#: the process noises :func:`estimate_q` chooses from (units^2 / s^3): a decade apart, from a target at
+#: rest (1e-2) to a thrown ball in millimetres (1e9)
+Q_GRID = 10.0 ** np.arange(-2, 10)
 
 
 def _cv_matrices(dt: float, q: float) -> tuple[Array, Array]:
@@ -127,12 +135,38 @@ def _choose(k_order, X, cov, rms, usable, x_pred, P_pred, gate):
 
 def track(cal: Calibration, frames: list[int], uv: Array, opts: TrackerOptions | None = None) -> list[TrackPoint]:
     """Track through ``frames`` (F,) with detections ``uv`` (F, C, 2) (NaN: not detected).  One
-    :class:`TrackPoint` per frame, in the rig frame cam0 (module docstring)."""
+    :class:`TrackPoint` per frame, in the rig frame cam0 (module docstring).  With ``opts.q`` None the
+    process noise is the one of :data:`Q_GRID` that maximises the likelihood of the innovations
+    (:func:`estimate_q`)."""
     opts = opts or TrackerOptions()
+    candidates = _candidates(cal, np.asarray(uv, dtype=float), opts)
+    q = opts.q if opts.q is not None else estimate_q(cal, frames, uv, opts, candidates)
+    return _filter(cal, frames, np.asarray(uv, dtype=float), opts, q, candidates)[0]
+
+
+def estimate_q(cal: Calibration, frames: list[int], uv: Array, opts: TrackerOptions, candidates=None) -> float:
+    """The process noise (white acceleration spectral density, units^2/s^3) of :data:`Q_GRID` with the
+    largest innovation log-likelihood ``-1/2 sum (nu^T S^-1 nu + log det S)`` per filter update (the
+    maximum-likelihood choice of a Kalman filter's noise, Bar-Shalom et al. 2001, 11.6), on the
+    frames the filter updates with; a frame whose measurement the gate refuses costs the gate."""
+    uv = np.asarray(uv, dtype=float)
+    candidates = candidates or _candidates(cal, uv, opts)
+    best, best_ll = Q_GRID[0], -np.inf
+    for q in Q_GRID:
+        _, ll = _filter(cal, frames, uv, opts, float(q), candidates)
+        if ll > best_ll:
+            best, best_ll = float(q), ll
+    return best
+
+
+def _filter(cal: Calibration, frames: list[int], uv: Array, opts: TrackerOptions, q: float,
+            candidates) -> tuple[list[TrackPoint], float]:
+    """The filter with process noise ``q``: the track and its innovation log-likelihood per frame."""
     dt = 1.0 / opts.fps
-    F, Q = _cv_matrices(dt, opts.q)
+    F, Q = _cv_matrices(dt, q)
     H = np.hstack([np.eye(3), np.zeros((3, 3))])
-    subs, Xs, covs, rmss, usable, cal_parts = _candidates(cal, np.asarray(uv, dtype=float), opts)
+    subs, Xs, covs, rmss, usable, cal_parts = candidates
+    loglik, n_terms = 0.0, 0
     cal_part = np.zeros((3, 3))
     order = list(range(len(subs)))
     x = P = None
@@ -149,6 +183,8 @@ def track(cal: Calibration, frames: list[int], uv: Array, opts: TrackerOptions |
         k = _choose(order, Xs[i], covs[i], rmss[i], usable[i], x, P, opts.gate_chi2)
         status = "measured"
         if k is None and x is not None and usable[i].any():
+            loglik -= 0.5 * opts.gate_chi2                   # a refused measurement: at least the gate
+            n_terms += 1
             rejected += 1
             if rejected >= opts.reacquire_after:          # the model lost the target, the cameras did not
                 k = _least_rms(order, rmss[i], usable[i])
@@ -174,11 +210,14 @@ def track(cal: Calibration, frames: list[int], uv: Array, opts: TrackerOptions |
                 P[3:, 3:] = np.eye(3) * 1e12
             else:
                 S = H @ P @ H.T + R
+                nu = X - H @ x
+                loglik -= 0.5 * (float(nu @ np.linalg.solve(S, nu)) + float(np.linalg.slogdet(S)[1]))
+                n_terms += 1
                 K = np.linalg.solve(S, H @ P).T
-                x = x + K @ (X - H @ x)
+                x = x + K @ nu
                 P = (np.eye(6) - K @ H) @ P
                 P = 0.5 * (P + P.T)
         sd = np.sqrt(np.maximum(np.diag(P), 0.0))
         sd[:3] = np.sqrt(np.maximum(np.diag(P[:3, :3] + cal_part), 0.0))   # the calibration's error does not average out
         out.append(TrackPoint(frame, frame * dt, x[:3].copy(), x[3:].copy(), sd[:3], sd[3:], rms, cams, status))
-    return out
+    return out, (loglik / n_terms if n_terms else -np.inf)

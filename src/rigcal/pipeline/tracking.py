@@ -13,6 +13,7 @@ Detections can also come from a CSV ``frame,camera,u,v`` (one row per detection)
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import time
 from dataclasses import dataclass, field
@@ -29,7 +30,7 @@ from rigcal.errors import FormatError, InputError, OutputExistsError
 from rigcal.io.measurements import csv_rows
 from rigcal.io.numbers import NumberError, parse_floats
 from rigcal.io.textfile import write_texts_atomic
-from rigcal.measure.tracking import TrackerOptions, TrackPoint, track
+from rigcal.measure.tracking import TrackerOptions, TrackPoint, estimate_q, track
 from rigcal.pipeline.batch import TaskFailure, run_batch
 from rigcal.pipeline.images import group_images
 from rigcal.result import Calibration
@@ -52,6 +53,8 @@ class TrackReport:
     undetected: dict[str, int] = field(default_factory=dict)
     failures: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    q: float | None = None              # the filter's process noise (units^2 / s^3)
+    q_estimated: bool = False
 
     @property
     def fps(self) -> float:
@@ -259,6 +262,11 @@ def track_job(cal: Calibration, frames_dir: Path | None = None, detections: Path
     else:
         frames, uv = read_detections(detections, cal.camera_names)
         report = TrackReport(frames)
+    options = options or TrackerOptions()
+    if options.q is None:
+        options = dataclasses.replace(options, q=estimate_q(cal, frames, uv, options))
+        report.q_estimated = True
+    report.q = options.q
     points = track(cal, frames, uv, options)
     report.seconds = time.perf_counter() - t0
     return points, report
