@@ -33,9 +33,11 @@ PathArg = str | PathLike[str]
 POINTS_HEADER = ("point", "X", "Y", "Z", "std_X", "std_Y", "std_Z", "rms_px", "n_cameras")
 
 
-def csv_rows(path: Path, columns: Sequence[str]) -> list[tuple[int, list[str]]]:
-    """(line, fields in ``columns`` order) of a CSV whose header names exactly ``columns`` (any order)."""
+def csv_rows(path: Path, columns: Sequence[str], optional: Sequence[str] = ()) -> list[tuple[int, list[str]]]:
+    """(line, fields in ``columns`` order) of a CSV whose header names exactly ``columns`` (any order), and
+    any of the ``optional`` ones, whose fields follow (``""`` when the header lacks the column)."""
     header, out = None, []
+    n_fields = len(columns)
     for i, raw in enumerate(read_lines(path), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
@@ -44,14 +46,19 @@ def csv_rows(path: Path, columns: Sequence[str]) -> list[tuple[int, list[str]]]:
         if header is None:
             names = [f.lower() for f in fields]
             want = [c.lower() for c in columns]
-            if sorted(names) != sorted(want):
-                raise FormatError(path, i, f"the header must name the columns {','.join(columns)}, found "
-                                           f"{','.join(fields)[:80]!r}")
-            header = [names.index(w) for w in want]
+            extra = [n for n in names if n not in want]
+            if sorted(n for n in names if n in want) != sorted(want) or len(set(names)) != len(names) or \
+                    any(n not in [o.lower() for o in optional] for n in extra):
+                raise FormatError(path, i, f"the header must name the columns {','.join(columns)}"
+                                           f"{' (and optionally ' + ','.join(optional) + ')' if optional else ''}, "
+                                           f"found {','.join(fields)[:80]!r}")
+            header = [names.index(w) for w in want] + [names.index(o.lower()) if o.lower() in names else -1
+                                                        for o in optional]
+            n_fields = len(names)
             continue
-        if len(fields) != len(columns):
-            raise FormatError(path, i, f"a row needs {len(columns)} fields {','.join(columns)}, found {len(fields)}")
-        out.append((i, [fields[k] for k in header]))
+        if len(fields) != n_fields:
+            raise FormatError(path, i, f"a row needs {n_fields} fields, found {len(fields)}")
+        out.append((i, [fields[k] if k >= 0 else "" for k in header]))
     if header is None:
         raise FormatError(path, None, f"no header line {','.join(columns)}")
     if not out:
