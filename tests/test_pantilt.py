@@ -243,3 +243,55 @@ def test_the_command_line_contract(tmp_path):
     assert np.all(np.abs(P[:, 1] - truth["point"]["X"]) < 6 * P[:, 4] + 1.0)
     r = runner.invoke(app, ["pantilt", "simulate", str(out)])
     assert r.exit_code == 2 and "exists" in r.output
+
+
+def test_several_points_and_radial_distortion(design):
+    """Two unknown points (the point column), each found; k1, k2 estimated within their std."""
+    d = copy.deepcopy(design)
+    for cam in d.cameras.values():
+        cam.distortion = True
+        cam.params.update(k1=0.0, k2=0.0)
+    truth = perturbed_truth(d, 3)
+    for c in truth:
+        truth[c].update(k1=-0.15, k2=0.05)
+    a = simulate_observations(d, truth, d.point, 60, 0.5, 3)
+    b = simulate_observations(d, truth, d.point + [150.0, 200.0, -50.0], 60, 0.5, 9)
+    a.point, b.point = ["A"] * len(a.config), ["B"] * len(b.config)
+    b.config = ["b" + c for c in b.config]
+    for attr in ("config", "camera", "point"):
+        setattr(a, attr, getattr(a, attr) + getattr(b, attr))
+    for attr in ("robot", "pan", "tilt", "uv"):
+        setattr(a, attr, np.concatenate([getattr(a, attr), getattr(b, attr)]))
+    cal = calibrate_pantilt(d, a)
+    assert cal.solver.converged and set(cal.points) == {"A", "B"}
+    assert np.linalg.norm(cal.points["A"] - d.point) < 2.0
+    assert np.linalg.norm(cal.points["B"] - (d.point + [150.0, 200.0, -50.0])) < 2.0
+    for c in cal.cameras:
+        for k in ("k1", "k2"):
+            assert abs(cal.cameras[c][k] - truth[c][k]) < 4 * cal.std[c][k]
+
+
+def test_the_laser_spot_is_detected_in_a_plans_images(design, tmp_path):
+    """`rigcal pantilt detect PLAN IMAGES`: a rendered spot per camera and config -> OBS.csv rows with its
+    sub-pixel centre; a missing image is reported, its row left out."""
+    import cv2
+
+    from rigcal.io.pantilt import PLAN_COLUMNS
+
+    plan = plan_configurations(design, n=6, seed=3).observations
+    (tmp_path / "design.toml").write_text(format_design(design))
+    (tmp_path / "plan.csv").write_text(format_observations(plan, PLAN_COLUMNS))
+    vv, uu = np.mgrid[0:480, 0:640].astype(float)
+    for cfg, cam, (u, v) in zip(plan.config, plan.camera, plan.uv):
+        (tmp_path / "img" / cam).mkdir(parents=True, exist_ok=True)
+        img = 15 + 220 * np.exp(-((uu - u) ** 2 + (vv - v) ** 2) / (2 * 1.8 ** 2))
+        cv2.imwrite(str(tmp_path / "img" / cam / f"{int(cfg):06d}.png"), np.clip(img, 0, 255).astype(np.uint8))
+    (tmp_path / "img" / "right" / "000004.png").unlink()
+    r = CliRunner().invoke(app, ["pantilt", "detect", str(tmp_path / "plan.csv"), str(tmp_path / "img"), "--design",
+                                 str(tmp_path / "design.toml"), "--out", str(tmp_path / "OBS.csv")])
+    assert r.exit_code == 0, r.output
+    assert "config 4, camera right: no image" in r.output and "in 11 of 12 images" in r.output
+    obs = read_observations(tmp_path / "OBS.csv", list(design.cameras))
+    want = {(c, m): uv for c, m, uv in zip(plan.config, plan.camera, plan.uv)}
+    err = [np.abs(uv - want[(c, m)]).max() for c, m, uv in zip(obs.config, obs.camera, obs.uv)]
+    assert len(err) == 11 and max(err) < 0.1

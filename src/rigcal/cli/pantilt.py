@@ -12,7 +12,7 @@ import typer
 from rich import box
 from rich.table import Table
 
-from rigcal.cli._common import EXIT_FAILED, check_outputs, console, exit_on_error, fail, say
+from rigcal.cli._common import EXIT_FAILED, check_outputs, check_workers, console, exit_on_error, fail, say, warn
 
 pantilt_app = typer.Typer(no_args_is_help=True, add_completion=False,
                           help="Pan-tilt camera heads (Denavit-Hartenberg) calibrated from one unknown point.")
@@ -102,6 +102,39 @@ def calibrate_command(
             say(f"wrote {write_pantilt_report(cal, o.camera, report, overwrite)}")
     if not cal.solver.converged:
         raise typer.Exit(EXIT_FAILED)
+
+
+@pantilt_app.command("detect")
+def detect_command(
+    plan: Path = typer.Argument(..., help="plan.csv of `rigcal pantilt plan` (or an OBS.csv): the configurations."),
+    images: Path = typer.Argument(..., help="Folder with one subfolder per camera, images named by config number "
+                                            "(000012.png)."),
+    design: Path = typer.Option(..., "--design", help="design.toml (its camera names)."),
+    out: Path = typer.Option(..., "--out", help="OBS.csv: the plan's rows with the detected laser spot as u, v."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local detection worker processes."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
+) -> None:
+    """Find the laser spot (sub-pixel centroid) in every image of a plan; write the observations."""
+    from rigcal.io.pantilt import format_observations, read_design, read_observations
+    from rigcal.io.textfile import write_texts_atomic
+    from rigcal.pipeline.tracking import detect_plan_spots
+
+    check_workers(workers)
+    check_outputs([("--out", out)], [plan, images, design], overwrite)
+    with exit_on_error():
+        d = read_design(design)
+        p = read_observations(plan, list(d.cameras), pixels=False)
+        obs, problems = detect_plan_spots(p, images, scheduler, workers)
+    for line in problems[:20]:
+        warn(line)
+    if len(problems) > 20:
+        warn(f"... and {len(problems) - 20} more rows without a spot")
+    if not obs.config:
+        raise fail("no image gave a spot; nothing written")
+    with exit_on_error():
+        write_texts_atomic([(out, format_observations(obs))], overwrite=overwrite)
+    say(f"the spot found in {len(obs.config)} of {len(p.config)} images; wrote {out}")
 
 
 @pantilt_app.command("triangulate")

@@ -178,7 +178,7 @@ def read_observations(path: str | Path, camera_names: Sequence[str], pixels: boo
     are refused."""
     path = Path(path)
     cols = OBS_COLUMNS if pixels else OBS_COLUMNS[:10]
-    rows = list(csv_rows(path, cols, optional=("point",)))
+    rows = list(csv_rows(path, cols, optional=("point",) if pixels else ("point", "u_expected", "v_expected")))
     if not rows:
         raise FormatError(path, None, "no observations")
     known = set(camera_names)
@@ -194,7 +194,7 @@ def read_observations(path: str | Path, camera_names: Sequence[str], pixels: boo
             raise FormatError(path, i, f"{cols[2 + e.index]}: {e.reason}") from None
         config.append(cfg)
         camera.append(cam)
-        point.append(vals[len(cols)] if len(vals) > len(cols) else "")
+        point.append(vals[len(cols)])
         lines.append(i)
     a = np.array(nums, dtype=float)
     seen: dict[tuple[str, str, str], int] = {}

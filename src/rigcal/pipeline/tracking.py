@@ -13,12 +13,13 @@ Detections can also come from a CSV ``frame,camera,u,v`` (one row per detection)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +37,9 @@ from rigcal.pipeline.images import group_images
 from rigcal.result import Calibration
 from rigcal.simulate import simulate_scene
 from rigcal.simulate.track import PATHS, path_positions, render_ball
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rigcal.io.pantilt import PanTiltObservations
 
 Array = NDArray[np.float64]
 
@@ -235,6 +239,43 @@ def detect_targets(paths: Sequence[Path], pattern: str, out: Path, camera_globs:
     report.written = target
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def detect_plan_spots(plan: "PanTiltObservations", folder: Path, scheduler: str | None = None,
+                      workers: int | None = None, progress: bool = True) -> tuple["PanTiltObservations", list[str]]:
+    """The laser spot of a pan-tilt plan's images (``rigcal pantilt detect``): ``folder`` holds one subfolder
+    per camera, images named by the plan's config number (``000012.png``); each image's bright spot
+    (:func:`rigcal.detect.blobs.detect_spot`, Dask tasks) becomes that row's ``u, v``.  Returns the rows
+    with a detection and one line per row without (missing image, no spot, unreadable file)."""
+    names = list(dict.fromkeys(plan.camera))
+    _, files, _ = list_frames(folder, names)
+    keys, rows, problems = [], [], []
+    for i, (cfg, cam) in enumerate(zip(plan.config, plan.camera)):
+        if not re.fullmatch(r"\d+", cfg):
+            raise InputError(f"config {cfg!r} of the plan is no frame number: name the images by it")
+        key = (names.index(cam), int(cfg))
+        if key not in files:
+            problems.append(f"config {cfg}, camera {cam}: no image")
+            continue
+        keys.append(key)
+        rows.append(i)
+    result = run_batch(detect_item, [(str(files[k]), "spot") for k in keys], scheduler=scheduler, workers=workers,
+                       progress=progress, description="detecting the spot")
+    keep = []
+    out = copy.deepcopy(plan)
+    for i, k, r in zip(rows, keys, result.results):
+        if isinstance(r, TaskFailure):
+            problems.append(f"{files[k]}: {r.message}")
+        elif r is None:
+            problems.append(f"{files[k]}: no bright spot")
+        else:
+            out.uv[i] = r
+            keep.append(i)
+    for attr in ("robot", "pan", "tilt", "uv"):
+        setattr(out, attr, getattr(out, attr)[keep])
+    for attr in ("config", "camera", "point"):
+        setattr(out, attr, [getattr(out, attr)[i] for i in keep])
+    return out, problems
 
 
 def format_track(points: Sequence[TrackPoint]) -> str:
