@@ -1,7 +1,7 @@
 """Issue 15's figures for docs/pantilt.md: the pan-tilt calibration's accuracy against its reported
 uncertainty, triangulation with the calibrated head, and two calibrations from different points.
 
-* a) 50 simulated calibrations of the Biclops-like head (``rigcal pantilt simulate``'s), 60
+* a) 200 simulated calibrations of the Biclops-like head (``rigcal pantilt simulate``'s), 60
   configurations, 0.5 px: per parameter the RMS of (estimate - truth) / std, the largest |z|, the point's
   error.
 * b) 20 calibrations x 100 new points 1 m from the head, 1 px noise: per axis the RMS of error / std
@@ -10,7 +10,7 @@ uncertainty, triangulation with the calibrated head, and two calibrations from d
 * c) one head calibrated from two different unknown points (seed 004's Table I): the parameters side
   by side and their difference over the combined std.
 
-Run: ``python benchmarks/bench_pantilt.py [--quick] [--out docs/pantilt.md]`` (about a minute).
+Run: ``python benchmarks/bench_pantilt.py [--quick] [--out docs/pantilt.md]`` (about two minutes).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def run(quick: bool, out: Path | None) -> str:
 
     design = biclops_design()
     t0 = time.perf_counter()
-    ps = parameter_study(10 if quick else 50, design)
+    ps = parameter_study(10 if quick else 200, design)
     t_a = time.perf_counter() - t0
     rms = np.sqrt(np.mean(ps.z ** 2, axis=0))
     worst = np.max(np.abs(ps.z), axis=0)
