@@ -136,11 +136,53 @@ def accuracy_command(
     console.print(table)
 
 
+measure_app = typer.Typer(no_args_is_help=True, add_completion=False,
+                          help="Measured shapes: spheres and sphere bars fitted to measured points.")
+
+
+@measure_app.command("spheres")
+def spheres_command(
+    points: Path = typer.Argument(..., help="POINTS.csv with columns X,Y,Z (and optionally sphere: the label of "
+                                            "each point's sphere); rigcal triangulate's points.csv works."),
+    bar: bool = typer.Option(False, "--bar", help="Two spheres of a sphere bar (by their labels, else split in "
+                                                  "two clusters): also the distance of their centres."),
+) -> None:
+    """Fit a sphere to each labelled set of points (algebraic, then geometric): centre, diameter, form error."""
+    from rigcal.io.measurements import read_sphere_points
+    from rigcal.measure.spheres import fit_sphere, fit_sphere_bar, split_two_clusters
+
+    with exit_on_error():
+        labels, X = read_sphere_points(points)
+        names = list(dict.fromkeys(labels))
+        if bar:
+            if len(names) == 2:
+                groups = [(n, X[np.array(labels) == n]) for n in names]
+            elif len(names) == 1:
+                a, b = split_two_clusters(X)
+                groups = [("sphere 1", a), ("sphere 2", b)]
+            else:
+                raise fail(f"--bar needs two spheres, the file labels {len(names)}: {', '.join(names[:5])}")
+            result = fit_sphere_bar(groups[0][1], groups[1][1])
+            fits = list(zip([g[0] for g in groups], result.spheres))
+        else:
+            fits = [(n or "sphere", fit_sphere(X[np.array(labels) == n])) for n in names]
+    table = Table(box=box.SIMPLE_HEAVY)
+    for col in ("sphere", "points", "centre X", "Y", "Z", "diameter", "std", "form error", "RMS"):
+        table.add_column(col, justify="right")
+    for name, f in fits:
+        table.add_row(name, str(f.n_points), *[f"{v:.6g}" for v in f.centre], f"{f.diameter:.6f}",
+                      f"{f.diameter_std:.2g}", f"{f.form_error:.4g}", f"{f.rms:.3g}")
+    console.print(table)
+    if bar:
+        say(f"sphere-bar length (distance of the centres): {result.length:.6f} ± {result.length_std:.2g}")
+
+
 def register(app: typer.Typer) -> None:
-    """Add ``rigcal triangulate`` and ``rigcal accuracy`` to the Typer app."""
+    """Add ``rigcal triangulate``, ``accuracy``, ``track`` and ``measure spheres`` to the Typer app."""
     app.command("triangulate")(triangulate_command)
     app.command("accuracy")(accuracy_command)
     app.command("track")(track_command)
+    app.add_typer(measure_app, name="measure")
 
 
 def track_command(

@@ -113,6 +113,43 @@ def read_truth(path: PathArg) -> dict[str, NDArray[np.float64]]:
     return out
 
 
+def read_sphere_points(path: PathArg) -> tuple[list[str], NDArray[np.float64]]:
+    """``(sphere labels, X (n, 3))`` of a CSV with columns ``X, Y, Z`` and an optional ``sphere`` (any other
+    columns, e.g. the std of ``rigcal triangulate``'s points.csv, are ignored; a row with empty
+    coordinates, a point not measured, is skipped)."""
+    p = Path(path)
+    header, labels, rows = None, [], []
+    for i, raw in enumerate(read_lines(p), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        if header is None:
+            names = [f.lower() for f in fields]
+            if not all(c in names for c in ("x", "y", "z")):
+                raise FormatError(p, i, f"the header must name the columns X,Y,Z (and optionally sphere), found "
+                                        f"{','.join(fields)[:80]!r}")
+            header = [names.index(c) for c in ("x", "y", "z")]
+            sphere = names.index("sphere") if "sphere" in names else None
+            width = len(names)
+            continue
+        if len(fields) != width:
+            raise FormatError(p, i, f"a row needs {width} fields, found {len(fields)}")
+        xyz = [fields[k] for k in header]
+        if all(v == "" for v in xyz):
+            continue
+        try:
+            rows.append(parse_floats(xyz))
+        except NumberError as e:
+            raise FormatError(p, i, f"{'XYZ'[e.index]}: {e.reason}") from None
+        labels.append(fields[sphere] if sphere is not None else "")
+    if header is None:
+        raise FormatError(p, None, "no header line X,Y,Z")
+    if not rows:
+        raise FormatError(p, None, "no points")
+    return labels, np.array(rows, dtype=float)
+
+
 def _num(x: float) -> str:
     return repr(float(x)) if math.isfinite(x) else ""
 

@@ -136,6 +136,21 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
     return Triangulation(X, cov, rms, n_cam, np.array(STATUSES, dtype=object)[code])
 
 
+def triangulate_rays(rays: list, T_cam_frame: ArrayLike) -> Array:
+    """Linear triangulation (n, 3) of points every camera sees, from their undistorted normalised rays
+    ``rays[c]`` (n, 2) in cameras with poses ``T_cam_frame`` (C, 4, 4) (frame -> camera): the ``linear``
+    method of :func:`triangulate` without a calibration object (e.g. a camera and a projector calibrated
+    separately).  Noise-free rays give the exact point."""
+    T = np.asarray(T_cam_frame, dtype=float)
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or len(rays) != T.shape[0] or len(rays) < 2:
+        raise InputError(f"triangulate_rays: 2+ cameras, one (n, 2) ray array and one 4x4 pose each; got "
+                         f"{len(rays)} ray arrays and poses of shape {T.shape}")
+    rays = [np.asarray(r, dtype=float) for r in rays]
+    n = rays[0].shape[0]
+    X = _linear([(r[:, 0], r[:, 1]) for r in rays], np.ones((len(rays), n), bool), T[:, :3, :3], T[:, :3, 3])
+    return np.stack(X, axis=-1)
+
+
 # --------------------------------------------------------------------------------------------
 # the numerics work on component arrays (one per coordinate, one entry per point) over chunks of
 # CHUNK_POINTS points: every temporary stays in the CPU cache, and no (M, 3, 3) stack is multiplied
