@@ -15,7 +15,6 @@ Run: ``python benchmarks/bench_pantilt.py [--quick] [--out docs/pantilt.md]`` (a
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import sys
 import time
@@ -24,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sections import write_section  # noqa: E402
+from sections import doc_benchmark_main, write_section  # noqa: E402
 
 START, END = "<!-- bench_pantilt:start -->", "<!-- bench_pantilt:end -->"
 
@@ -84,14 +83,7 @@ def run(quick: bool, out: Path | None) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer runs (a smoke test; prints only unless --out)")
-    ap.add_argument("--out", type=Path, default=None, help="Markdown file to update (default docs/pantilt.md)")
-    args = ap.parse_args(argv)
-    out = args.out if args.out is not None else (None if args.quick else
-                                                  Path(__file__).resolve().parent.parent / "docs" / "pantilt.md")
-    print(run(args.quick, out))
-    return 0
+    return doc_benchmark_main(run, __doc__.splitlines()[0], "pantilt.md", argv)
 
 
 if __name__ == "__main__":

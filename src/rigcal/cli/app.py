@@ -25,7 +25,19 @@ import typer
 import typer.core
 from rich.text import Text
 
-from rigcal.cli import analysis, calibrate, classical, export, images, measure, montecarlo, pantilt, report, simulate
+from rigcal.cli import (
+    analysis,
+    calibrate,
+    classical,
+    export,
+    images,
+    measure,
+    montecarlo,
+    pantilt,
+    projector,
+    report,
+    simulate,
+)
 from rigcal.cli._common import err_console
 
 try:                                   # typer >= 0.2x carries its own copy of click
@@ -59,7 +71,8 @@ class RigcalGroup(typer.core.TyperGroup):
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=RigcalGroup,
                   help="rigcal: calibrate cameras and camera rigs, then measure with them.")
 
-for _group in (calibrate, images, simulate, export, analysis, report, classical, measure, pantilt, montecarlo):
+for _group in (calibrate, images, simulate, export, analysis, report, classical, measure, pantilt, montecarlo,
+               projector):
     _group.register(app)
 
 #: per command, the options that take every value up to the next option

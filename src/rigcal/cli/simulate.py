@@ -46,12 +46,27 @@ def simulate(
     path: str = typer.Option("helix", "--path", help="With --track: helix | line | scurve."),
     fps: float = typer.Option(30.0, "--fps", help="With --track: frames per second."),
     ball_diameter: float = typer.Option(10.0, "--ball-diameter", help="With --track: the ball's diameter (mm)."),
+    projector: bool = typer.Option(False, "--projector", help="Instead: a camera-projector scanner (camera/ target "
+                                                              "views, correspondences.csv, sphere_bar.csv, "
+                                                              "scenario.toml: seed 001's Monte Carlo set-up)."),
     overwrite: bool = typer.Option(False, "--overwrite"),
 ) -> None:
     """Write a simulated scene with ground truth: .pts files plus truth.json (--track: a tracking scene)."""
     from rigcal.pipeline.jobs import parse_terms
     from rigcal.simulate import simulate_scene, write_scene
 
+    if projector:
+        from rigcal.montecarlo.scenario import seed_scenario_text
+        from rigcal.simulate.projector import simulate_projector_scene, write_projector_scene
+
+        check_outputs([], [], overwrite, folders=[("OUT_DIR", out_dir, True)])
+        with exit_on_error():
+            scene = simulate_projector_scene(n_poses=stations, pixel_sigma=sigma, seed=seed)
+            written = write_projector_scene(out_dir, scene, seed_scenario_text(), overwrite)
+        console.print(f"wrote {len(written)} files into {out_dir}: camera/ ({len(scene.dataset.stations)} target "
+                      f"poses), correspondences.csv ({len(scene.corr_pose)} points), sphere_bar.csv, "
+                      "projector_truth.json, scenario.toml")
+        return
     if track:
         from rigcal.pipeline.tracking import write_track_scene
 

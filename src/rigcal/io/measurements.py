@@ -17,6 +17,7 @@ malformed input raises :class:`~rigcal.errors.FormatError` with the file and 1-b
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 from typing import Sequence
@@ -148,6 +149,32 @@ def read_sphere_points(path: PathArg) -> tuple[list[str], NDArray[np.float64]]:
     if not rows:
         raise FormatError(p, None, "no points")
     return labels, np.array(rows, dtype=float)
+
+
+@dataclass
+class Correspondences:
+    """Rows of a correspondences CSV: ``pose`` (station names), camera and projector pixels (n, 2)."""
+
+    pose: list[str]
+    cam_uv: NDArray[np.float64]
+    proj_uv: NDArray[np.float64]
+    proj_size: tuple[int, int] | None = None
+
+
+def read_correspondences(path: PathArg) -> Correspondences:
+    """Camera-projector correspondences ``pose,cam_u,cam_v,proj_u,proj_v`` (rigcal.projector)."""
+    p = Path(path)
+    poses, rows = [], []
+    for line, (pose, *vals) in csv_rows(p, ("pose", "cam_u", "cam_v", "proj_u", "proj_v")):
+        try:
+            rows.append(parse_floats(vals))
+        except NumberError as e:
+            raise FormatError(p, line, f"{('cam_u', 'cam_v', 'proj_u', 'proj_v')[e.index]}: {e.reason}") from None
+        if not pose:
+            raise FormatError(p, line, "pose is empty")
+        poses.append(pose)
+    a = np.array(rows, dtype=float)
+    return Correspondences(poses, a[:, :2], a[:, 2:])
 
 
 def _num(x: float) -> str:

@@ -50,6 +50,8 @@ from rigcal.pipeline.batch import BatchInfo, TaskFailure, run_batch
 Array = NDArray[np.float64]
 
 CHUNK_TRIALS = 25
+#: Dask tasks per worker (each a few of the chunks above)
+CHUNKS_PER_WORKER = 30
 
 
 @functools.lru_cache(maxsize=4)
@@ -127,8 +129,9 @@ def run_montecarlo(scenario: Scenario, trials: int | None = None, seed: int | No
     d = sc.to_dict()
     items = [(d, p, a, min(a + CHUNK_TRIALS, sc.trials)) for p in sc.pipelines
              for a in range(0, sc.trials, CHUNK_TRIALS)]
+    # chunks of ~0.5 s: fine enough that the last ones leave no worker idle for long
     result = run_batch(run_chunk, items, scheduler=scheduler, workers=workers, progress=progress,
-                       description="Monte Carlo trials")
+                       description="Monte Carlo trials", chunks_per_worker=CHUNKS_PER_WORKER)
     samples: dict[str, list[Array]] = {p: [] for p in sc.pipelines}
     for (_, p, a, b), r in zip(items, result.results):
         samples[p].append(np.full((b - a, len(QUANTITIES)), np.nan) if isinstance(r, TaskFailure) else r)

@@ -285,12 +285,12 @@ def chunk_bounds(n_items: int, n_workers: int, per_worker: int = CHUNKS_PER_WORK
 
 
 def _gather(client: Any, func: Callable[[Any], Any], items: Sequence[Any], n_workers: int, progress: bool,
-            description: str, done: int = 0) -> list[Any]:
+            description: str, done: int = 0, per_worker: int = CHUNKS_PER_WORKER) -> list[Any]:
     """Submit the items in chunks, collect the results as they complete, return them in input order
     (``done``: items of the batch already run elsewhere, for the progress bar)."""
     from distributed import as_completed  # Dask only when a batch runs on a cluster
 
-    bounds = chunk_bounds(len(items), max(1, n_workers))
+    bounds = chunk_bounds(len(items), max(1, n_workers), per_worker)
     futures = client.map(functools.partial(_run_chunk, func), [items[a:b] for a, b in bounds], pure=False)
     index = {f.key: k for k, f in enumerate(futures)}
     results: list[Any] = [None] * len(items)
@@ -344,8 +344,11 @@ def _show_dashboard(client: Any) -> str | None:
 
 def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str | None = None,
               workers: int | None = None, progress: bool = True, description: str = "working",
-              dashboard: bool = False) -> BatchResult:
-    """:func:`map_images` that also says how the batch ran (:class:`BatchInfo`: mode, why, workers, times)."""
+              dashboard: bool = False, chunks_per_worker: int = CHUNKS_PER_WORKER) -> BatchResult:
+    """:func:`map_images` that also says how the batch ran (:class:`BatchInfo`: mode, why, workers, times).
+
+    ``chunks_per_worker``: how finely a cluster's share is cut (more: a better balance at the end of the
+    batch for long items, at a task's cost each)."""
     items = list(items)
     if workers is not None and workers < 1:
         raise InputError(f"the number of workers must be at least 1, got {workers}", option="workers")
@@ -395,7 +398,8 @@ def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str |
             info.dashboard = _show_dashboard(client)
         try:
             t1 = time.perf_counter()
-            results = done + _gather(client, func, rest, info.workers, progress, description, len(done))
+            results = done + _gather(client, func, rest, info.workers, progress, description, len(done),
+                                     chunks_per_worker)
             info.run_s = time.perf_counter() - t1 + (first.run_s if first is not None else 0.0)
         finally:
             t2 = time.perf_counter()
