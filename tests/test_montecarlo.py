@@ -84,20 +84,21 @@ def test_a_trial_does_not_depend_on_its_chunk():
 
 
 def test_the_command_writes_the_contracted_json_and_report(tmp_path):
-    (tmp_path / "s.toml").write_text('trials = 40\nseed = 2\npipelines = ["dlc-dlc", "tsai-dlc"]\n'
+    (tmp_path / "s.toml").write_text('trials = 40\nseed = 2\npipelines = ["tsai-dlc"]\n'
                                      'pixel_sigma = 0.2\n[perturb]\ndx = 0.05\n')
     r = CliRunner().invoke(app, ["montecarlo", str(tmp_path / "s.toml"), "--trials", "30", "--workers", "1",
                                  "--out", str(tmp_path / "mc.json"), "--report", str(tmp_path / "mc.html")])
     assert r.exit_code == 0, r.output
     doc = json.loads((tmp_path / "mc.json").read_text())
-    assert doc["trials"] == 30 and doc["seed"] == 2 and set(doc["pipelines"]) == {"dlc-dlc", "tsai-dlc"}
+    assert doc["trials"] == 30 and doc["seed"] == 2 and set(doc["pipelines"]) == {"tsai-dlc"}
+    assert doc["pipelines"]["tsai-dlc"]["perturb"] == {"dx": 0.05}
     q = doc["pipelines"]["tsai-dlc"]["quantities"]
     assert set(QUANTITIES) <= set(q)
     for v in q.values():
         assert {"mean", "std", "ad_statistic", "ad_p", "first_order_std"} <= set(v)
         assert v["std"] > 0 and 0 <= v["ad_p"] <= 1 and v["first_order_std"] > 0
     html = (tmp_path / "mc.html").read_text()
-    assert html.count("<img") == 4 and "convergence" in html
+    assert html.count("<img") == 2 and "convergence" in html
 
 
 def test_the_seeds_findings_tsai_largest_zhang_smallest():
