@@ -19,12 +19,18 @@ from rigcal.calib.stage1 import calibrate_stage1
 from rigcal.errors import RigcalError
 from rigcal.io.exporters import export_model
 from rigcal.io.importers import load_models
+from rigcal.io.measurements import read_correspondences, read_sphere_points
+from rigcal.io.pantilt import read_design, read_observations
 from rigcal.io.par import read_par, write_par
 from rigcal.io.poses import read_poses
 from rigcal.io.pts import read_pts
+from rigcal.jsontext import parse_json
+from rigcal.montecarlo.scenario import read_scenario
+from rigcal.pantilt.calibrate import PanTiltCalibration
 from rigcal.pipeline.jobs import OutputPaths, write_outputs
 from rigcal.result import Calibration, ModelSet
 from rigcal.simulate import write_scene
+from rigcal.textread import read_text
 
 EXAMPLES = int(os.environ.get("RIGCAL_FUZZ_EXAMPLES", "40"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize="RIGCAL_FUZZ_EXAMPLES" not in os.environ,
@@ -65,6 +71,24 @@ def samples() -> dict[str, bytes]:
         (d / "poses.csv").write_text("station,x,y,z,rx,ry,rz\n" + "".join(
             f"shot{i},{i},{2 * i},{3 * i},0.1,0.2,0.3\n" for i in range(4)), encoding="utf-8")
         out["poses.csv"] = (d / "poses.csv").read_bytes()
+        # the readers of issues 14-16: a result with inverse models, the pan-tilt files, a Monte Carlo
+        # scenario, camera-projector correspondences, sphere points
+        cal.cameras = [c.fit_inverse_model() for c in cal.cameras]
+        cal.save_json(d / "inv.json")
+        out["inv.json"] = (d / "inv.json").read_bytes()
+        from rigcal.io.pantilt import format_design, format_observations
+        from rigcal.montecarlo.scenario import seed_scenario_text
+        from rigcal.pantilt.calibrate import calibrate_pantilt
+        from rigcal.pantilt.plan import biclops_design, perturbed_truth, simulate_observations
+        from rigcal.result import _dumps
+        design = biclops_design()
+        obs = simulate_observations(design, perturbed_truth(design, 1), design.point, 30, 0.5, 1)
+        out["design.toml"] = format_design(design).encode()
+        out["OBS.csv"] = format_observations(obs).encode()
+        out["ptu.json"] = _dumps(calibrate_pantilt(design, obs).to_json(), indent=True)
+        out["scenario.toml"] = seed_scenario_text().encode()
+        out["corr.csv"] = b"pose,cam_u,cam_v,proj_u,proj_v\nshot0,100.5,200.25,30,40\nshot1,101,201,31,41\n"
+        out["spheres.csv"] = b"sphere,X,Y,Z\na,1,2,3\na,1.5,2,3\nb,10,2,3\n"
     return out
 
 
@@ -102,15 +126,28 @@ def _read(name: str, path: Path) -> None:
         read_poses(path)
     elif name == "0.yaml":                              # one file of a ROS-industrial pose folder
         read_poses(path.parent)
-    elif name == "r.json":
+    elif name in ("r.json", "inv.json"):
         Calibration.load_json(path)
         load_models(path)
+    elif name == "design.toml":
+        read_design(path)
+    elif name == "OBS.csv":
+        read_observations(path, ["left", "right"])
+    elif name == "ptu.json":
+        PanTiltCalibration.from_json(parse_json(path, read_text(path)), str(path))
+    elif name == "scenario.toml":
+        read_scenario(path)
+    elif name == "corr.csv":
+        read_correspondences(path)
+    elif name == "spheres.csv":
+        read_sphere_points(path)
     else:
         load_models(path)
 
 
 @pytest.mark.parametrize("name", ["shot0.pts", "r.json", "cam.yml", "cam.json", "camchain.yaml", "left.yaml",
-                                  "left.cameramodel", "rig.par", "cal.m", "poses.csv", "0.yaml"])
+                                  "left.cameramodel", "rig.par", "cal.m", "poses.csv", "0.yaml", "inv.json",
+                                  "design.toml", "OBS.csv", "ptu.json", "scenario.toml", "corr.csv", "spheres.csv"])
 def test_mutated_files_give_a_result_or_a_rigcal_error(name, samples, tmp_path):
     if name not in samples:
         pytest.skip(f"no sample {name} (its exporter refused this model)")

@@ -220,7 +220,19 @@ class PanTiltCalibration:
 
     @classmethod
     def from_json(cls, d: dict[str, Any], where: str = "ptu.json") -> "PanTiltCalibration":
+        """The calibration of a ptu.json object; anything malformed raises InputError naming ``where``."""
         check_ptu_json(d, where)
+        try:
+            cal = cls._from_checked(d)
+        except (TypeError, ValueError, KeyError, AttributeError, IndexError) as e:
+            raise InputError(f"{where}: malformed pan-tilt calibration ({str(e).splitlines()[0][:120]})") from None
+        n = len(cal.free_names)
+        if cal.covariance.shape != (n, n) or not np.all(np.isfinite(cal.covariance)):
+            raise InputError(f"{where}: covariance.matrix must be {n} x {n} finite numbers (one per name)")
+        return cal
+
+    @classmethod
+    def _from_checked(cls, d: dict[str, Any]) -> "PanTiltCalibration":
         cams = {c: {k: float(v) for k, v in e["params"].items()} for c, e in d["cameras"].items()}
         pts = d.get("points") or {"": d["point"]}
         cov = d["covariance"]
