@@ -177,8 +177,9 @@ def triangulate_command(
 @pantilt_app.command("simulate")
 def simulate_command(
     out: Path = typer.Argument(..., help="Folder for design.toml, OBS.csv and truth.json."),
-    design: Optional[Path] = typer.Option(None, "--design", help="The head 'as designed' (default: a Biclops-like "
-                                                                 "pair with the magnitudes of seed 004's Table I)."),
+    design: Optional[Path] = typer.Option(None, "--design", help="The head 'as designed'; when the file does not "
+                                                                 "exist, a Biclops-like pair with the magnitudes "
+                                                                 "of seed 004's Table I is written there."),
     n: int = typer.Option(60, "--n", help="Number of configurations."),
     noise_px: float = typer.Option(0.5, "--noise-px", help="Gaussian pixel noise (px)."),
     seed: int = typer.Option(0, "--seed", help="Random seed (truth, configurations, noise)."),
@@ -193,19 +194,28 @@ def simulate_command(
     _check_n(n)
     if not (noise_px >= 0 and math.isfinite(noise_px)):
         raise fail(f"--noise-px must be >= 0, got {noise_px!r}")
-    files = [out / "design.toml", out / "OBS.csv", out / "truth.json"]
-    check_outputs([], [design], overwrite, folders=[("OUT", out, True)])
+    design_out = out / "design.toml"
+    given = design is not None and design.exists()
+    same = design is not None and design.resolve() == design_out.resolve()
+    check_outputs([], [design] if given else [], overwrite, folders=[("OUT", out, True)])
     with exit_on_error():
-        d = read_design(design) if design is not None else biclops_design()
+        d = read_design(design) if given else biclops_design()
         truth = perturbed_truth(d, seed)
         X = d.point + np.random.default_rng(seed).normal(0.0, 30.0, 3)
         obs = simulate_observations(d, truth, X, n, noise_px, seed)
-        truth_doc = {"cameras": truth, "point": {"X": float(X[0]), "Y": float(X[1]), "Z": float(X[2])},
-                     "noise_px": noise_px, "seed": seed}
+        # truth.json in ptu.json's layout, so that the two compare key by key
+        truth_doc = {"cameras": {c: {"params": p} for c, p in truth.items()},
+                     "point": {"X": float(X[0]), "Y": float(X[1]), "Z": float(X[2])},
+                     "n": n, "noise_px": noise_px, "seed": seed}
         out.mkdir(parents=True, exist_ok=True)
-        write_texts_atomic([(files[0], format_design(d)), (files[1], format_observations(obs)),
-                            (files[2], _dumps(truth_doc, indent=True).decode() + "\n")], overwrite=overwrite)
-    say(f"wrote {', '.join(str(f) for f in files)} ({n} configurations, {noise_px:g} px noise)")
+        files = [(out / "OBS.csv", format_observations(obs)), (out / "truth.json",
+                                                               _dumps(truth_doc, indent=True).decode() + "\n")]
+        if not (given and same):
+            files.insert(0, (design_out, format_design(d)))
+        if design is not None and not given and not same:
+            files.append((design, format_design(d)))
+        written = write_texts_atomic(files, overwrite=overwrite)
+    say(f"wrote {', '.join(str(f) for f in written)} ({n} configurations, {noise_px:g} px noise)")
 
 
 def register(app: typer.Typer) -> None:
