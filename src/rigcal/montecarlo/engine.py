@@ -41,6 +41,7 @@ from rigcal.montecarlo.pipelines import (
     _camera,
     downstream,
     evaluate,
+    nominal_zhang_guess,
 )
 from rigcal.montecarlo.scenario import Scenario
 from rigcal.montecarlo.scene import Scene, SceneSpec, build_scene
@@ -59,6 +60,11 @@ def _scene(spec: SceneSpec) -> Scene:
     return build_scene(spec)
 
 
+@functools.lru_cache(maxsize=4)
+def _zhang_start(spec: SceneSpec):
+    return nominal_zhang_guess(_scene(spec))
+
+
 def draw_inputs(scenario: Scenario, pipeline: str, trial: int, scene: Scene) -> Draw:
     """Trial ``trial``'s inputs (module docstring: its own generator)."""
     rng = np.random.default_rng([scenario.seed, list(PIPELINES).index(pipeline), trial])
@@ -74,10 +80,11 @@ def run_chunk(item: tuple[dict, str, int, int]) -> Array:
     scenario_d, pipeline, start, stop = item
     scenario = Scenario.from_dict(scenario_d)
     scene = _scene(scenario.scene)
+    start_guess = _zhang_start(scenario.scene) if pipeline == "zhang-dlc" else None
     out = np.full((stop - start, len(QUANTITIES)), np.nan)
     for k in range(start, stop):
         try:
-            out[k - start] = evaluate(scene, pipeline, draw_inputs(scenario, pipeline, k, scene))
+            out[k - start] = evaluate(scene, pipeline, draw_inputs(scenario, pipeline, k, scene), start_guess)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             pass                              # a failed calibration: NaN, counted in the summary
     return out

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from rigcal import geometry as geo
 from rigcal.calib.bundle import IntrinsicsOptions
-from rigcal.calib.init import initialise
+from rigcal.calib.init import InitialGuess, initialise
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import CameraModel
 from rigcal.classical.dlt import dlt_calibrate
@@ -131,6 +131,19 @@ def downstream(scene: Scene, cam: CameraEstimate, draw: Draw) -> Array:
     return np.r_[pose_error(cam.T_cam_world, scene.T_cam_world), pose_error(T_pw, scene.T_proj_world), err]
 
 
-def evaluate(scene: Scene, pipeline: str, draw: Draw) -> Array:
-    """The quantities (:data:`QUANTITIES`) of one run of ``pipeline`` on ``draw``."""
-    return downstream(scene, _camera(scene, pipeline, draw), draw)
+def nominal_zhang_guess(scene: Scene) -> InitialGuess:
+    """Stage 1's start for every Zhang trial: the noise-free calibration of the scene (its cameras and
+    view poses).  A trial's data differ from it by the noise, so LM starts next to its optimum and
+    skips the homographies (about half the time of a cold start; the optimum is the same)."""
+    spec = scene.spec
+    data = Dataset([Station([View(scene.X_target, u, (spec.width, spec.height))], name=f"v{i}")
+                    for i, u in enumerate(scene.uv_target)], ["cam0"])
+    cal = calibrate_stage1(data, Stage1Options(terms=ZHANG_TERMS, reject=False))
+    poses = [np.asarray(T, dtype=float) for T in cal.T_cam0_object]
+    return InitialGuess([cal.cameras[0]], [np.eye(4)], poses, [poses])
+
+
+def evaluate(scene: Scene, pipeline: str, draw: Draw, zhang_initial: InitialGuess | None = None) -> Array:
+    """The quantities (:data:`QUANTITIES`) of one run of ``pipeline`` on ``draw`` (``zhang_initial``: Stage
+    1's start for ``zhang-dlc``, e.g. :func:`nominal_zhang_guess`; default a cold start)."""
+    return downstream(scene, _camera(scene, pipeline, draw, zhang_initial), draw)
