@@ -2,7 +2,8 @@
 
 A pipeline calibrates the camera (``dlc``: the DLT of the first view of the 3-D target; ``tsai``: Tsai's
 non-coplanar method on it, with the sensor data ``dx, dy, Cu, Cv`` as inputs; ``zhang``: rigcal's Stage
-1 on every view, radial terms to the 7th order), then the projector by DLT through that camera (the
+1 on every view, radial terms to the 7th order, in the Monte Carlo started from the noise-free
+calibration, :func:`nominal_zhang_guess`), then the projector by DLT through that camera (the
 camera's pixels of the projected points back-projected onto their known planes give the 3-D points
 the projector's exact pixels are matched with), and measures:
 
