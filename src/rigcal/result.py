@@ -573,9 +573,16 @@ class Calibration:
         for cam, name, T in zip(cal.cameras, cal.camera_names, cal.T_cam_cam0):
             check_camera(cam, f"camera {name}")
             check_transform(T, LOADED_RIGID_TOL, f"T_cam_cam0 of camera {name}", leading=0)
-        for name, T in zip(cal.station_names, cal.T_cam0_object):
-            if T is not None:
-                check_transform(T, LOADED_RIGID_TOL, f"T_cam0_object of station {name}", leading=0)
+        located = [k for k, T in enumerate(cal.T_cam0_object) if T is not None]
+        if located:
+            # one batched check (1000 stations: 80 ms one by one); on a failure, the station by name
+            try:
+                check_transform(np.stack([cal.T_cam0_object[k] for k in located]), LOADED_RIGID_TOL, leading=1)
+            except InputError:
+                for k in located:
+                    check_transform(cal.T_cam0_object[k], LOADED_RIGID_TOL,
+                                    f"T_cam0_object of station {cal.station_names[k]}", leading=0)
+                raise
         check_covariance(cal.covariance.matrix, "covariance.matrix")
         if len(cal.covariance.matrix) != len(cal.covariance.names):
             raise InputError(f"covariance.matrix is {len(cal.covariance.matrix)}x{len(cal.covariance.matrix)} for "
