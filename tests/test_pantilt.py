@@ -194,6 +194,11 @@ def test_angles_in_radians_are_refused(design, tmp_path):
     r = CliRunner().invoke(app, ["pantilt", "calibrate", str(tmp_path / "OBS.csv"), "--design",
                                  str(tmp_path / "design.toml")])
     assert r.exit_code == 2 and "radians" in r.output
+    obs = _obs(design)
+    obs.robot[:, 3:] = np.radians(obs.robot[:, 3:])               # the robot's angles in radians
+    _write(tmp_path, design, obs)
+    with pytest.raises(FormatError, match="yaw, pitch and roll .* look like radians"):
+        read_observations(tmp_path / "OBS.csv", list(design.cameras))
 
 
 def test_a_bad_design_is_a_one_line_error(design, tmp_path):

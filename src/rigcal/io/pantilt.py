@@ -207,6 +207,10 @@ def read_observations(path: str | Path, camera_names: Sequence[str], pixels: boo
     if moves and np.all(np.abs(pan) <= math.pi + 1e-9) and np.all(np.abs(tilt) <= math.pi + 1e-9):
         raise FormatError(path, None, "pan and tilt all lie within +-3.1416 while they move: they look like "
                                       "radians; the file takes degrees")
+    rot = a[:, 3:6]
+    if np.ptp(rot, axis=0).max() > 0.05 and np.all(np.abs(rot) <= math.pi + 1e-9):
+        raise FormatError(path, None, "the robot's yaw, pitch and roll all lie within +-3.1416 while they move: "
+                                      "they look like radians; the file takes degrees")
     uv = a[:, 8:10] if pixels else np.full((len(a), 2), np.nan)
     return PanTiltObservations(config, camera, a[:, :6], pan, tilt, uv, point, str(path))
 
