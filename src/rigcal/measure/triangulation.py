@@ -100,8 +100,9 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
     ``station`` picks the measurement frame (the object frame of that station; None: the rig frame
     cam0).  ``pixel_sigma`` (pixels) defaults to the calibration's residual sigma.
     ``inverse_model=True`` back-projects the pixels for the start by the cameras' fitted inverse models
-    (closed form, :mod:`rigcal.inverse_model`) instead of iterative undistortion; ``ml`` then refines
-    through the exact forward model either way.  A pixel where the distortion is not invertible counts
+    (closed form, :mod:`rigcal.inverse_model`) instead of iterative undistortion (which still serves
+    the pixels beyond the inverse model's region); ``ml`` then refines through the exact forward model
+    either way.  A pixel where the distortion is not invertible counts
     as not seen.  See the module docstring for the methods and the covariance.  The work is done in
     chunks of :data:`CHUNK_POINTS` points: time and memory linear in M.
     """
@@ -361,6 +362,10 @@ def _rays(cal: Calibration, uv: Array, seen: NDArray[np.bool_], inverse_model: b
         v = uv[c, :, 1] if full else uv[c, s, 1]
         if inverse_model:
             x, y = cam.unproject_components(u, v)
+            miss = ~(np.isfinite(x) & np.isfinite(y))
+            if miss.any():                # beyond the inverse model's region: iterative undistortion there
+                ray = cam.unproject(np.stack([u[miss], v[miss]], axis=-1))
+                x[miss], y[miss] = ray[:, 0], ray[:, 1]
         else:
             ray = cam.unproject(np.stack([u, v], axis=-1))
             x, y = ray[:, 0], ray[:, 1]
