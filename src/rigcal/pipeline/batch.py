@@ -329,7 +329,10 @@ def _local_cluster(n_workers: int, dashboard: bool) -> Any:
         warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
         return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                             dashboard_address=DASHBOARD_ADDRESS if dashboard else None,
-                            silence_logs=logging.ERROR, **http)
+                            # CRITICAL: a worker's heartbeat that meets the scheduler closing at the end of a
+                            # batch logs an ERROR on stderr (a shutdown race, harmless); a task's own failure
+                            # comes back as its TaskFailure, a lost worker as the batch's error
+                            silence_logs=logging.CRITICAL, **http)
 
 
 def _show_dashboard(client: Any) -> str | None:
