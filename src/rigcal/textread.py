@@ -9,6 +9,7 @@ can read its JSON without importing the format readers; :mod:`rigcal.io.textfile
 
 from __future__ import annotations
 
+import tomllib
 from os import PathLike
 from pathlib import Path
 
@@ -71,3 +72,12 @@ def read_text(path: PathArg) -> str:
     except UnicodeDecodeError as e:
         line = data[:e.start].count(b"\n") + 1
         raise FormatError(Path(path), line, "not UTF-8 text") from None
+
+
+def read_toml(path: PathArg) -> dict:
+    """The TOML document of a text file (:func:`read_text`); bad TOML raises :class:`FormatError` with
+    the parser's line and column."""
+    try:
+        return tomllib.loads(read_text(path))
+    except tomllib.TOMLDecodeError as e:
+        raise FormatError(Path(path), None, f"not a TOML file: {e}") from None

@@ -37,7 +37,6 @@ pose and f as Tiscareño et al. study (docs/classical.md reproduces their Monte 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -50,6 +49,7 @@ from rigcal.camera import CameraModel
 from rigcal.errors import ConvergenceError, DegenerateDataError, FormatError, InputError
 from rigcal.solve import SolverReport, covariance_after_solve
 from rigcal.solve.dense import dense_levenberg_marquardt
+from rigcal.textread import read_toml
 
 Array = NDArray[np.float64]
 
@@ -95,14 +95,7 @@ class SensorData:
         """Read ``dx, dy, Ncx, Nfx, Cx, Cy`` (and optional ``sx``) from a TOML file (top level or a
         ``[sensor]`` table); a missing, unknown or non-numeric key is a :class:`FormatError`."""
         p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise FormatError(p, None, "no such file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise FormatError(p, None, f"cannot be read as text ({e.__class__.__name__})") from None
-        except tomllib.TOMLDecodeError as e:
-            raise FormatError(p, None, f"not TOML: {e}") from None
+        data = read_toml(p)
         if isinstance(data.get("sensor"), dict):
             data = data["sensor"]
         names = [f.name for f in fields(cls)]

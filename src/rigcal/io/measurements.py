@@ -34,9 +34,11 @@ PathArg = str | PathLike[str]
 POINTS_HEADER = ("point", "X", "Y", "Z", "std_X", "std_Y", "std_Z", "rms_px", "n_cameras")
 
 
-def csv_rows(path: Path, columns: Sequence[str], optional: Sequence[str] = ()) -> list[tuple[int, list[str]]]:
+def csv_rows(path: Path, columns: Sequence[str], optional: Sequence[str] = (),
+             others_ok: bool = False) -> list[tuple[int, list[str]]]:
     """(line, fields in ``columns`` order) of a CSV whose header names exactly ``columns`` (any order), and
-    any of the ``optional`` ones, whose fields follow (``""`` when the header lacks the column)."""
+    any of the ``optional`` ones, whose fields follow (``""`` when the header lacks the column);
+    ``others_ok``: further columns are allowed, and ignored."""
     header, out = None, []
     n_fields = len(columns)
     for i, raw in enumerate(read_lines(path), start=1):
@@ -49,7 +51,7 @@ def csv_rows(path: Path, columns: Sequence[str], optional: Sequence[str] = ()) -
             want = [c.lower() for c in columns]
             extra = [n for n in names if n not in want]
             if sorted(n for n in names if n in want) != sorted(want) or len(set(names)) != len(names) or \
-                    any(n not in [o.lower() for o in optional] for n in extra):
+                    (not others_ok and any(n not in [o.lower() for o in optional] for n in extra)):
                 raise FormatError(path, i, f"the header must name the columns {','.join(columns)}"
                                            f"{' (and optionally ' + ','.join(optional) + ')' if optional else ''}, "
                                            f"found {','.join(fields)[:80]!r}")
@@ -119,33 +121,15 @@ def read_sphere_points(path: PathArg) -> tuple[list[str], NDArray[np.float64]]:
     columns, e.g. the std of ``rigcal triangulate``'s points.csv, are ignored; a row with empty
     coordinates, a point not measured, is skipped)."""
     p = Path(path)
-    header, labels, rows = None, [], []
-    for i, raw in enumerate(read_lines(p), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        fields = [f.strip() for f in line.split(",")]
-        if header is None:
-            names = [f.lower() for f in fields]
-            if not all(c in names for c in ("x", "y", "z")):
-                raise FormatError(p, i, f"the header must name the columns X,Y,Z (and optionally sphere), found "
-                                        f"{','.join(fields)[:80]!r}")
-            header = [names.index(c) for c in ("x", "y", "z")]
-            sphere = names.index("sphere") if "sphere" in names else None
-            width = len(names)
-            continue
-        if len(fields) != width:
-            raise FormatError(p, i, f"a row needs {width} fields, found {len(fields)}")
-        xyz = [fields[k] for k in header]
+    labels, rows = [], []
+    for line, (*xyz, sphere) in csv_rows(p, ("X", "Y", "Z"), optional=("sphere",), others_ok=True):
         if all(v == "" for v in xyz):
             continue
         try:
             rows.append(parse_floats(xyz))
         except NumberError as e:
-            raise FormatError(p, i, f"{'XYZ'[e.index]}: {e.reason}") from None
-        labels.append(fields[sphere] if sphere is not None else "")
-    if header is None:
-        raise FormatError(p, None, "no header line X,Y,Z")
+            raise FormatError(p, line, f"{'XYZ'[e.index]}: {e.reason}") from None
+        labels.append(sphere)
     if not rows:
         raise FormatError(p, None, "no points")
     return labels, np.array(rows, dtype=float)

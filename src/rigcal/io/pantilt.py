@@ -24,7 +24,6 @@ per configuration.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -35,9 +34,16 @@ from numpy.typing import NDArray
 from rigcal.errors import FormatError, InputError
 from rigcal.io.measurements import csv_rows
 from rigcal.io.numbers import NumberError, parse_floats
-from rigcal.pantilt.model import DISTORTION, PARAMS, ROBOT
+from rigcal.textread import read_toml
 
 Array = NDArray[np.float64]
+
+#: the 19 parameters of one camera, in the seed's order (docs/pantilt.md; rigcal.pantilt.model uses them)
+PARAMS: tuple[str, ...] = ("tx", "ty", "tz", "theta_x", "theta_y", "theta_z", "theta_1", "alpha_1", "a_1", "d_1",
+                           "theta_2", "alpha_2", "a_2", "d_2", "f", "u0", "v0", "px", "py")
+DISTORTION: tuple[str, ...] = ("k1", "k2")
+#: the robot reading's components (mm, degrees in files)
+ROBOT = ("x", "y", "z", "yaw", "pitch", "roll")
 
 OBS_COLUMNS = ("config", "camera", "x", "y", "z", "yaw", "pitch", "roll", "pan", "tilt", "u", "v")
 PLAN_COLUMNS = ("config", "camera", "x", "y", "z", "yaw", "pitch", "roll", "pan", "tilt", "u_expected", "v_expected")
@@ -89,12 +95,7 @@ def read_design(path: str | Path) -> Design:
     """The design TOML (module docstring); a missing table or key, or a value that is no number, raises
     :class:`FormatError` naming the file."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FormatError(path, None, "no such file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise FormatError(path, None, f"not a TOML file: {e}") from None
+    doc = read_toml(path)
     try:
         point = doc.get("point")
         if not isinstance(point, Mapping):
@@ -227,10 +228,6 @@ def format_observations(obs: PanTiltObservations, columns: Sequence[str] = OBS_C
             vals.append(obs.point[k])
         out.append(",".join(vals))
     return "\n".join(out) + "\n"
-
-
-def robot_columns() -> tuple[str, ...]:
-    return ROBOT
 
 
 def check_ptu_json(d: Any, where: str) -> None:

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -37,6 +36,7 @@ from typing import Any, Mapping
 from rigcal.errors import FormatError, InputError
 from rigcal.montecarlo.pipelines import PIPELINES
 from rigcal.montecarlo.scene import SceneSpec
+from rigcal.textread import read_toml
 
 TOP_KEYS = {"trials", "seed", "pipelines", "pixel_sigma", "perturb", "scene"}
 
@@ -142,12 +142,7 @@ def parse_scenario(doc: Mapping[str, Any]) -> Scenario:
 
 def read_scenario(path: str | Path) -> Scenario:
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FormatError(path, None, "no such file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise FormatError(path, None, f"not a TOML file: {e}") from None
+    doc = read_toml(path)
     try:
         return parse_scenario(doc)
     except InputError as e:

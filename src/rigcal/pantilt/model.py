@@ -28,17 +28,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.io.pantilt import DISTORTION, PARAMS, ROBOT  # noqa: F401  (the files' keys are the model's names)
+
 Array = NDArray[np.float64]
 
-#: the 19 parameters of one camera, in the seed's order (docs/pantilt.md)
-PARAMS: tuple[str, ...] = ("tx", "ty", "tz", "theta_x", "theta_y", "theta_z", "theta_1", "alpha_1", "a_1", "d_1",
-                           "theta_2", "alpha_2", "a_2", "d_2", "f", "u0", "v0", "px", "py")
-DISTORTION: tuple[str, ...] = ("k1", "k2")
 #: parameters that are angles (degrees in files, radians inside)
 ANGLES = frozenset({"theta_x", "theta_y", "theta_z", "theta_1", "alpha_1", "theta_2", "alpha_2"})
-#: the robot reading's components (mm, degrees in files)
-ROBOT = ("x", "y", "z", "yaw", "pitch", "roll")
-
 _AXIS = {"x": 0, "y": 1, "z": 2}
 
 
