@@ -25,7 +25,7 @@ FLOORS = {
     "geometry": {"errors"},
     "solve": {"errors", "solve"},
     "errors": set(),
-    "camera": {"errors", "geometry", "inverse_model"},
+    "camera": {"errors", "geometry", "inverse_model", "camera"},
     "inverse_model": {"errors"},
     "dataset": {"errors", "geometry"},
 }

@@ -1,0 +1,122 @@
+"""OpenCV's rational lens model (``CALIB_RATIONAL_MODEL``): a ratio of radial polynomials.
+
+With ``x = X/Z, y = Y/Z``, ``s = r^2 = x^2 + y^2`` (OpenCV's calib3d documentation, "Camera Calibration
+and 3D Reconstruction")::
+
+    R   = (1 + k1 s + k2 s^2 + k3 s^3) / (1 + k4 s + k5 s^2 + k6 s^3)
+    x_d = x R + 2 p1 x y + p2 (s + 2 x^2) + s1 s + s2 s^2
+    y_d = y R + p1 (s + 2 y^2) + 2 p2 x y + s3 s + s4 s^2
+
+so OpenCV's distortion vector ``(k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4)`` is this model exactly
+(tauX, tauY = 0).  The decentering and thin-prism parts are CalLab's (:mod:`rigcal.camera.callab`).
+
+>>> from rigcal.camera import CameraModel
+>>> cam = CameraModel(640, 480, 500.0, 500.0, 319.5, 239.5, model="rational",
+...                   distortion={"k1": -0.3, "k4": 0.1})
+>>> cam.terms
+('radial3', 'radial5', 'radial7', 'rational2', 'rational4', 'rational6', 'decentering2')
+>>> bool(np.allclose(cam.project(cam.unproject(cam.project([0.3, -0.2, 1.0]))), cam.project([0.3, -0.2, 1.0])))
+True
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rigcal.camera.callab import _distortion_components
+from rigcal.camera.lens import Lens, chain_normalisation, unit_rays
+
+_TANGENTIAL = ("p1", "p2", "s1", "s2", "s3", "s4")
+
+
+class RationalLens(Lens):
+    """OpenCV's rational model (module docstring)."""
+
+    name = "rational"
+    title = "pinhole + OpenCV rational distortion (k1..k6, p1, p2, thin prism s1..s4)"
+    terms_table = {"radial3": ("k1",), "radial5": ("k2",), "radial7": ("k3",), "rational2": ("k4",),
+                   "rational4": ("k5",), "rational6": ("k6",), "decentering2": ("p1", "p2"),
+                   "thinprism2": ("s1", "s3"), "thinprism4": ("s2", "s4")}
+    params_order = ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2", "s1", "s2", "s3", "s4")
+    #: OpenCV's CALIB_RATIONAL_MODEL: 8 coefficients
+    default_terms = ("radial3", "radial5", "radial7", "rational2", "rational4", "rational6", "decentering2")
+
+    def _components(self, x, y, coeffs, params, jacobians):
+        """``(x_d, y_d, j00, j01, j10, j11, J_c)`` of normalised ``(x, y)``: the rational radial part here,
+        the decentering and thin-prism parts by the CalLab code."""
+        tang = {k: v for k, v in coeffs.items() if k in _TANGENTIAL}
+        tparams = tuple(p for p in params if p in _TANGENTIAL)
+        xd, yd, j00, j01, j10, j11, Jt = _distortion_components(x, y, tang, tparams, jacobians)
+        k = [float(coeffs.get(f"k{i}", 0.0)) for i in range(1, 7)]
+        s = x * x + y * y
+        num = 1.0 + s * (k[0] + s * (k[1] + s * k[2]))
+        den = 1.0 + s * (k[3] + s * (k[4] + s * k[5]))
+        R = num / den
+        xd = xd + x * (R - 1.0)
+        yd = yd + y * (R - 1.0)
+        if not jacobians:
+            return xd, yd, None, None, None, None, None
+        dnum = k[0] + s * (2 * k[1] + 3 * s * k[2])
+        dden = k[3] + s * (2 * k[4] + 3 * s * k[5])
+        dR = (dnum - R * dden) / den                      # d R / d s
+        j00 = j00 + (R - 1.0) + 2 * x * x * dR
+        j11 = j11 + (R - 1.0) + 2 * y * y * dR
+        cross = 2 * x * y * dR
+        j01 = j01 + cross
+        j10 = j10 + cross
+        powers = {"k1": s, "k2": s * s, "k3": s * s * s}
+        Jc = []
+        it = iter(Jt)
+        for p in params:
+            if p in _TANGENTIAL:
+                Jc.append(next(it))
+            elif p in powers:                             # d R / d k_i = s^i / den
+                g = powers[p] / den
+                Jc.append((x * g, y * g))
+            else:                                         # d R / d k_(3+i) = -R s^i / den
+                g = -R * powers[f"k{int(p[1]) - 3}"] / den
+                Jc.append((x * g, y * g))
+        return xd, yd, j00, j01, j10, j11, Jc
+
+    def project(self, X, Y, Z, coeffs, params, jacobians):
+        inv_z = 1.0 / np.where(Z <= 0, np.nan, Z)
+        x = X * inv_z
+        y = Y * inv_z
+        xd, yd, j00, j01, j10, j11, Jc = self._components(x, y, coeffs, params, jacobians)
+        if not jacobians:
+            return xd, yd, None, None
+        return xd, yd, chain_normalisation(x, y, inv_z, j00, j01, j10, j11), Jc
+
+    def unproject(self, xd, yd, coeffs):
+        x, y = newton_invert_2d(lambda a, b: self._components(a, b, coeffs, (), True)[:6], xd, yd)
+        return unit_rays(x, y, np.ones_like(x))
+
+
+def newton_invert_2d(f, tx, ty, max_iterations: int = 50, tol: float = 1e-26):
+    """Solve ``f(x, y)[:2] = (tx, ty)`` by Newton's method from ``(tx, ty)``; ``f`` returns
+    ``(fx, fy, j00, j01, j10, j11)``.  NaN where it does not converge or lands on a fold (non-positive
+    Jacobian determinant)."""
+    tx = np.asarray(tx, dtype=float).ravel()
+    ty = np.asarray(ty, dtype=float).ravel()
+    x, y = tx.copy(), ty.copy()
+    active = np.arange(x.size)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(max_iterations):
+            xa, ya = x[active], y[active]
+            fx, fy, j00, j01, j10, j11 = f(xa, ya)
+            ex, ey = fx - tx[active], fy - ty[active]
+            todo = ~(ex * ex + ey * ey < tol)
+            if not todo.any():
+                break
+            det = j00 * j11 - j01 * j10
+            x[active] = np.where(todo, xa - (j11 * ex - j01 * ey) / det, xa)
+            y[active] = np.where(todo, ya - (j00 * ey - j10 * ex) / det, ya)
+            active = active[todo]
+        fx, fy, j00, j01, j10, j11 = f(x, y)
+        ok = ((fx - tx) ** 2 + (fy - ty) ** 2 < 1e6 * tol) & (j00 * j11 - j01 * j10 > 0)
+    x[~ok] = np.nan
+    y[~ok] = np.nan
+    return x, y
+
+
+RATIONAL = RationalLens()
