@@ -572,9 +572,9 @@ def test_import_ros_message_style(tmp_path):
     ("dup.yml", "%YAML:1.0\n---\nimage_width: 4\nimage_width: 5\n", r"dup.yml:4: key 'image_width' appears twice"),
     ("rational.yml", "%YAML:1.0\n---\nimage_width: 4\nimage_height: 4\ncamera_matrix: !!opencv-matrix\n"
                      "   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1., 0., 2., 0., 1., 2., 0., 0., 1. ]\n"
-                     "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n"
-                     "   data: [ 0., 0., 0., 0., 0., 0.5, 0., 0. ]\n",
-     r"rational.yml:10: distortion_coefficients: the rational model \(k4 0.5, .*\) has no rigcal equivalent"),
+                     "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 14\n   dt: d\n"
+                     "   data: [ 0., 0., 0., 0., 0., 0.5, 0., 0., 0., 0., 0., 0., 0.1, 0. ]\n",
+     r"rational.yml:10: distortion_coefficients: the tilted-sensor model \(tauX 0.1, .*\) has no rigcal equivalent"),
     ("nan.json", '{ "image_width": 4, "image_height": 4, "camera_matrix": { "type_id": "opencv-matrix", "rows": 3,'
                  ' "cols": 3, "dt": "d", "data": [ 1, 0, 2, 0, 1, 2, 0, 0, NaN ] } }',
      r"nan.json: camera_matrix.data\[8\]: NaN is not a finite number"),
@@ -587,12 +587,18 @@ def test_import_ros_message_style(tmp_path):
     ("syntax.cameramodel", "{ 'lensmodel': 'LENSMODEL_OPENCV4',\n  'intrinsics': [1, 2,, 3],\n}\n",
      r"syntax.cameramodel:2: not a mrcal camera model"),
     ("code.cameramodel", "{ 'lensmodel': __import__('os').getcwd() }\n", r"code.cameramodel:1: not a mrcal camera model: only literals"),
-    ("omni.yaml", "cam0:\n  camera_model: omni\n  intrinsics: [1, 2, 3, 4, 5]\n  distortion_model: radtan\n"
+    ("omni.yaml", "cam0:\n  camera_model: omni\n  intrinsics: [1, 2, 3, 4]\n  distortion_model: radtan\n"
                   "  distortion_coeffs: [0, 0, 0, 0]\n  resolution: [4, 4]\n",
-     r"omni.yaml:2: cam0: camera model 'omni' has no rigcal equivalent"),
+     r"omni.yaml:3: cam0: omni intrinsics are \[xi, fu, fv, pu, pv\], found 4 values"),
+    ("ds.yaml", "cam0:\n  camera_model: ds\n  intrinsics: [1, 2, 3, 4, 5, 6]\n  distortion_model: none\n"
+                "  distortion_coeffs: []\n  resolution: [4, 4]\n",
+     r"ds.yaml:2: cam0: camera model 'ds' has no rigcal equivalent"),
     ("equi.yaml", "cam0:\n  camera_model: pinhole\n  intrinsics: [1, 2, 3, 4]\n  distortion_model: equidistant\n"
-                  "  distortion_coeffs: [0, 0, 0, 0]\n  resolution: [4, 4]\n",
-     r"equi.yaml:4: cam0: distortion model 'equidistant' has no rigcal equivalent"),
+                  "  distortion_coeffs: [0, 0, 0, 0, 0]\n  resolution: [4, 4]\n",
+     r"equi.yaml:5: cam0: equidistant has 4 coefficients \[k1, k2, k3, k4\], found 5"),
+    ("fov.yaml", "cam0:\n  camera_model: pinhole\n  intrinsics: [1, 2, 3, 4]\n  distortion_model: fov\n"
+                 "  distortion_coeffs: [0.1]\n  resolution: [4, 4]\n",
+     r"fov.yaml:4: cam0: distortion model 'fov' has no rigcal equivalent"),
     ("chain.yaml", "cam0:\n  camera_model: pinhole\n  intrinsics: [1, 2, 3, 4]\n  distortion_model: radtan\n"
                    "  distortion_coeffs: [0, 0, 0, 0]\n  resolution: [4, 4]\ncam1:\n  camera_model: pinhole\n"
                    "  intrinsics: [1, 2, 3, 4]\n  distortion_model: radtan\n  distortion_coeffs: [0, 0, 0, 0]\n"
@@ -600,9 +606,13 @@ def test_import_ros_message_style(tmp_path):
                    "  - [0, 0, 0, 1]\n",
      r"chain.yaml:13: cam1: T_cn_cnm1: not a proper rotation matrix"),
     ("fisheye.yaml", "image_width: 4\nimage_height: 4\ncamera_name: c\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
-                     "  data: [1, 0, 2, 0, 1, 2, 0, 0, 1]\ndistortion_model: equidistant\n"
-                     "distortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0, 0, 0, 0]\n",
-     r"fisheye.yaml:8: distortion model 'equidistant' has no rigcal equivalent"),
+                     "  data: [1, 0, 2, 0, 1, 2, 0, 0, 1]\ndistortion_model: fov\n"
+                     "distortion_coefficients:\n  rows: 1\n  cols: 1\n  data: [0.1]\n",
+     r"fisheye.yaml:8: distortion model 'fov' has no rigcal equivalent"),
+    ("equidistant.yaml", "image_width: 4\nimage_height: 4\ncamera_name: c\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+                         "  data: [1, 0, 2, 0, 1, 2, 0, 0, 1]\ndistortion_model: equidistant\n"
+                         "distortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0, 0, 0, 0, 0]\n",
+     r"equidistant.yaml:9: equidistant has 4 coefficients, found 5"),
     ("other.yaml", "a: 1\nb: [2, 3]\n", r"other.yaml: not a camera model file rigcal knows"),
     ("empty.yml", "  \n", r"empty.yml: the file is empty"),
     ("cal.json", '{"format": "rigcal.calibration", "version": 1}', r"cal.json: not a readable rigcal calibration"),

@@ -6,7 +6,9 @@ Observation ``m`` (station s, camera c, object point X) is predicted as::
     p_cam  = T_cam_cam0(c) p_cam0        (rig extrinsics, global; identity for camera 0: the gauge)
     uv     = project_c(p_cam)            (intrinsics of camera c, global)
 
-and the residual is ``uv - uv_observed`` in pixels: with independent Gaussian pixel noise, least squares
+and the residual is ``uv - uv_observed`` in pixels.  With a board warp (:mod:`rigcal.calib.board_warp`)
+the object point is first moved along the board's normal, ``X' = X + (B(X) c) e_z``, the warp's
+coefficients ``c`` global parameters after the rig's: with independent Gaussian pixel noise, least squares
 is the maximum-likelihood estimate (DESIGN section 4; CalLab manual, Stage 1).
 
 Rotations are updated on the manifold, ``R <- exp([d]_x) R`` (left perturbation; the Jacobian of
@@ -17,7 +19,7 @@ principal point, any named one) or ties fy to fx (fixed aspect ratio) without pr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Iterator
 
 import numpy as np
@@ -74,6 +76,7 @@ class RigState:
     t_cam_cam0: Array           # (n_cam, 3)
     R_cam0_object: Array        # (n_st, 3, 3) for the stations in the solve
     t_cam0_object: Array        # (n_st, 3)
+    warp: Array = field(default_factory=lambda: np.zeros(0))   # the board warp's coefficients (or none)
 
     def T_cam_cam0(self) -> Array:
         return geo.transform_from_Rt(self.R_cam_cam0, self.t_cam_cam0)
@@ -108,6 +111,8 @@ class RigProblem:
     #: one camera: compute residuals and normal equations in the view-padded layout
     #: (:mod:`rigcal.calib.padded_views`) when the views are of similar size; False keeps the generic path
     padded: bool = True
+    #: (M, n) the board warp's basis functions at each observation's point (None: a flat board)
+    warp_basis: Array | None = None
 
     #: observations per chunk of :meth:`linearize_chunks`: a chunk's Jacobians (about 5 MB) stay in
     #: cache while its normal equations are summed, which keeps the cost per point flat up to 5000 views
@@ -121,8 +126,10 @@ class RigProblem:
         self.intrinsic_offsets = offsets[:-1]
         self.n_intrinsics = int(offsets[-1])
         self.rig_offsets = self.n_intrinsics + 6 * np.arange(len(self.cameras) - 1)
+        self.n_warp = 0 if self.warp_basis is None else int(self.warp_basis.shape[1])
+        self.warp_offset = self.n_intrinsics + 6 * (len(self.cameras) - 1)
         self._padded = None
-        if len(self.cameras) == 1 and self.padded:
+        if len(self.cameras) == 1 and self.padded and not self.n_warp:
             self._padded = PaddedViews.of(self.cameras[0], self.free_maps[0], self._layout, self.object_points,
                                           self.image_points, PADDED_CHUNK_POINTS)
         # a rig: camera c's points see only its intrinsics and its rig pose (a GroupedJacobian, O(M Q))
@@ -131,6 +138,7 @@ class RigProblem:
             cols = np.arange(self.intrinsic_offsets[c], self.intrinsic_offsets[c] + Mf.shape[1])
             if c > 0:
                 cols = np.r_[cols, self.rig_offsets[c - 1] + np.arange(6)]
+            cols = np.r_[cols, self.warp_offset + np.arange(self.n_warp)]     # the warp: every camera's
             self._columns.append(cols.astype(np.int64))
         if len(self.cameras) > 1:
             # camera-major order for the per-camera work: one gather in, one scatter out, and each
@@ -148,14 +156,22 @@ class RigProblem:
 
     @property
     def n_global(self) -> int:
-        return self.n_intrinsics + 6 * (len(self.cameras) - 1)
+        return self.n_intrinsics + 6 * (len(self.cameras) - 1) + self.n_warp
 
     # ------------------------------------------------------------------
     def _object_in_cam0(self, state: RigState) -> tuple[Array, Array]:
         """``q = R_s X`` and ``p_cam0 = q + t_s`` for every observation, in the problem's (block) order."""
         # per station a (L, 3) @ (3, 3) product over the padded layout, then back to observations
         q = (self._object_padded @ np.swapaxes(state.R_cam0_object, 1, 2))[self.block, self._layout.slot]
+        if self.n_warp:                          # R (X + dz e_z) = R X + dz (R's third column)
+            q = q + (self.warp_basis @ state.warp)[:, None] * state.R_cam0_object[self.block, :, 2]
         return q, q + state.t_cam0_object[self.block]
+
+    def _warp_columns(self, J_p0: Array, rows: Array | slice = slice(None)) -> Array:
+        """``d uv / d c`` (m, 2, n_warp) of observations ``rows`` whose ``d uv / d p_cam0`` is ``J_p0``."""
+        Rz = self._R_normal[rows]
+        d = np.einsum("mij,mj->mi", J_p0, Rz)
+        return d[:, :, None] * self.warp_basis[rows][:, None, :]
 
     def _points(self, state: RigState) -> tuple[Array, Array, Array]:
         """``q``, ``p_cam0`` and ``p_cam`` of a one-camera problem (a rig works camera by camera)."""
@@ -174,7 +190,8 @@ class RigProblem:
                 b1 = min(max(b1, b0 + 1), self.n_blocks)
                 m0, m1 = int(starts[b0]), int(starts[b1]) if b1 < self.n_blocks else M
                 sub = RigProblem(self.cameras, self.free_maps, self.block[m0:m1] - b0, self.camera[m0:m1],
-                                 self.object_points[m0:m1], self.image_points[m0:m1], n_blocks=b1 - b0)
+                                 self.object_points[m0:m1], self.image_points[m0:m1], n_blocks=b1 - b0,
+                                 warp_basis=None if self.warp_basis is None else self.warp_basis[m0:m1])
                 out.append((slice(b0, b1), slice(m0, m1), sub))
                 b0 = b1
             self._chunks = out
@@ -184,7 +201,7 @@ class RigProblem:
         """:meth:`linearize` chunk by chunk (:meth:`chunks`): ``(blocks, observations, r, Jg, Jb)``."""
         for blocks, rows, sub in self.chunks():
             st = RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0, state.R_cam0_object[blocks],
-                          state.t_cam0_object[blocks])
+                          state.t_cam0_object[blocks], state.warp)
             yield (blocks, rows) + sub.linearize(st)
 
     def _camera_points(self, state: RigState, p0: Array, c: int, sl: slice) -> Array:
@@ -223,6 +240,8 @@ class RigProblem:
         One camera: ``d r / d global`` is dense (M, 2, Pg).  A rig: a :class:`GroupedJacobian` whose
         group is the camera, with camera c's columns (its free intrinsics, then for c > 0 its rig pose).
         """
+        if self.n_warp:
+            self._R_normal = state.R_cam0_object[self.block, :, 2]
         if len(self.cameras) == 1:
             q, _, p = self._points(state)
             cam = self.cameras[0].with_params(state.theta[0])
@@ -234,7 +253,10 @@ class RigProblem:
             # d p_cam0 / d (rotation perturbation) = -[q]_x (geometry.chain_left_rotation)
             Jb[:, :, :3] = geo.chain_left_rotation(J_p0, q)
             Jb[:, :, 3:] = J_p0
-            return uv - self.image_points, _times(J_th, self.free_maps[0]), Jb
+            Jg = _times(J_th, self.free_maps[0])
+            if self.n_warp:
+                Jg = np.concatenate([Jg, self._warp_columns(J_p0)], axis=2)
+            return uv - self.image_points, Jg, Jb
         q, p0 = self._object_in_cam0(state)
         q, p0 = q[self._perm], p0[self._perm]
         r_perm = np.empty_like(self._image_perm)
@@ -255,6 +277,8 @@ class RigProblem:
             if c > 0:
                 Jc[:, :, F:F + 3] = geo.chain_left_rotation(J_p, pc - state.t_cam_cam0[c])   # R_c p_cam0
                 Jc[:, :, F + 3:F + 6] = J_p
+            if self.n_warp:
+                Jc[:, :, Jc.shape[2] - self.n_warp:] = self._warp_columns(J_p0, self._perm[sl])
             values.append(Jc)
         r = np.empty_like(r_perm)
         r[self._perm] = r_perm
@@ -273,7 +297,8 @@ class RigProblem:
             tr[c] = tr[c] + dg[ro + 3:ro + 6]
         Rs = geo.matrix_from_rotvec(db[:, :3]) @ state.R_cam0_object
         ts = state.t_cam0_object + db[:, 3:]
-        return RigState(theta, Rr, tr, Rs, ts)
+        warp = state.warp + dg[self.warp_offset:self.warp_offset + self.n_warp] if self.n_warp else state.warp
+        return RigState(theta, Rr, tr, Rs, ts, warp)
 
     # ------------------------------------------------------------------
     def global_names(self) -> list[str]:
@@ -285,4 +310,4 @@ class RigProblem:
                 names.append(f"{cam.name}.{pn[int(np.argmax(Mf[:, j] != 0))]}")
         for cam in self.cameras[1:]:
             names += [f"{cam.name}.rig.{k}" for k in ("rx", "ry", "rz", "tx", "ty", "tz")]
-        return names
+        return names + [f"board.warp{i + 1}" for i in range(self.n_warp)]

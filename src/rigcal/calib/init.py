@@ -8,7 +8,9 @@
 * Rig extrinsics ``T_cam_cam0`` by robust averaging of ``T_cam_object(s) @ T_cam0_object(s)^-1`` over the
   stations both cameras see, so a single bad station cannot spoil it.
 
-Distortion starts at zero: the bundle adjustment estimates it.
+Distortion starts at zero: the bundle adjustment estimates it.  A wide lens (fisheye, omni:
+``Lens.wide``) is initialised by :mod:`rigcal.calib.wide_init` instead: a focal-length search over the
+unprojection of its base model, as Zhang's homographies of pixels fail beyond 90 degrees.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal import geometry as geo
-from rigcal.camera import CameraModel, params_of_terms
+from rigcal.calib.wide_init import initialise_wide
+from rigcal.camera import CameraModel, lens_model
 from rigcal.dataset import Dataset
 from rigcal.errors import DegenerateDataError
 
@@ -224,11 +227,16 @@ def _span_planes(point_sets: list[Array]) -> NDArray[np.bool_]:
     return (ev[:, 0] > 0) & (ev[:, 1] > COLLINEAR_TOL ** 2 * ev[:, 0])
 
 
-def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = False) -> InitialGuess:
-    """Initial intrinsics of every camera, per-view poses, rig extrinsics and station poses.
+def initialise(dataset: Dataset, terms: tuple[str, ...] | None, estimate_skew: bool = False,
+               model: str = "callab") -> InitialGuess:
+    """Initial intrinsics of every camera (lens ``model`` with ``terms``, None: the model's default),
+    per-view poses, rig extrinsics and station poses.
 
     Views with too few points, or whose target or image points lie on one line, are left without a
     pose (their stations are not solved unless another camera locates them)."""
+    lens = lens_model(model)
+    terms = lens.check_terms(lens.default_terms if terms is None else terms)
+    coeffs = {p: 0.0 for p in lens.params_of_terms(terms)}
     obj_all = np.concatenate([v.object_points for s in dataset.stations for v in s.views if v.n_points])
     T_plane_object, planar = target_plane_frame(obj_all)
     n_cam, n_st = dataset.n_cameras, dataset.n_stations
@@ -243,6 +251,21 @@ def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = F
                   & _span_planes([dataset.stations[s].views[c].image_points for s in idx]))
         idx = [s for s, ok in zip(idx, spread) if ok]
         poses: list[Array | None] = [None] * n_st
+        if lens.wide:
+            need = 3 if planar else 1
+            if len(idx) < need:
+                raise InitialisationError(f"camera {name}: {len(idx)} usable views; at least {need} are needed")
+            obj = [dataset.stations[s].views[c].object_points for s in idx]
+            if planar:
+                obj = [geo.transform_points(T_plane_object, o)[:, :2] for o in obj]
+            src, dst, mask = _padded(obj, [dataset.stations[s].views[c].image_points for s in idx])
+            template = CameraModel(size[0], size[1], 1.0, 1.0, 0.0, 0.0, 0.0, terms, dict(coeffs), name, model=model)
+            cam, T_cam_view, _ = initialise_wide(template, src, dst, mask, planar)
+            for k, s in enumerate(idx):
+                poses[s] = T_cam_view[k] @ T_plane_object if planar else T_cam_view[k]
+            cameras.append(cam)
+            T_cam_object.append(poses)
+            continue
         if planar:
             if len(idx) < 3:
                 raise InitialisationError(
@@ -271,8 +294,8 @@ def initialise(dataset: Dataset, terms: tuple[str, ...], estimate_skew: bool = F
             K = np.median(np.stack(Ks), axis=0)
         skew = K[0, 1] if estimate_skew else 0.0
         cameras.append(CameraModel(width=size[0], height=size[1], fx=K[0, 0], fy=K[1, 1], cx=K[0, 2],
-                                   cy=K[1, 2], skew=skew, terms=terms,
-                                   distortion={p: 0.0 for p in params_of_terms(terms)}, name=name))
+                                   cy=K[1, 2], skew=skew, terms=terms, distortion=dict(coeffs), name=name,
+                                   model=model))
         T_cam_object.append(poses)
     T_cam_cam0 = rig_extrinsics(T_cam_object, dataset.camera_names)
     T_cam0_object: list[Array | None] = []

@@ -18,10 +18,11 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.calib.board_warp import WARP_KINDS, board_extent, check_warp_kind, warp_basis
 from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.calib.init import InitialGuess, initialise
 from rigcal.calib.sanity import check_distinct_stations, drop_impossible_points
-from rigcal.camera import DEFAULT_TERMS, CameraModel, check_terms
+from rigcal.camera import CameraModel, lens_model
 from rigcal.dataset import Dataset, Observations
 from rigcal.errors import ConvergenceError, InputError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
@@ -49,14 +50,23 @@ class CalibrationError(ConvergenceError):
 
 @dataclass
 class Stage1Options:
-    terms: tuple[str, ...] = DEFAULT_TERMS
+    """What Stage 1 estimates and how: the lens ``model`` (:data:`rigcal.camera.MODEL_NAMES`) with its
+    distortion ``terms`` (None: the model's default terms), the intrinsics options, outlier rejection."""
+
+    terms: tuple[str, ...] | None = None
     intrinsics: IntrinsicsOptions | None = None
     reject: bool = True
     reject_k: float = 3.0
     max_reject_rounds: int = 10
     max_iterations: int = 100
+    model: str = "callab"
+    #: the board's flatness estimated jointly: "none", "paraboloid" (2 coefficients) or "cubic5"
+    board_warp: str = "none"
 
     def __post_init__(self) -> None:
+        lens = lens_model(self.model)
+        self.terms = lens.check_terms(lens.default_terms if self.terms is None else self.terms)
+        self.board_warp = check_warp_kind(self.board_warp)
         k = self.reject_k
         if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k < 1.0:
             raise InputError(f"reject_k must be a finite number >= 1 (a multiple of the RMS residual), got {k!r}",
@@ -68,10 +78,27 @@ class Stage1Options:
                                  f"got {v!r}", option=name)
 
 
+@dataclass(frozen=True)
+class BoardWarpSpec:
+    """A board warp to estimate (:mod:`rigcal.calib.board_warp`): its kind and the board's extent."""
+
+    kind: str
+    lo: Array
+    hi: Array
+
+    @property
+    def n(self) -> int:
+        return WARP_KINDS[self.kind]
+
+    def basis(self, object_points: Array) -> Array:
+        return warp_basis(object_points[:, :2], self.lo, self.hi, self.kind)
+
+
 def build_problem(obs: Observations, n_stations: int, cameras: list[CameraModel], station_ids: list[int],
-                  options: IntrinsicsOptions, keep: NDArray[np.bool_] | None = None
-                  ) -> tuple[RigProblem, NDArray[np.int64]]:
-    """The bundle-adjustment problem over the observations of ``station_ids`` (and ``keep`` mask).
+                  options: IntrinsicsOptions, keep: NDArray[np.bool_] | None = None,
+                  warp: BoardWarpSpec | None = None) -> tuple[RigProblem, NDArray[np.int64]]:
+    """The bundle-adjustment problem over the observations of ``station_ids`` (and ``keep`` mask), with
+    the board ``warp`` among its global parameters when given.
 
     ``obs`` are all observations of the dataset (``Dataset.observations()``).  Returns the problem and
     the indices (into ``obs``) of its observations.
@@ -86,19 +113,22 @@ def build_problem(obs: Observations, n_stations: int, cameras: list[CameraModel]
     idx = idx[np.argsort(blk[idx], kind="stable")]
     free = [options.free_map(c) for c in cameras]
     prob = RigProblem(cameras, free, blk[idx], obs.camera[idx], obs.object_points[idx], obs.image_points[idx],
-                      n_blocks=len(station_ids))
+                      n_blocks=len(station_ids),
+                      warp_basis=None if warp is None or not warp.n else warp.basis(obs.object_points[idx]))
     return prob, idx
 
 
-def state_from(cameras: list[CameraModel], T_cam_cam0: list[Array], T_cam0_object: list[Array]) -> RigState:
+def state_from(cameras: list[CameraModel], T_cam_cam0: list[Array], T_cam0_object: list[Array],
+               warp: Array | None = None) -> RigState:
     Tr = np.stack(T_cam_cam0)
     Ts = np.stack(T_cam0_object)
     return RigState([c.params for c in cameras], Tr[:, :3, :3].copy(), Tr[:, :3, 3].copy(),
-                    Ts[:, :3, :3].copy(), Ts[:, :3, 3].copy())
+                    Ts[:, :3, :3].copy(), Ts[:, :3, 3].copy(), np.zeros(0) if warp is None else np.asarray(warp))
 
 
 def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel], state: RigState,
-                  station_ids: list[int], solved: tuple[NDArray[np.int64], Array] | None = None) -> Array:
+                  station_ids: list[int], solved: tuple[NDArray[np.int64], Array] | None = None,
+                  warp: BoardWarpSpec | None = None) -> Array:
     """Residuals (M, 2) of every observation; NaN for stations not in the solve.
 
     ``solved = (idx, r)``: the residuals ``r`` the solver already has for the observations ``idx`` (its
@@ -114,16 +144,16 @@ def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel]
     block = {s: b for b, s in enumerate(station_ids)}
     with_points = set(np.unique(obs.station[todo]).tolist())
     ids = [s for s in station_ids if s in with_points]
-    prob, idx = build_problem(obs, n_stations, cameras, ids, IntrinsicsOptions(), todo)
+    prob, idx = build_problem(obs, n_stations, cameras, ids, IntrinsicsOptions(), todo, warp)
     sub = [block[s] for s in ids]
     r[idx] = prob.residuals(RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0,
-                                     state.R_cam0_object[sub], state.t_cam0_object[sub]))
+                                     state.R_cam0_object[sub], state.t_cam0_object[sub], state.warp))
     return r
 
 
 def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[CameraModel],
                               iopt: IntrinsicsOptions, state: RigState, ids: list[int], ne, keep_old, keep_new,
-                              r_all: Array):
+                              r_all: Array, warp: BoardWarpSpec | None = None):
     """``(ids, normal equations, r_all)`` of the solve over ``keep_new`` at ``state``, from those over
     ``keep_old`` (``ne``, at the same state): the terms of the points the test dropped taken out and of
     those it took back put in, each a sum over its observations (a rejection round changes a few points;
@@ -139,9 +169,9 @@ def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[
         with_points = set(np.unique(obs.station[mask]).tolist())
         sub_ids = [s for s in ids if s in with_points]
         sub = [block[s] for s in sub_ids]
-        prob, _ = build_problem(obs, n_stations, cameras, sub_ids, iopt, mask)
+        prob, _ = build_problem(obs, n_stations, cameras, sub_ids, iopt, mask, warp)
         st = RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0, state.R_cam0_object[sub],
-                      state.t_cam0_object[sub])
+                      state.t_cam0_object[sub], state.warp)
         part, _, _ = lm_normal_equations(prob, st, BlockLayout.of(prob.block, prob.n_blocks), None)
         out.U += sign * part.U
         out.e_g += sign * part.e_g
@@ -151,6 +181,16 @@ def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[
         out.cost += sign * part.cost
         out.n_residuals += int(sign) * part.n_residuals
     return list(ids), out, r_all
+
+
+def _warp_settings(warp: BoardWarpSpec, c: Array, prob: RigProblem, cov) -> dict:
+    """The estimated board warp for the result's settings: kind, coefficients with their std, the
+    board's extent (the coefficients' units: the target's)."""
+    names = prob.global_names()
+    idx = [names.index(f"board.warp{i + 1}") for i in range(warp.n)]
+    std = np.sqrt(np.clip(np.diag(cov.global_cov)[idx], 0.0, None))
+    return {"kind": warp.kind, "coefficients": [float(x) for x in c], "std": [float(x) for x in std],
+            "extent": [[float(x) for x in warp.lo], [float(x) for x in warp.hi]]}
 
 
 def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
@@ -167,16 +207,21 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     """
     t0 = time.perf_counter()
     options = options or Stage1Options()
-    terms = check_terms(options.terms)
+    terms = options.terms
     check_distinct_stations(dataset)
     dataset, refused = drop_impossible_points(dataset)
     iopt = options.intrinsics or IntrinsicsOptions()
-    init = initial or initialise(dataset, terms, estimate_skew=iopt.estimate_skew)
+    init = initial or initialise(dataset, terms, estimate_skew=iopt.estimate_skew, model=options.model)
     located = [s for s, T in enumerate(init.T_cam0_object) if T is not None]
     if not located:
         raise CalibrationError("no station could be located")
     cameras = init.cameras
     obs = dataset.observations()
+    warp = None
+    if options.board_warp != "none":
+        lo, hi = board_extent(obs.object_points)
+        warp = BoardWarpSpec(options.board_warp, lo, hi)
+    warp_c = np.zeros(0 if warp is None else warp.n)
     # the current estimate of every located station's pose, kept across solves over station subsets
     poses = {s: init.T_cam0_object[s] for s in located}
     theta = [c.params for c in cameras]
@@ -194,20 +239,21 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         """One LM solve over the kept points; stations left with < 4 points drop out of it.  ``warm =
         (station ids, normal equations, all residuals)`` at the current state, for these ids: the solve
         starts from them (no linearisation)."""
-        nonlocal theta, T_rig
+        nonlocal theta, T_rig, warp_c
         counts = np.bincount(obs.station[keep], minlength=dataset.n_stations)
         ids = [s for s in located if counts[s] >= MIN_STATION_POINTS]
-        prob, idx = build_problem(obs, dataset.n_stations, cameras, ids, iopt, keep)
+        prob, idx = build_problem(obs, dataset.n_stations, cameras, ids, iopt, keep, warp)
         if len(prob.block) * 2 <= prob.n_global + 6 * prob.n_blocks:
             raise CalibrationError(f"{len(prob.block)} points cannot determine "
                                    f"{prob.n_global + 6 * prob.n_blocks} parameters")
-        start = state_from([c.with_params(t) for c, t in zip(cameras, theta)], T_rig, [poses[s] for s in ids])
+        start = state_from([c.with_params(t) for c, t in zip(cameras, theta)], T_rig, [poses[s] for s in ids],
+                           warp_c)
         given = None
         if warm is not None and warm[0] == ids:
             given = (warm[1], warm[2][idx])
         st, rep, ne = levenberg_marquardt(prob, start, max_iterations=max_iterations, weight_fn=weight_fn,
                                           on_step=on_step, cost_tol=cost_tol, start=given)
-        theta, T_rig = st.theta, list(st.T_cam_cam0())
+        theta, T_rig, warp_c = st.theta, list(st.T_cam_cam0()), st.warp
         for b, T in zip(ids, st.T_cam0_object()):
             poses[b] = T
         last_solve[0] = (idx, ne.residuals)      # unweighted residuals at the solution, in the problem's order
@@ -221,7 +267,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     converged_fully = not options.reject
     rounds = 0
     if options.reject:
-        r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, last_solve[0])
+        r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, last_solve[0], warp)
         norms = np.linalg.norm(r_all, axis=1)
         rms = robust_rms_norm(norms[np.isfinite(norms)])
         rounds = 1                               # this test of the LS solution is the first round
@@ -236,7 +282,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             rounds = 0
         while gross and rounds < options.max_reject_rounds:
             rounds += 1
-            r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, last_solve[0])
+            r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, last_solve[0], warp)
             norms = np.linalg.norm(r_all, axis=1)
             solved = np.isfinite(norms)
             thr = options.reject_k * robust_rms_norm(norms[solved & keep])
@@ -245,7 +291,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             if rounds > 1 and np.array_equal(new_keep, keep):
                 break
             warm = _updated_normal_equations(obs, dataset.n_stations, cameras, iopt, state, station_ids, ne,
-                                             keep, new_keep, r_all)
+                                             keep, new_keep, r_all, warp)
             keep = new_keep
             phase[0] = f"rejection round {rounds}"
             state, report, ne, prob, station_ids = solve(keep, warm=warm)
@@ -263,7 +309,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
                                "matrix): fix some distortion terms or add stations") from e
 
     final_cams = [c.with_params(th) for c, th in zip(cameras, state.theta)]
-    r_all = all_residuals(obs, dataset.n_stations, final_cams, state, station_ids, last_solve[0])
+    r_all = all_residuals(obs, dataset.n_stations, final_cams, state, station_ids, last_solve[0], warp)
     T_cam0_object: list[Array | None] = [None] * dataset.n_stations
     station_std: list[Array | None] = [None] * dataset.n_stations
     station_cov: list[Array | None] = [None] * dataset.n_stations
@@ -294,9 +340,10 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         inlier=keep,
         dropped=dropped,
         solver=report,
-        settings={"terms": list(terms), "estimate_skew": iopt.estimate_skew,
+        settings={"model": options.model, "terms": list(terms), "estimate_skew": iopt.estimate_skew,
                   "fix_principal_point": iopt.fix_principal_point, "fix_aspect_ratio": iopt.fix_aspect_ratio,
                   "fixed": list(iopt.fixed), "reject": options.reject, "reject_k": options.reject_k,
-                  "reject_rounds": rounds, "refused_points": refused},
+                  "reject_rounds": rounds, "refused_points": refused,
+                  **({} if warp is None else {"board_warp": _warp_settings(warp, state.warp, prob, cov)})},
         timing={"stage1_seconds": elapsed_solve},
     )

@@ -101,6 +101,7 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "alpha": "--alpha",
     "inverse_model": "calibrate with --inverse-model first",
     "target": "--pattern ball:DIAMETER or --pattern spot",
+    "board_warp": "--board-warp",
 }
 
 

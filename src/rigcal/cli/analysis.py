@@ -189,7 +189,8 @@ def diff_command(
 
 def crossvalidate_command(
     paths: List[Path] = typer.Argument(..., help="CalLab .pts files or folders of them."),
-    distortion: str = opt.DISTORTION, skew: bool = opt.SKEW, no_reject: bool = opt.NO_REJECT,
+    distortion: Optional[str] = opt.STAGE1_DISTORTION, model: str = opt.MODEL, skew: bool = opt.SKEW,
+    no_reject: bool = opt.NO_REJECT,
     reject_k: float = opt.REJECT_K, fix_principal_point: bool = opt.FIX_PRINCIPAL_POINT,
     fix_aspect_ratio: bool = opt.FIX_ASPECT_RATIO, fix: List[str] = opt.FIX,
     max_iterations: int = opt.MAX_ITERATIONS,
@@ -206,7 +207,7 @@ def crossvalidate_command(
 
     with exit_on_error():
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,
-                                 fix_aspect_ratio, fix, max_iterations)
+                                 fix_aspect_ratio, fix, max_iterations, model)
     nu, nv = parse_pair(grid, "--grid", maximum=1000)
     if nu < 2 or nv < 2:
         raise fail(f"--grid needs at least 2x2 pixels, got {grid!r}")

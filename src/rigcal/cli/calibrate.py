@@ -97,7 +97,9 @@ def _check_handeye_options(method, eye_to_hand, solver, scale, joint, pose_units
 def calibrate(
     paths: List[Path] = typer.Argument(..., help="CalLab .pts files or folders of them; with --pattern: "
                                                  "images or folders of images."),
-    distortion: str = opt.DISTORTION, skew: bool = opt.SKEW, no_reject: bool = opt.NO_REJECT,
+    distortion: Optional[str] = opt.STAGE1_DISTORTION, model: str = opt.MODEL, board_warp: str = opt.BOARD_WARP,
+    skew: bool = opt.SKEW,
+    no_reject: bool = opt.NO_REJECT,
     reject_k: float = opt.REJECT_K, fix_principal_point: bool = opt.FIX_PRINCIPAL_POINT,
     fix_aspect_ratio: bool = opt.FIX_ASPECT_RATIO, fix: List[str] = opt.FIX,
     max_iterations: int = opt.MAX_ITERATIONS,
@@ -137,7 +139,7 @@ def calibrate(
                   list(paths) + [poses], overwrite, folders=[("--detections", detections, True)])
     with exit_on_error():
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,
-                                 fix_aspect_ratio, fix, max_iterations)
+                                 fix_aspect_ratio, fix, max_iterations, model, board_warp)
     if handeye or poses is not None:
         _check_handeye_options(method, eye_to_hand, solver, estimate_pattern_scale, joint, pose_units, length_unit,
                                angle_units, poses)

@@ -8,6 +8,17 @@ import typer
 DISTORTION = typer.Option("radial3,radial5", "--distortion",
                           help="Comma list of terms: radial3, radial5, radial7, decentering2, "
                                "decentering4, thinprism2, thinprism4; none for a pinhole.")
+#: calibrate and crossvalidate: the terms default to the lens model's
+STAGE1_DISTORTION = typer.Option(None, "--distortion",
+                                 help="Comma list of the model's terms (callab: radial3, radial5, radial7, "
+                                      "decentering2, decentering4, thinprism2, thinprism4; rational adds "
+                                      "rational2, rational4, rational6; kb4: theta3..theta9; omni: mirror, "
+                                      "radial3, radial5, decentering2); none for a pinhole.  Default: the "
+                                      "model's (callab: radial3,radial5).")
+MODEL = typer.Option("callab", "--model", help="Lens model of every camera: callab (pinhole + CalLab distortion), "
+                                               "rational (OpenCV's), kb4 (fisheye), omni (unified).")
+BOARD_WARP = typer.Option("none", "--board-warp", help="Estimate the target's flatness jointly: none, paraboloid "
+                                                      "(2 coefficients, mrcal's) or cubic5 (5).")
 SKEW = typer.Option(False, "--skew", help="Estimate the skew (default: fixed at 0).")
 NO_REJECT = typer.Option(False, "--no-reject", help="Keep all points (no outlier rejection).")
 REJECT_K = typer.Option(3.0, "--reject-k", help="Drop points beyond k times the robust RMS.")

@@ -19,6 +19,12 @@ ros            k1 k2 k3 p1 p2              no      one
 [1] ``cv2.projectPoints`` and ``cv2.undistortPoints`` ignore ``K[0,1]`` (checked), so a skew written
 there would be silently lost by every OpenCV user.
 
+The lens models beyond rigcal's callab model (:mod:`rigcal.camera.family`) go where the format has
+them, exactly: ``rational`` to OpenCV (8 or 12 coefficients), mrcal (LENSMODEL_OPENCV8/12) and ROS
+(rational_polynomial); ``kb4`` to OpenCV (``distortion_model: fisheye``, cv2.fisheye's k1..k4), Kalibr
+(pinhole-equi) and ROS (equidistant); ``omni`` to Kalibr (omni-radtan).  Elsewhere they are refused
+with the reason; ``approximate`` refits only within the callab model.
+
 A model that uses more than its format holds (p3 anywhere; skew anywhere; k3 or thin prism in
 Kalibr; thin prism in ROS) is refused with a ValueError saying exactly what, unless
 ``approximate=True``.  Then the expressible parameters are refitted: fx, fy, cx, cy and the
@@ -70,6 +76,8 @@ class FormatSpec:
     coeffs: tuple[str, ...]             # rigcal coefficients the format holds
     skew_reason: str                    # why skew is lost ("" if the format holds skew)
     rig: bool                           # holds several cameras in one file
+    #: the non-callab lens models the format holds, each with the coefficients it holds of it
+    lens_models: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -78,16 +86,21 @@ class FormatSpec:
 
 
 _OCV = ("k1", "k2", "k3", "p1", "p2", "s1", "s2", "s3", "s4")
+_RATIONAL = ("rational", ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2", "s1", "s2", "s3", "s4"))
+_KB4 = ("kb4", ("k1", "k2", "k3", "k4"))
 FORMATS: dict[str, FormatSpec] = {
     "opencv": FormatSpec("opencv", "OpenCV", _OCV, "OpenCV's projectPoints and undistortPoints ignore K[0,1]",
-                         True),
+                         True, (_RATIONAL, _KB4)),
     "opencv-json": FormatSpec("opencv-json", "OpenCV", _OCV,
-                              "OpenCV's projectPoints and undistortPoints ignore K[0,1]", True),
-    "mrcal": FormatSpec("mrcal", "mrcal", _OCV, "mrcal's intrinsics are fx, fy, cx, cy (no skew)", False),
+                              "OpenCV's projectPoints and undistortPoints ignore K[0,1]", True, (_RATIONAL, _KB4)),
+    "mrcal": FormatSpec("mrcal", "mrcal", _OCV, "mrcal's intrinsics are fx, fy, cx, cy (no skew)", False,
+                        (_RATIONAL,)),
     "kalibr": FormatSpec("kalibr", "Kalibr (pinhole-radtan)", ("k1", "k2", "p1", "p2"),
-                         "Kalibr's pinhole intrinsics are fu, fv, pu, pv (no skew)", True),
+                         "Kalibr's pinhole intrinsics are fu, fv, pu, pv (no skew)", True,
+                         (_KB4, ("omni", ("xi", "k1", "k2", "p1", "p2")))),
     "ros": FormatSpec("ros", "ROS camera_info (plumb_bob)", ("k1", "k2", "k3", "p1", "p2"),
-                      "ROS's image_geometry and OpenCV ignore K[0,1]", False),
+                      "ROS's image_geometry and OpenCV ignore K[0,1]", False,
+                      (("rational", ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2")), _KB4)),
 }
 
 
@@ -144,6 +157,8 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
     Raises ValueError naming what cannot be expressed unless ``approximate``.
     """
     spec = _spec(fmt)
+    if camera.model != "callab":
+        return _express_lens(camera, fmt, spec), None
     own = tuple(t for t in camera.terms if t in spec.terms)
     lost = lost_parts(camera, spec)
     keep_skew = not spec.skew_reason
@@ -164,6 +179,23 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
     # coefficients the fit left at exactly zero (terms newly switched on but unused) are fine as they are
     values = {n: float(fitted.params[fitted.param_names.index(n)]) for n in names}
     return fitted, Approximation(camera.name, fmt, lost, names, err[0], err[1], err_dropped[0], values)
+
+
+def _express_lens(camera: CameraModel, fmt: str, spec: FormatSpec) -> CameraModel:
+    """A camera of a lens model other than callab, exactly as the format holds it, or InputError."""
+    held = dict(spec.lens_models)
+    label = spec.title.split(" (")[0]
+    if camera.model not in held:
+        kinds = ", ".join(["callab"] + list(held))
+        raise InputError(f"{fmt}: camera {camera.name!r}: the {camera.model} lens model has no {label} "
+                         f"equivalent ({label} holds the models {kinds})")
+    lost = [f"{p} = {_fmt(v)}" for p, v in camera.distortion.items() if p not in held[camera.model] and v != 0.0]
+    if camera.skew != 0.0:
+        lost.append(f"skew {_fmt(camera.skew)} px")
+    if lost:
+        raise InputError(f"{fmt}: camera {camera.name!r}: {', '.join(lost)} of its {camera.model} model cannot be "
+                         f"written to {label} (approximations are made within the callab model only)")
+    return camera
 
 
 def _spec(fmt: str) -> FormatSpec:

@@ -1,4 +1,5 @@
-"""Kalibr camera-chain YAML (``camchain.yaml``): a rig of pinhole-radtan cameras (write and read).
+"""Kalibr camera-chain YAML (``camchain.yaml``): a rig of pinhole-radtan, pinhole-equi and omni-radtan
+cameras (write and read).
 
 Format (Kalibr wiki, "YAML formats", https://github.com/ethz-asl/kalibr/wiki/yaml-formats): one
 mapping per camera, ``cam0``, ``cam1``, ... in chain order, each with
@@ -17,8 +18,15 @@ Kalibr's lengths are metres; rigcal's are the target's units (often mm): use the
 ``translation_scale`` (``--translation-scale 0.001``) to convert.  Only k1, k2, p1, p2 can be
 written; k3, p3, thin prism and skew are refused by :mod:`rigcal.io.exporters` unless approximated.
 
-Reading: ``pinhole`` cameras with ``radtan`` or ``none`` distortion; other camera models (omni, ds,
-eucm) and distortion models (equidistant, fov) are refused by name.  ``T_cam_imu`` and the other
+The other models (Kalibr's ``camera_model`` / ``distortion_model`` pairs):
+
+* rigcal's ``kb4``: ``pinhole`` + ``equidistant`` with ``distortion_coeffs: [k1, k2, k3, k4]``
+  (Kannala-Brandt, the same formula as OpenCV's fisheye);
+* rigcal's ``omni``: ``omni`` with ``intrinsics: [xi, fu, fv, pu, pv]`` + ``radtan`` (Mei's unified
+  model, :mod:`rigcal.camera.omni`).
+
+Reading: these and ``pinhole`` + ``none``; other camera models (ds, eucm) and distortion models (fov)
+are refused by name.  ``T_cam_imu`` and the other
 IMU keys are ignored.  Lines of malformed entries are reported.
 """
 
@@ -47,13 +55,26 @@ Array = NDArray[np.float64]
 KALIBR_COEFFS: tuple[str, ...] = ("k1", "k2", "p1", "p2")
 
 
+#: rigcal model -> (Kalibr camera_model, distortion_model, the coefficients in Kalibr's order)
+KALIBR_MODELS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "callab": ("pinhole", "radtan", KALIBR_COEFFS),
+    "kb4": ("pinhole", "equidistant", ("k1", "k2", "k3", "k4")),
+    "omni": ("omni", "radtan", KALIBR_COEFFS),
+}
+
+
 def kalibr_coefficients(camera: CameraModel) -> list[float]:
-    """``[k1, k2, p1, p2]``; ValueError when the model holds more (k3, p3, thin prism, skew)."""
+    """The ``distortion_coeffs`` of ``camera`` (radtan's ``[k1, k2, p1, p2]``, equidistant's
+    ``[k1, k2, k3, k4]``); ValueError when the model holds more (k3, p3, thin prism, skew) or has no
+    Kalibr equivalent."""
+    if camera.model not in KALIBR_MODELS:
+        raise InputError(f"camera {camera.name!r}: the {camera.model} model has no Kalibr equivalent")
+    held = KALIBR_MODELS[camera.model][2]
     d = camera.distortion
-    bad = [p for p in d if p not in KALIBR_COEFFS and d[p] != 0.0] + (["skew"] if camera.skew else [])
+    bad = [p for p in d if p not in held and p != "xi" and d[p] != 0.0] + (["skew"] if camera.skew else [])
     if bad:
         raise InputError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to Kalibr")
-    return [float(d.get(p, 0.0)) for p in KALIBR_COEFFS]
+    return [float(d.get(p, 0.0)) for p in held]
 
 
 def format_camchain(cameras: Sequence[CameraModel], names: Sequence[str], T_cam_cam0: Sequence[Array],
@@ -73,9 +94,13 @@ def format_camchain(cameras: Sequence[CameraModel], names: Sequence[str], T_cam_
                 out.append(f"  - {flow_list(row.tolist(), width=0)}\n")
         if overlaps is not None:
             out.append(f"  cam_overlaps: [{', '.join(str(int(i)) for i in overlaps[n])}]\n")
-        out.append("  camera_model: pinhole\n")
-        out.append(f"  intrinsics: {flow_list([cam.fx, cam.fy, cam.cx, cam.cy], width=0)}\n")
-        out.append("  distortion_model: radtan\n")
+        cmodel, dmodel, _ = KALIBR_MODELS[cam.model]
+        intr = [cam.fx, cam.fy, cam.cx, cam.cy]
+        if cmodel == "omni":
+            intr = [float(cam.distortion["xi"])] + intr
+        out.append(f"  camera_model: {cmodel}\n")
+        out.append(f"  intrinsics: {flow_list(intr, width=0)}\n")
+        out.append(f"  distortion_model: {dmodel}\n")
         out.append(f"  distortion_coeffs: {flow_list(coeffs, width=0)}\n")
         out.append(f"  resolution: [{int(cam.width)}, {int(cam.height)}]\n")
         out.append(f"  rostopic: /cam{n}/image_raw\n")
@@ -112,13 +137,19 @@ def read_camchain(path: PathArg, text: str | None = None):
             if need not in c:
                 raise FormatError(p, line, f"{key} has no {need}")
         model = str(c["camera_model"])
-        if model != "pinhole":
+        if model not in ("pinhole", "omni"):
             raise FormatError(p, c.line_of("camera_model"), f"{key}: camera model {model!r} has no rigcal "
-                                                            f"equivalent (rigcal reads pinhole)")
+                                                            f"equivalent (rigcal reads pinhole, omni)")
         intr = as_floats(c["intrinsics"], p, c.line_of("intrinsics"), f"{key}.intrinsics")
-        if intr.size != 4:
-            raise FormatError(p, c.line_of("intrinsics"), f"{key}: pinhole intrinsics are [fu, fv, pu, pv], "
+        n_intr, names_intr = (5, "[xi, fu, fv, pu, pv]") if model == "omni" else (4, "[fu, fv, pu, pv]")
+        if intr.size != n_intr:
+            raise FormatError(p, c.line_of("intrinsics"), f"{key}: {model} intrinsics are {names_intr}, "
                                                           f"found {intr.size} values")
+        xi = None
+        if model == "omni":
+            xi, intr = float(intr[0]), intr[1:]
+            if not xi >= 0:
+                raise FormatError(p, c.line_of("intrinsics"), f"{key}: omni's xi must be >= 0, found {xi!r}")
         dmodel = str(c["distortion_model"])
         coeffs = (as_floats(c.get("distortion_coeffs", []), p, c.line_of("distortion_coeffs"),
                             f"{key}.distortion_coeffs") if c.get("distortion_coeffs") is not None else np.zeros(0))
@@ -126,6 +157,10 @@ def read_camchain(path: PathArg, text: str | None = None):
             if coeffs.size != 4:
                 raise FormatError(p, c.line_of("distortion_coeffs"),
                                   f"{key}: radtan has 4 coefficients [k1, k2, r1, r2], found {coeffs.size}")
+        elif dmodel == "equidistant" and model == "pinhole":
+            if coeffs.size != 4:
+                raise FormatError(p, c.line_of("distortion_coeffs"),
+                                  f"{key}: equidistant has 4 coefficients [k1, k2, k3, k4], found {coeffs.size}")
         elif dmodel == "none":
             if coeffs.size and np.any(coeffs != 0):
                 raise FormatError(p, c.line_of("distortion_coeffs"), f"{key}: distortion model none with "
@@ -133,7 +168,9 @@ def read_camchain(path: PathArg, text: str | None = None):
             coeffs = np.zeros(4)
         else:
             raise FormatError(p, c.line_of("distortion_model"), f"{key}: distortion model {dmodel!r} has no "
-                                                                f"rigcal equivalent (rigcal reads radtan, none)")
+                                                                f"rigcal equivalent (rigcal reads radtan, "
+                                                                f"{'none' if model == 'omni' else 'equidistant, none'}"
+                                                                f"{' with omni' if model == 'omni' else ''})")
         res = c["resolution"]
         line_r = c.line_of("resolution")
         if not isinstance(res, list) or len(res) != 2:
@@ -143,8 +180,15 @@ def read_camchain(path: PathArg, text: str | None = None):
         fu, fv, pu, pv = intr.tolist()
         if not (fu > 0 and fv > 0):
             raise FormatError(p, c.line_of("intrinsics"), f"{key}: focal lengths must be positive")
-        cams.append(camera_from_coefficients(w, h, fu, fv, pu, pv, 0.0, dict(zip(KALIBR_COEFFS, coeffs.tolist())),
-                                             key))
+        if dmodel == "equidistant":
+            cams.append(CameraModel(w, h, fu, fv, pu, pv, 0.0, None, dict(zip(("k1", "k2", "k3", "k4"),
+                                                                              coeffs.tolist())), key, model="kb4"))
+        elif model == "omni":
+            cams.append(CameraModel(w, h, fu, fv, pu, pv, 0.0, None,
+                                    {"xi": xi, **dict(zip(KALIBR_COEFFS, coeffs.tolist()))}, key, model="omni"))
+        else:
+            cams.append(camera_from_coefficients(w, h, fu, fv, pu, pv, 0.0,
+                                                 dict(zip(KALIBR_COEFFS, coeffs.tolist())), key))
         if n == 0:
             Ts.append(np.eye(4))
             continue
@@ -167,4 +211,4 @@ def read_camchain(path: PathArg, text: str | None = None):
     return ModelSet(cameras=cams, camera_names=names, T_cam_cam0=Ts, source=str(p), format="kalibr")
 
 
-__all__ = ["KALIBR_COEFFS", "kalibr_coefficients", "format_camchain", "read_camchain"]
+__all__ = ["KALIBR_COEFFS", "KALIBR_MODELS", "kalibr_coefficients", "format_camchain", "read_camchain"]

@@ -58,10 +58,13 @@ MRCAL_COEFFS = OPENCV_COEFFS
 
 
 def lensmodel_for(camera: CameraModel) -> str:
-    """The smallest mrcal lens model that holds ``camera``'s distortion terms."""
+    """The smallest mrcal lens model that holds ``camera``'s distortion terms (the rational model:
+    LENSMODEL_OPENCV8, or 12 with thin prism)."""
     terms = set(camera.terms)
     if terms & {"thinprism2", "thinprism4"}:
         return "LENSMODEL_OPENCV12"
+    if camera.model == "rational":
+        return "LENSMODEL_OPENCV8"
     if "radial7" in terms:
         return "LENSMODEL_OPENCV5"
     if terms & {"radial3", "radial5", "decentering2"}:
@@ -72,13 +75,17 @@ def lensmodel_for(camera: CameraModel) -> str:
 def mrcal_intrinsics(camera: CameraModel) -> tuple[str, list[float]]:
     """``(lensmodel, [fx, fy, cx, cy, distortion...])``; ValueError for skew or p3."""
     d = camera.distortion
-    bad = [p for p in d if p not in MRCAL_COEFFS and d[p] != 0.0]
+    if camera.model not in ("callab", "rational"):
+        raise InputError(f"camera {camera.name!r}: the {camera.model} model has no mrcal equivalent rigcal "
+                         f"writes (mrcal's LENSMODEL_OPENCV* are rigcal's callab and rational models)")
+    held = MRCAL_COEFFS + (("k4", "k5", "k6") if camera.model == "rational" else ())
+    bad = [p for p in d if p not in held and d[p] != 0.0]
     if bad or camera.skew != 0.0:
         what = ", ".join(bad + (["skew"] if camera.skew else []))
         raise InputError(f"camera {camera.name!r}: {what} cannot be written to mrcal")
     model = lensmodel_for(camera)
     g = lambda k: float(d.get(k, 0.0))  # noqa: E731
-    full = [g("k1"), g("k2"), g("p1"), g("p2"), g("k3"), 0.0, 0.0, 0.0, g("s1"), g("s2"), g("s3"), g("s4")]
+    full = [g("k1"), g("k2"), g("p1"), g("p2"), g("k3"), g("k4"), g("k5"), g("k6"), g("s1"), g("s2"), g("s3"), g("s4")]
     return model, [camera.fx, camera.fy, camera.cx, camera.cy] + full[:LENSMODELS[model]]
 
 

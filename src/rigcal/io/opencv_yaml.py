@@ -17,7 +17,10 @@ One camera (a single-camera model, or one camera chosen from a rig), the keys of
     camera_matrix                       3x3 [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]
     distortion_coefficients             1x5  (k1, k2, p1, p2, k3), or
                                         1x12 (k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4) with
-                                        k4 = k5 = k6 = 0 when a thin prism term is used
+                                        k4 = k5 = k6 = 0 when a thin prism term is used; 1x8 or
+                                        1x12 for the rational model (k4..k6 nonzero)
+    distortion_model: "fisheye"         only for a kb4 camera: then distortion_coefficients is
+                                        1x4 (k1, k2, k3, k4), cv2.fisheye's vector
 
 A rig (several cameras, none chosen): ``camera_count: N`` and, for every camera i = 0 .. N-1
 (rig order, i = 0 is rigcal's rig frame ``cam0``), the same keys suffixed with ``_<i>``:
@@ -41,8 +44,10 @@ Layouts read (:func:`read_opencv`)
   ``R``, ``T`` when they are in the same file, or from ``extrinsics.yml`` passed as
   ``extrinsics``).  That sample writes no image size: pass ``image_size``.
 
-Distortion vectors of 4, 5, 8, 12 or 14 coefficients are read; nonzero k4..k6 (the rational model)
-or tauX, tauY (the tilted sensor) have no rigcal equivalent and are refused.  A distortion term is
+Distortion vectors of 4, 5, 8, 12 or 14 coefficients are read; nonzero k4..k6 give rigcal's
+``rational`` model; tauX, tauY (the tilted sensor) have no rigcal equivalent and are refused.  A
+``distortion_model`` of ``fisheye`` or ``equidistant`` marks cv2.fisheye's 4 coefficients (rigcal's
+``kb4``).  A distortion term is
 switched on when one of its coefficients is nonzero.  A nonzero ``K[0,1]`` is read as rigcal's skew
 (what the matrix means, although OpenCV's own functions ignore it).  Anything malformed raises
 :class:`~rigcal.errors.FormatError` with the file and, where known, the line.
@@ -65,7 +70,7 @@ from numpy.typing import NDArray
 from rigcal.camera import CameraModel
 from rigcal.errors import FormatError, InputError
 from rigcal.geometry import check_rotation_matrix
-from rigcal.io._distortion import OPENCV_COEFFS, camera_from_opencv
+from rigcal.io._distortion import camera_from_fisheye, camera_from_opencv, opencv_vector
 from rigcal.io._yaml import as_floats, as_int, flow_list, load_yaml, quoted, where
 from rigcal.io.textfile import read_text
 from rigcal.jsontext import parse_json
@@ -80,21 +85,18 @@ Array = NDArray[np.float64]
 # ============================================================================================
 
 def opencv_distortion(camera: CameraModel) -> list[float]:
-    """OpenCV's distortion vector of ``camera``: 5 coefficients, or 12 when thin prism is used.
+    """OpenCV's distortion vector of ``camera``: 5 coefficients, 8 for the rational model, 12 when thin
+    prism is used; cv2.fisheye's 4 for a kb4 camera (:func:`rigcal.io._distortion.opencv_vector`).
 
-    Raises ValueError when the model holds something OpenCV cannot (p3 or skew nonzero).
+    Raises ValueError when the model holds something OpenCV cannot (p3 or skew nonzero, a model
+    OpenCV has not).
     """
-    d = camera.distortion
-    bad = [p for p in d if p not in OPENCV_COEFFS and d[p] != 0.0]
-    if bad:
-        raise InputError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to OpenCV")
     if camera.skew != 0.0:
         raise InputError(f"camera {camera.name!r}: skew {camera.skew} cannot be written to OpenCV")
-    g = lambda k: float(d.get(k, 0.0))  # noqa: E731
-    five = [g("k1"), g("k2"), g("p1"), g("p2"), g("k3")]
-    if any(t in camera.terms for t in ("thinprism2", "thinprism4")):
-        return five + [0.0, 0.0, 0.0, g("s1"), g("s2"), g("s3"), g("s4")]
-    return five
+    try:
+        return opencv_vector(camera, "opencv")[1]
+    except InputError as e:
+        raise InputError(f"{e} (OpenCV)") from None
 
 
 def _yaml_matrix(key: str, M: Array) -> str:
@@ -122,8 +124,10 @@ def _entries(cameras: Sequence[CameraModel], names: Sequence[str],
         sfx = f"_{i}" if rig else ""
         D = np.array([opencv_distortion(cam)])
         out += [(f"camera_name{sfx}", str(names[i])), (f"image_width{sfx}", int(cam.width)),
-                (f"image_height{sfx}", int(cam.height)), (f"camera_matrix{sfx}", cam.K),
-                (f"distortion_coefficients{sfx}", D)]
+                (f"image_height{sfx}", int(cam.height)), (f"camera_matrix{sfx}", cam.K)]
+        if cam.model == "kb4":
+            out.append((f"distortion_model{sfx}", "fisheye"))
+        out.append((f"distortion_coefficients{sfx}", D))
         if rig and i > 0:
             T = np.asarray(T_cam_cam0[i], dtype=float)
             out += [(f"R{sfx}", T[:3, :3]), (f"T{sfx}", T[:3, 3:4])]
@@ -171,6 +175,9 @@ def format_opencv(cameras: Sequence[CameraModel], names: Sequence[str],
 # ============================================================================================
 # reading
 # ============================================================================================
+
+#: ``distortion_model`` values that mark cv2.fisheye's (k1, k2, k3, k4)
+FISHEYE_NAMES = ("fisheye", "equidistant")
 
 _CAMERA_KEYS = (("camera_matrix", "distortion_coefficients"), ("K", "D"), ("cameraMatrix", "distCoeffs"))
 
@@ -274,8 +281,9 @@ def read_opencv(path: PathArg, image_size: tuple[int, int] | None = None,
         K = read_matrix(tree, kk, p, text, (3, 3))
         D = read_matrix(tree, dk, p, text)
         size = _size(tree, sfx_size, p, text, image_size)
-        return camera_from_opencv(K, D, size[0], size[1], name, p, where(tree, kk, text),
-                                  where(tree, dk, text), dk)
+        kind = _string(tree, f"distortion_model{sfx_size}", "")
+        make = camera_from_fisheye if kind in FISHEYE_NAMES else camera_from_opencv
+        return make(K, D, size[0], size[1], name, p, where(tree, kk, text), where(tree, dk, text), dk)
 
     if "camera_count" in tree:
         n = as_int(tree["camera_count"], p, where(tree, "camera_count", text), "camera_count")

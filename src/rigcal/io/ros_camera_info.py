@@ -9,7 +9,8 @@ camera drivers' ``camera_info_url`` use)::
     camera_name: "left"
     camera_matrix: {rows: 3, cols: 3, data: [fx, 0, cx, 0, fy, cy, 0, 0, 1]}
     distortion_model: plumb_bob                (5 coefficients k1 k2 t1 t2 k3), or
-                      rational_polynomial      (8: k1 k2 t1 t2 k3 k4 k5 k6)
+                      rational_polynomial      (8: k1 k2 t1 t2 k3 k4 k5 k6), or
+                      equidistant              (4: k1 k2 k3 k4, the fisheye model)
     distortion_coefficients: {rows: 1, cols: 5, data: [...]}
     rectification_matrix: {rows: 3, cols: 3, data: identity}
     projection_matrix: {rows: 3, cols: 4, data: [fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0]}
@@ -18,13 +19,13 @@ camera drivers' ``camera_info_url`` use)::
 i.e. rigcal's k1, k2, p1, p2, k3.  One camera per file.  ``rectification_matrix`` is the identity
 and ``projection_matrix`` is ``[K | 0]``: a monocular camera, no rectification (stereo rectification
 is a choice the user makes with ``stereoRectify``, not part of the calibration).  rigcal writes
-``plumb_bob`` (it has no k4..k6).  ROS's consumers (``image_geometry``, OpenCV) ignore ``K[0,1]``, so
+``plumb_bob`` for its callab model, ``rational_polynomial`` for its rational model and ``equidistant``
+(image_geometry's fisheye, OpenCV's cv2.fisheye coefficients) for kb4.  ROS's consumers (``image_geometry``, OpenCV) ignore ``K[0,1]``, so
 skew, p3 and thin prism are refused by :mod:`rigcal.io.exporters` unless approximated.
 
 Reading takes this layout and also the message as ``rostopic echo`` prints it (``width``, ``height``,
 ``distortion_model``, ``D``, ``K``, ``R``, ``P``; lower-case ``d``, ``k`` in ROS 2).  Distortion
-models other than ``plumb_bob`` and ``rational_polynomial`` (e.g. ``equidistant``) are refused by
-name, and so are nonzero k4..k6.
+models other than ``plumb_bob``, ``rational_polynomial`` and ``equidistant`` are refused by name.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from numpy.typing import NDArray
 from rigcal.camera import CameraModel
 from rigcal.errors import FormatError, InputError, shown
 from rigcal.geometry import check_rotation_matrix
-from rigcal.io._distortion import camera_from_opencv
+from rigcal.io._distortion import camera_from_fisheye, camera_from_opencv
 from rigcal.io._yaml import YamlMap, as_floats, as_int, flow_list, load_yaml, quoted
 from rigcal.io.textfile import read_text
 from rigcal.result import ModelSet
@@ -48,17 +49,36 @@ Array = NDArray[np.float64]
 
 #: rigcal coefficients a plumb_bob camera_info holds
 ROS_COEFFS: tuple[str, ...] = ("k1", "k2", "k3", "p1", "p2")
-ROS_MODELS: dict[str, int] = {"plumb_bob": 5, "rational_polynomial": 8}
+ROS_MODELS: dict[str, int] = {"plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4}
 
 
-def ros_coefficients(camera: CameraModel) -> list[float]:
-    """plumb_bob's ``[k1, k2, p1, p2, k3]``; ValueError when the model holds more."""
+def ros_distortion(camera: CameraModel) -> tuple[str, list[float]]:
+    """``(distortion_model, D)``: plumb_bob's ``[k1, k2, p1, p2, k3]`` for the callab model,
+    rational_polynomial's 8 for the rational one, equidistant's ``[k1, k2, k3, k4]`` for kb4;
+    ValueError when the model holds more."""
     d = camera.distortion
-    bad = [p for p in d if p not in ROS_COEFFS and d[p] != 0.0] + (["skew"] if camera.skew else [])
+    if camera.model == "kb4":
+        allowed: tuple[str, ...] = ("k1", "k2", "k3", "k4")
+    elif camera.model == "rational":
+        allowed = ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2")
+    elif camera.model == "callab":
+        allowed = ROS_COEFFS
+    else:
+        raise InputError(f"camera {camera.name!r}: the {camera.model} model has no ROS camera_info equivalent")
+    bad = [p for p in d if p not in allowed and d[p] != 0.0] + (["skew"] if camera.skew else [])
     if bad:
         raise InputError(f"camera {camera.name!r}: {', '.join(bad)} cannot be written to ROS camera_info")
     g = lambda k: float(d.get(k, 0.0))  # noqa: E731
-    return [g("k1"), g("k2"), g("p1"), g("p2"), g("k3")]
+    if camera.model == "kb4":
+        return "equidistant", [g("k1"), g("k2"), g("k3"), g("k4")]
+    if camera.model == "rational":
+        return "rational_polynomial", [g("k1"), g("k2"), g("p1"), g("p2"), g("k3"), g("k4"), g("k5"), g("k6")]
+    return "plumb_bob", [g("k1"), g("k2"), g("p1"), g("p2"), g("k3")]
+
+
+def ros_coefficients(camera: CameraModel) -> list[float]:
+    """The distortion vector of :func:`ros_distortion` (plumb_bob's ``[k1, k2, p1, p2, k3]``)."""
+    return ros_distortion(camera)[1]
 
 
 def _block(key: str, rows: int, cols: int, data: list[float]) -> str:
@@ -67,14 +87,14 @@ def _block(key: str, rows: int, cols: int, data: list[float]) -> str:
 
 def format_camera_info(camera: CameraModel, name: str, comments: tuple[str, ...] | list[str] = ()) -> str:
     """The text of a camera_info YAML file for ``camera`` (module docstring)."""
-    D = ros_coefficients(camera)
+    kind, D = ros_distortion(camera)
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     return ("".join(f"# {c}\n" for c in comments)
             + f"image_width: {int(camera.width)}\nimage_height: {int(camera.height)}\n"
             + f"camera_name: {quoted(name)}\n"
             + _block("camera_matrix", 3, 3, [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0])
-            + "distortion_model: plumb_bob\n"
-            + _block("distortion_coefficients", 1, 5, D)
+            + f"distortion_model: {kind}\n"
+            + _block("distortion_coefficients", 1, len(D), D)
             + _block("rectification_matrix", 3, 3, [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
             + _block("projection_matrix", 3, 4, [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]))
 
@@ -143,8 +163,9 @@ def read_camera_info(path: PathArg, text: str | None = None):
     if isinstance(name, (dict, list)):
         raise FormatError(p, tree.line_of("camera_name"), f"camera_name must be a name, found {shown(name)}")
     name = "cam0" if name in (None, "") else str(name)
-    cam = camera_from_opencv(K.reshape(3, 3), D, w, h, name, p, line_K, line_D, keys["D"])
+    make = camera_from_fisheye if model == "equidistant" else camera_from_opencv
+    cam = make(K.reshape(3, 3), D, w, h, name, p, line_K, line_D, keys["D"])
     return ModelSet(cameras=[cam], camera_names=[name], T_cam_cam0=[np.eye(4)], source=str(p), format="ros")
 
 
-__all__ = ["ROS_COEFFS", "ROS_MODELS", "ros_coefficients", "format_camera_info", "read_camera_info"]
+__all__ = ["ROS_COEFFS", "ROS_MODELS", "ros_distortion", "ros_coefficients", "format_camera_info", "read_camera_info"]

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
-from rigcal.camera import check_terms
+from rigcal.camera import lens_model
 from rigcal.dataset import Dataset
 from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye
@@ -45,11 +45,15 @@ Array = NDArray[np.float64]
 PathArg = str | os.PathLike
 
 
-def parse_terms(text: str) -> tuple[str, ...]:
-    """``"radial3,radial5"`` -> ``("radial3", "radial5")`` (validated; ``""``/``none``/``pinhole``: none)."""
+def parse_terms(text: str | None, model: str = "callab") -> tuple[str, ...] | None:
+    """``"radial3,radial5"`` -> ``("radial3", "radial5")``, validated as terms of the lens ``model``
+    (``""``/``none``/``pinhole``: none; None stays None, the model's default)."""
+    if text is None:
+        return None
     if text.strip().lower() in ("none", "pinhole"):
-        return ()
-    return check_terms([t for t in text.replace(" ", "").split(",") if t])
+        return lens_model(model).check_terms(())
+    terms = [t for t in text.replace(" ", "").split(",") if t]
+    return lens_model(model).check_terms(terms)
 
 
 def read_dataset(paths: PathArg | Sequence[PathArg]) -> Dataset:
@@ -275,11 +279,13 @@ def fit_inverse_models(cal: Calibration, tol_px: float | None = None) -> list[st
             for name, err in reached.items() if not err <= INVERSE_MODEL_LIMIT_PX]
 
 
-def stage1_options(distortion: str = "radial3,radial5", skew: bool = False, reject: bool = True,
+def stage1_options(distortion: str | None = "radial3,radial5", skew: bool = False, reject: bool = True,
                    reject_k: float = 3.0, fix_principal_point: bool = False, fix_aspect_ratio: bool = False,
-                   fixed: Sequence[str] = (), max_iterations: int = 100) -> Stage1Options:
-    """Stage 1 options from the command line's vocabulary."""
-    return Stage1Options(terms=parse_terms(distortion),
+                   fixed: Sequence[str] = (), max_iterations: int = 100, model: str = "callab",
+                   board_warp: str = "none") -> Stage1Options:
+    """Stage 1 options from the command line's vocabulary (``distortion=None``: the model's default terms)."""
+    lens_model(model)                          # an unknown model named before its terms are read
+    return Stage1Options(model=model, board_warp=board_warp, terms=parse_terms(distortion, model),
                          intrinsics=IntrinsicsOptions(estimate_skew=skew, fix_principal_point=fix_principal_point,
                                                       fix_aspect_ratio=fix_aspect_ratio, fixed=tuple(fixed)),
                          reject=reject, reject_k=reject_k, max_iterations=max_iterations)

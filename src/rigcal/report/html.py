@@ -237,6 +237,16 @@ def section_summary(rep: Report) -> str:
             rows.append(["", "norm", f"{np.linalg.norm(r):.5f}", "", f"{np.linalg.norm(T[:3, 3]):.4f}", ""])
         parts.append("<h3>Rig extrinsics <code>T_cam_cam0</code> (maps cam0 points into the camera)</h3>"
                      + table(["camera", "axis", "rotation vector [deg]", "±", "translation", "±"], rows, "num"))
+    warp = cal.settings.get("board_warp") if cal is not None else None
+    if warp:
+        rows = [[f"warp{i + 1}", *_fmt(float(c), float(s))] for i, (c, s) in
+                enumerate(zip(warp["coefficients"], warp["std"]))]
+        parts.append(f"<h3>Board warp ({esc(warp['kind'])})</h3><p>The target's height above its plane, "
+                     "estimated with the intrinsics (docs/lens-models.md), in the target's length unit: "
+                     "<code>dz = warp1 (1 - xn^2) + warp2 (1 - yn^2)"
+                     + (" + warp3 xn yn + warp4 xn (1 - yn^2) + warp5 yn (1 - xn^2)" if len(rows) == 5 else "")
+                     + "</code>, xn, yn in [-1, 1] over the board.</p>"
+                     + table(["coefficient", "value", "± std"], rows, "num"))
     parts.append('<p class="note">Settings, versions, provenance and timing: <a href="#settings">at the end</a>.'
                  "</p>")
     return "".join(parts)

@@ -120,6 +120,15 @@ def gross_residual_text(cal: Calibration) -> Text | None:
                 "drop --no-reject, or try a richer --distortion", style="bold yellow")
 
 
+def warp_text(cal: Calibration) -> Text | None:
+    """The estimated board warp's coefficients with their std (rigcal.calib.board_warp), or None."""
+    w = cal.settings.get("board_warp")
+    if not w:
+        return None
+    vals = ", ".join(f"warp{i + 1} = {c:.4g} ± {s:.2g}" for i, (c, s) in enumerate(zip(w["coefficients"], w["std"])))
+    return Text(f"Board warp ({w['kind']}, target length units): {vals}")
+
+
 def stations_text(cal: Calibration, limit: int = 24) -> Text:
     """One line naming the stations by their keys (the user's own names), the unsolved ones marked."""
     names = [n if T is not None else f"{n} (not solved)" for n, T in zip(cal.station_names, cal.T_cam0_object)]
@@ -137,6 +146,6 @@ def refused_text(cal: Calibration) -> Text | None:
 
 def calibration_summary(cal: Calibration) -> RenderableType:
     """Everything above as one group, ready for ``rich.console.Console.print``."""
-    parts: Iterable = [refused_text(cal), stations_text(cal), camera_table(cal), rig_table(cal), dropped_table(cal),
-                       termination_text(cal), gross_residual_text(cal)]
+    parts: Iterable = [refused_text(cal), stations_text(cal), camera_table(cal), rig_table(cal), warp_text(cal),
+                       dropped_table(cal), termination_text(cal), gross_residual_text(cal)]
     return Group(*[p for p in parts if p is not None])
