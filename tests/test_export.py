@@ -580,7 +580,11 @@ def test_import_ros_message_style(tmp_path):
      r"nan.json: camera_matrix.data\[8\]: NaN is not a finite number"),
     ("spline.cameramodel", "{ 'lensmodel': 'LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=30_Ny=18_fov_x_deg=100',\n"
                            "  'intrinsics': [1, 2], 'extrinsics': [0, 0, 0, 0, 0, 0], 'imagersize': [4, 4] }\n",
-     r"spline.cameramodel:1: lens model LENSMODEL_SPLINED_STEREOGRAPHIC.* has no rigcal equivalent"),
+     r"spline.cameramodel:2: LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=30_Ny=18_fov_x_deg=100 has 1084 intrinsics "
+     r"\(fx, fy, cx, cy \+ 2 x 30 x 18 control points\), found 2"),
+    ("spline2.cameramodel", "{ 'lensmodel': 'LENSMODEL_SPLINED_STEREOGRAPHIC_order=2_Nx=4_Ny=3_fov_x_deg=100',\n"
+                            "  'intrinsics': [1, 2], 'extrinsics': [0, 0, 0, 0, 0, 0], 'imagersize': [4, 4] }\n",
+     r"spline2.cameramodel:1: .* rigcal's splined model is cubic \(order=3\), this one has order 2"),
     ("short.cameramodel", "# comment\n{ 'lensmodel': 'LENSMODEL_OPENCV4',\n  'intrinsics': [1, 2, 3],\n"
                           "  'extrinsics': [0, 0, 0, 0, 0, 0], 'imagersize': [4, 4] }\n",
      r"short.cameramodel:3: LENSMODEL_OPENCV4 has 8 intrinsics .* found 3"),

@@ -109,7 +109,7 @@ def test_rational_to_mrcal_and_ros_round_trips(tmp_path):
 
 
 @pytest.mark.parametrize("cam,fmt,message", [
-    (KB4, "mrcal", r"the kb4 lens model has no mrcal equivalent \(mrcal holds the models callab, rational\)"),
+    (KB4, "mrcal", r"the kb4 lens model has no mrcal equivalent \(mrcal holds the models callab, rational, splined\)"),
     (OMNI, "opencv", r"the omni lens model has no OpenCV equivalent"),
     (OMNI, "ros", r"the omni lens model has no ROS camera_info equivalent"),
     (RATIONAL, "kalibr", r"the rational lens model has no Kalibr equivalent"),
@@ -124,3 +124,56 @@ def test_skew_of_a_fisheye_is_refused(tmp_path):
     import dataclasses
     with pytest.raises(InputError, match=r"skew 0.5 px of its kb4 model cannot be written to OpenCV"):
         export_model(single(dataclasses.replace(KB4, skew=0.5)), "opencv", tmp_path / "x.yml")
+
+
+SYSTEM_PYTHON = "/usr/bin/python3"
+MRCAL_PROJECT = """
+import json, sys
+import numpy as np
+import mrcal
+m = mrcal.cameramodel(sys.argv[1])
+lens, intr = m.intrinsics()
+print(json.dumps({"lensmodel": lens, "uv": mrcal.project(np.array(json.loads(sys.stdin.read())), lens, intr).tolist()}))
+"""
+
+
+def _system_mrcal() -> bool:
+    import subprocess
+    try:
+        return subprocess.run([SYSTEM_PYTHON, "-c", "import mrcal"], capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def splined_camera():
+    from rigcal.camera import lens_model
+    lens = lens_model("splined:11x9:200")
+    c = np.random.default_rng(3).normal(0.0, 0.01, len(lens.params_order))
+    return CameraModel(1280, 1024, 300.0, 301.0, 640.0, 512.0, 0.0, None, dict(zip(lens.params_order, c)), "spl",
+                       model="splined:11x9:200")
+
+
+def test_splined_to_mrcal_round_trips(tmp_path):
+    cam = splined_camera()
+    path = export_model(single(cam), "mrcal", tmp_path / "spl.cameramodel")
+    assert "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=11_Ny=9_fov_x_deg=200" in path.read_text()
+    back = load_models(path).cameras[0]
+    assert back.model == "splined" and back.lens_config == cam.lens_config
+    assert np.array_equal(back.params, cam.params)
+
+
+@pytest.mark.skipif(not _system_mrcal(), reason="mrcal is not importable by /usr/bin/python3 (python3-mrcal)")
+def test_mrcal_projects_rigcals_splined_model_like_rigcal(tmp_path):
+    import json
+    import subprocess
+    cam = splined_camera()
+    path = export_model(single(cam), "mrcal", tmp_path / "spl.cameramodel")
+    p = points(95.0)
+    uv = cam.project(p)
+    ok = np.isfinite(uv).all(1)
+    r = subprocess.run([SYSTEM_PYTHON, "-c", MRCAL_PROJECT, str(path)], input=json.dumps(p[ok].tolist()),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["lensmodel"].startswith("LENSMODEL_SPLINED_STEREOGRAPHIC_order=3")
+    assert ok.sum() > 300 and np.abs(np.array(got["uv"]) - uv[ok]).max() < 1e-6

@@ -17,12 +17,21 @@ MODELS = {
                           "p1": 1.1e-3, "p2": -0.8e-3, "s1": 9e-4, "s2": -1.2e-3, "s3": 1.3e-3, "s4": 7e-4}, 35.0),
     "kb4": (400.0, {"k1": -0.02, "k2": 0.004, "k3": -0.001, "k4": 0.0002}, 95.0),
     "omni": (450.0, {"xi": 1.3, "k1": -0.08, "k2": 0.01, "p1": 6e-4, "p2": -4e-4}, 95.0),
+    # the spline's coefficients are drawn in make_camera; its 8 x 8 knots over 200 degrees reach 95 along x
+    # and about 72 degrees along y: tested to 70
+    "splined": (300.0, {}, 70.0),
 }
+SPLINE_MODEL = "splined:8x8:200"
 ALL_TERMS = {"rational": tuple(lens_model("rational").terms_table)}
 
 
 def make_camera(model: str, skew: float = 0.7) -> CameraModel:
     f, coeffs, _ = MODELS[model]
+    if model == "splined":
+        lens = lens_model(SPLINE_MODEL)
+        c = np.random.default_rng(8).normal(0.0, 0.01, len(lens.params_order))
+        return CameraModel(1280, 960, f, f * 1.005, 641.3, 478.9, 0.0, None, dict(zip(lens.params_order, c)),
+                           model=SPLINE_MODEL)
     lens = lens_model(model)
     terms = ALL_TERMS.get(model, lens.default_terms if model != "callab" else ("radial3", "radial5"))
     return CameraModel(1280, 960, f, f * 1.005, 641.3, 478.9, skew=skew, terms=terms,
@@ -57,7 +66,8 @@ def test_projection_jacobians_match_central_differences(model, skew):
         assert rel_err(fd, J_p[..., k]) < 1e-6, f"d uv / d p[{k}]"
     theta = cam.params
     for j, name in enumerate(cam.param_names):
-        h = 1e-5 * max(abs(theta[j]), 1.0 if j < 5 else 1e-2)
+        # the spline is linear in its coefficients: a large step costs no accuracy, a small one rounds
+        h = 1e-3 if model == "splined" and j >= 5 else 1e-5 * max(abs(theta[j]), 1.0 if j < 5 else 1e-2)
         tp, tm = theta.copy(), theta.copy()
         tp[j] += h
         tm[j] -= h
@@ -132,7 +142,7 @@ def test_omni_is_the_unified_model():
 
 
 def test_the_family_has_one_interface():
-    for name, lens in LENS_MODELS.items():
+    for name, lens in list(LENS_MODELS.items()) + [("splined", lens_model("splined"))]:
         assert lens.name == name and lens.title
         assert set(lens.params_of_terms(lens.default_terms)) <= set(lens.params_order)
         cam = CameraModel(640, 480, 300.0, 300.0, 319.5, 239.5, terms=None, model=name)
@@ -145,7 +155,7 @@ def test_bad_models_terms_and_coefficients_are_refused():
         CameraModel(640, 480, 300.0, 300.0, 320.0, 240.0, model="fisheye")
     with pytest.raises(InputError, match="unknown distortion term.*kb4"):
         CameraModel(640, 480, 300.0, 300.0, 320.0, 240.0, model="kb4", terms=("radial3",))
-    with pytest.raises(InputError, match="not coefficients of the kb4 model"):
+    with pytest.raises(InputError, match="p1 are not coefficients of the kb4 model"):
         CameraModel(640, 480, 300.0, 300.0, 320.0, 240.0, model="kb4", distortion={"p1": 0.1})
     d = make_camera("omni").to_dict()
     d["distortion"]["xi"] = -0.5

@@ -98,11 +98,15 @@ def camera_frame_points(camera: CameraModel, uv: ArrayLike, distance: float | No
     """Camera-frame points ``(N, 3)`` seen at pixels ``uv`` at depth z = ``distance``.
 
     ``p = distance * [x, y, 1]`` with ``(x, y)`` the undistorted normalised coordinates.  For
-    ``distance`` None or inf the rays ``[x, y, 1]`` are returned (projection only uses directions).
-    NaN where the undistortion does not converge.
+    ``distance`` None or inf the rays are returned (projection only uses directions): ``[x, y, 1]``
+    for a pinhole-based model, unit rays for a wide one (which sees directions at 90 degrees and
+    beyond, where ``[x, y, 1]`` does not exist).  NaN where the undistortion does not converge.
     """
     d = _check_distance(distance)
-    ray = camera.unproject(check_shape(uv, (2,), "uv", "camera_frame_points", leading=1))
+    uv = check_shape(uv, (2,), "uv", "camera_frame_points", leading=1)
+    if math.isinf(d) and camera.lens.wide:
+        return camera.unproject(uv, normalize=True)
+    ray = camera.unproject(uv)
     return ray if math.isinf(d) else d * ray
 
 

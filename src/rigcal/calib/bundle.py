@@ -42,6 +42,8 @@ class IntrinsicsOptions:
     fix_principal_point: bool = False
     fix_aspect_ratio: bool = False
     fixed: tuple[str, ...] = ()        # parameter names held at their initial value, e.g. ("k3",)
+    #: per camera name, more parameters held (the splined model's gauge and unreached control points)
+    camera_fixed: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def free_map(self, camera: CameraModel) -> Array:
         """The (P, F) matrix M with ``theta = theta0 + M z`` for this camera's parameter vector."""
@@ -51,7 +53,7 @@ class IntrinsicsOptions:
             raise InputError(f"cannot fix {', '.join(map(str, unknown))}: camera {camera.name} has the parameters "
                              f"{', '.join(names)}", option="fixed")
         cols = []
-        fixed = set(self.fixed)
+        fixed = set(self.fixed) | set(self.camera_fixed.get(camera.name, ()))
         if not self.estimate_skew:
             fixed.add("skew")
         if self.fix_principal_point:

@@ -10,6 +10,7 @@ rejection uses a Cauchy loss so that gross errors hardly pull the fit at all.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -183,6 +184,30 @@ def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[
     return list(ids), out, r_all
 
 
+def _with_lens_gauge(iopt: IntrinsicsOptions, cameras: list[CameraModel], obs: Observations) -> IntrinsicsOptions:
+    """``iopt`` with the parameters a lens model's gauge holds (the splined model: fx, fy, cx, cy, and the
+    control points no observed pixel reaches at the initial values)."""
+    extra = {}
+    for c, cam in enumerate(cameras):
+        gauge = getattr(cam.lens, "gauge_params", ())
+        if not gauge:
+            continue
+        uv = obs.image_points[obs.camera == c]
+        xy = cam.normalised_from_pixels(uv)               # the spline is zero at the start: s = x_d
+        outside = int(np.sum(~cam.lens.covers(xy[:, 0], xy[:, 1])))
+        if outside:
+            raise InputError(f"camera {cam.name}: {outside} of {len(uv)} observed points lie beyond the knots of "
+                             f"the splined model {cam.lens.spec()} (it covers |s_x| <= {cam.lens.span[0]:.3g}, "
+                             f"|s_y| <= {cam.lens.span[1]:.3g} in stereographic coordinates, here up to "
+                             f"{np.abs(xy[:, 0]).max():.3g}, {np.abs(xy[:, 1]).max():.3g}): widen its field or add "
+                             f"rows of knots", option="model")
+        reached = cam.lens.reached_params(xy[:, 0], xy[:, 1])
+        extra[cam.name] = tuple(gauge) + tuple(p for p in cam.distortion if p not in reached)
+    if not extra:
+        return iopt
+    return dataclasses.replace(iopt, camera_fixed={**iopt.camera_fixed, **extra})
+
+
 def _warp_settings(warp: BoardWarpSpec, c: Array, prob: RigProblem, cov) -> dict:
     """The estimated board warp for the result's settings: kind, coefficients with their std, the
     board's extent (the coefficients' units: the target's)."""
@@ -217,6 +242,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         raise CalibrationError("no station could be located")
     cameras = init.cameras
     obs = dataset.observations()
+    iopt = _with_lens_gauge(iopt, cameras, obs)
     warp = None
     if options.board_warp != "none":
         lo, hi = board_extent(obs.object_points)

@@ -111,7 +111,8 @@ def initialise_wide(template: CameraModel, obj: Array, uv: Array, mask: Array, p
     obj3 = obj if not planar else np.concatenate([obj, np.zeros(obj.shape[:-1] + (1,))], axis=-1)
 
     def trial(f: float) -> tuple[float, CameraModel, Array]:
-        cam = CameraModel(w, h, f, f, cx, cy, 0.0, template.terms, dict(coeffs), template.name, model=template.model)
+        cam = CameraModel(w, h, f, f, cx, cy, 0.0, template.terms, dict(coeffs), template.name, model=template.model,
+                          lens_config=dict(template.lens_config))
         rays = cam.unproject(np.where(mask[..., None], uv, [[cx, cy]]), normalize=True)
         ok = mask & np.isfinite(rays).all(-1)
         if np.any(ok.sum(1) < (4 if planar else 6)):

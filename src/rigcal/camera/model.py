@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rigcal.camera.callab import DEFAULT_TERMS, distort, radial_slope_radius, undistort
-from rigcal.camera.family import MODEL_NAMES, lens_model
+from rigcal.camera.family import MODEL_NAMES, lens_model, split_model_spec
 from rigcal.camera.lens import Lens
 from rigcal.errors import InputError, shown
 from rigcal.geometry import check_shape
@@ -100,17 +100,24 @@ class CameraModel:
     inverse: InverseModel | None = None
     #: the lens model's name (:data:`rigcal.camera.family.MODEL_NAMES`)
     model: str = "callab"
+    #: the lens model's layout, for a model that has one (the splined model's knots)
+    lens_config: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        lens = lens_model(self.model)
+        name, spec_config = split_model_spec(self.model)
+        if name != self.model:
+            self.model, self.lens_config = name, {**spec_config, **self.lens_config}
+        lens = lens_model(self.model, self.lens_config)
+        self.lens_config = dict(lens.config)
         if self.terms is None or (self.terms == DEFAULT_TERMS and self.model != "callab"):
             self.terms = lens.default_terms
         self.terms = lens.check_terms(self.terms)
         on = lens.params_of_terms(self.terms)
         unknown = [p for p in self.distortion if p not in lens.params_order]
         if unknown:
-            raise InputError(f"distortion coefficient(s) {unknown} are not coefficients of the {self.model} model "
-                             f"({', '.join(lens.params_order)})")
+            known = ", ".join(lens.params_order[:12]) + (", ..." if len(lens.params_order) > 12 else "")
+            raise InputError(f"distortion coefficient(s) {', '.join(unknown[:6])}{', ...' if len(unknown) > 6 else ''} "
+                             f"are not coefficients of the {self.model} model ({known})")
         nonzero = [p for p in set(self.distortion) - set(on) if self.distortion[p] != 0.0]
         if nonzero:
             raise InputError(f"distortion coefficient(s) {nonzero} given but their term is not enabled")
@@ -119,7 +126,7 @@ class CameraModel:
     @property
     def lens(self) -> Lens:
         """The lens model object (:mod:`rigcal.camera.lens`)."""
-        return lens_model(self.model)
+        return lens_model(self.model, self.lens_config)
 
     @property
     def coefficient_names(self) -> tuple[str, ...]:
@@ -385,6 +392,8 @@ class CameraModel:
         d = {"name": self.name, "model": self.model, "width": int(self.width), "height": int(self.height),
              "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "skew": self.skew,
              "terms": list(self.terms), "distortion": dict(self.distortion)}
+        if self.lens_config:
+            d["config"] = dict(self.lens_config)
         if self.inverse is not None:
             d["inverse_model"] = self.inverse.to_dict()
         return d
@@ -412,7 +421,13 @@ class CameraModel:
         if model not in MODEL_NAMES:
             raise InputError(f"{where}: model {shown(model)} is not a camera model rigcal knows "
                              f"({', '.join(MODEL_NAMES)})")
-        lens = lens_model(model)
+        config = d.get("config", {})
+        if not isinstance(config, Mapping):
+            raise InputError(f"{where}: config must be an object, got {shown(config)}")
+        try:
+            lens = lens_model(model, config)
+        except InputError as e:
+            raise InputError(f"{where}: config: {e}") from None
         terms = d.get("terms", lens.default_terms)
         if not isinstance(terms, (list, tuple)) or not all(isinstance(t, str) for t in terms):
             raise InputError(f"{where}: terms must be a list of names, got {shown(terms)}")
@@ -440,4 +455,5 @@ class CameraModel:
         return cls(width=int(d["width"]), height=int(d["height"]), fx=float(d["fx"]), fy=float(d["fy"]),
                    cx=float(d["cx"]), cy=float(d["cy"]), skew=float(d.get("skew", 0.0)),
                    terms=tuple(terms), distortion={k: float(v) for k, v in dist.items()}, name=name, model=model,
+                   lens_config=dict(config),
                    inverse=None if inverse is None else InverseModel.from_dict(inverse, f"{where}: inverse_model"))

@@ -102,6 +102,7 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "inverse_model": "calibrate with --inverse-model first",
     "target": "--pattern ball:DIAMETER or --pattern spot",
     "board_warp": "--board-warp",
+    "model": "--model",
 }
 
 

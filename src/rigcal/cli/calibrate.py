@@ -157,6 +157,9 @@ def calibrate(
         else:
             cal, _ = calibrate_images(paths, pattern, options, globs, detections, scheduler, workers,
                                       overwrite=overwrite, on_detection=print_detection, dashboard=dashboard)
+    from rigcal.pipeline.jobs import check_fits
+    for line in check_fits(cal):
+        warn(line)
     if inverse_model:
         from rigcal.pipeline.jobs import fit_inverse_models
         with exit_on_error():

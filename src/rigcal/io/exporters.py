@@ -22,7 +22,8 @@ there would be silently lost by every OpenCV user.
 The lens models beyond rigcal's callab model (:mod:`rigcal.camera.family`) go where the format has
 them, exactly: ``rational`` to OpenCV (8 or 12 coefficients), mrcal (LENSMODEL_OPENCV8/12) and ROS
 (rational_polynomial); ``kb4`` to OpenCV (``distortion_model: fisheye``, cv2.fisheye's k1..k4), Kalibr
-(pinhole-equi) and ROS (equidistant); ``omni`` to Kalibr (omni-radtan).  Elsewhere they are refused
+(pinhole-equi) and ROS (equidistant); ``omni`` to Kalibr (omni-radtan); ``splined`` to mrcal
+(LENSMODEL_SPLINED_STEREOGRAPHIC_order=3, the same parameterisation).  Elsewhere they are refused
 with the reason; ``approximate`` refits only within the callab model.
 
 A model that uses more than its format holds (p3 anywhere; skew anywhere; k3 or thin prism in
@@ -94,7 +95,7 @@ FORMATS: dict[str, FormatSpec] = {
     "opencv-json": FormatSpec("opencv-json", "OpenCV", _OCV,
                               "OpenCV's projectPoints and undistortPoints ignore K[0,1]", True, (_RATIONAL, _KB4)),
     "mrcal": FormatSpec("mrcal", "mrcal", _OCV, "mrcal's intrinsics are fx, fy, cx, cy (no skew)", False,
-                        (_RATIONAL,)),
+                        (_RATIONAL, ("splined", ()))),
     "kalibr": FormatSpec("kalibr", "Kalibr (pinhole-radtan)", ("k1", "k2", "p1", "p2"),
                          "Kalibr's pinhole intrinsics are fu, fv, pu, pv (no skew)", True,
                          (_KB4, ("omni", ("xi", "k1", "k2", "p1", "p2")))),
@@ -189,7 +190,8 @@ def _express_lens(camera: CameraModel, fmt: str, spec: FormatSpec) -> CameraMode
         kinds = ", ".join(["callab"] + list(held))
         raise InputError(f"{fmt}: camera {camera.name!r}: the {camera.model} lens model has no {label} "
                          f"equivalent ({label} holds the models {kinds})")
-    lost = [f"{p} = {_fmt(v)}" for p, v in camera.distortion.items() if p not in held[camera.model] and v != 0.0]
+    coeffs = held[camera.model] or tuple(camera.distortion)        # () holds every coefficient of the model
+    lost = [f"{p} = {_fmt(v)}" for p, v in camera.distortion.items() if p not in coeffs and v != 0.0]
     if camera.skew != 0.0:
         lost.append(f"skew {_fmt(camera.skew)} px")
     if lost:

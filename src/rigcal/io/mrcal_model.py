@@ -18,13 +18,15 @@ http://mrcal.secretsauce.net/cameramodels.html#cameramodel-file-formats, and the
 rigcal writes camera i of a rig with the rig frame ``cam0`` as the reference:
 ``rt_cam_ref = rt(T_cam_cam0[i])``; a set of files written this way for every camera holds the
 whole rig (:func:`read_cameramodels` reads it back).  The lens model is the smallest that holds
-the terms used (PINHOLE, OPENCV4, OPENCV5, else OPENCV12; OPENCV8 is never needed: rigcal has no
-k4..k6).  mrcal's pixel convention is OpenCV's and rigcal's (integer coordinates at pixel centres).
+the terms used (PINHOLE, OPENCV4, OPENCV5, else OPENCV12; OPENCV8 for rigcal's rational model), and
+``LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=.._Ny=.._fov_x_deg=..`` for rigcal's splined model (the
+same parameterisation, :mod:`rigcal.camera.splined`: intrinsics ``fx, fy, cx, cy`` then the control
+points row by row, x and y interleaved).  mrcal's pixel convention is OpenCV's and rigcal's (integer coordinates at pixel centres).
 
 Reading accepts the legacy key names mrcal itself renames (``'distortion_model'``, ``'lens_model'``,
 ``DISTORTION_...`` model names) and ignores the keys rigcal has no use for
 (``'valid_intrinsics_region'``, ``'optimization_inputs'``, ``'icam_intrinsics'``).  Lens models other
-than the ones above (splined, CAHVOR, fisheye, ...) and nonzero k4..k6 are refused with their name.
+than the ones above (splined of another order, CAHVOR, fisheye, ...) are refused with their name.
 The text is parsed with ``ast.literal_eval`` (no code is run).
 """
 
@@ -40,7 +42,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.camera import CameraModel
+from rigcal.camera import CameraModel, lens_model
 from rigcal.errors import FormatError, InputError
 from rigcal.geometry import invert_transform, rt_from_transform, transform_from_rt
 from rigcal.io._distortion import OPENCV_COEFFS, camera_from_opencv
@@ -75,6 +77,11 @@ def lensmodel_for(camera: CameraModel) -> str:
 def mrcal_intrinsics(camera: CameraModel) -> tuple[str, list[float]]:
     """``(lensmodel, [fx, fy, cx, cy, distortion...])``; ValueError for skew or p3."""
     d = camera.distortion
+    if camera.model == "splined":
+        if camera.skew != 0.0:
+            raise InputError(f"camera {camera.name!r}: skew cannot be written to mrcal")
+        return camera.lens.mrcal_name(), [camera.fx, camera.fy, camera.cx, camera.cy] + [
+            float(d.get(n, 0.0)) for n in camera.lens.params_order]
     if camera.model not in ("callab", "rational"):
         raise InputError(f"camera {camera.name!r}: the {camera.model} model has no mrcal equivalent rigcal "
                          f"writes (mrcal's LENSMODEL_OPENCV* are rigcal's callab and rational models)")
@@ -149,6 +156,54 @@ def _line_of(text: str, key: str) -> int | None:
     return None
 
 
+#: mrcal's splined model names; rigcal reads order 3 (its splined model)
+SPLINED_NAME = re.compile(r"LENSMODEL_SPLINED_STEREOGRAPHIC_order=(\d+)_Nx=(\d+)_Ny=(\d+)_fov_x_deg=([0-9.]+)")
+
+
+def _extrinsics(p: Path, text: str, d: dict) -> Array | None:
+    """``rt_cam_ref`` of the file (either key; both must agree)."""
+    extr = None
+    for key in ("rt_cam_ref", "extrinsics"):
+        if key in d:
+            v = d[key]
+            e = as_floats(list(v) if isinstance(v, tuple) else v, p, _line_of(text, key), key)
+            if e.size != 6:
+                raise FormatError(p, _line_of(text, key), f"{key} has 6 values (rotation vector, translation), "
+                                                          f"found {e.size}")
+            if extr is not None and not np.allclose(e, extr, rtol=0, atol=1e-12):
+                raise FormatError(p, _line_of(text, key), "rt_cam_ref and extrinsics differ")
+            extr = e
+    return extr
+
+
+def _read_splined(p: Path, text: str, d: dict, model: str, m: "re.Match") -> tuple[CameraModel, Array]:
+    """A splined stereographic model of order 3 as rigcal's splined model."""
+    order, nx, ny, fov = int(m.group(1)), int(m.group(2)), int(m.group(3)), float(m.group(4))
+    line_m = _line_of(text, "lensmodel")
+    if order != 3:
+        raise FormatError(p, line_m, f"lens model {model}: rigcal's splined model is cubic (order=3), "
+                                     f"this one has order {order}")
+    line_i = _line_of(text, "intrinsics")
+    intr = as_floats(list(d["intrinsics"]) if isinstance(d["intrinsics"], tuple) else d["intrinsics"],
+                     p, line_i, "intrinsics")
+    if intr.size != 4 + 2 * nx * ny:
+        raise FormatError(p, line_i, f"{model} has {4 + 2 * nx * ny} intrinsics (fx, fy, cx, cy + 2 x {nx} x {ny} "
+                                     f"control points), found {intr.size}")
+    size = d["imagersize"]
+    line_s = _line_of(text, "imagersize")
+    if not isinstance(size, (list, tuple)) or len(size) != 2:
+        raise FormatError(p, line_s, f"imagersize must be [width, height], found {size!r}")
+    w, h = as_int(size[0], p, line_s, "imagersize width"), as_int(size[1], p, line_s, "imagersize height")
+    try:
+        lens = lens_model("splined", {"nx": nx, "ny": ny, "fov_deg": fov})
+        cam = CameraModel(w, h, float(intr[0]), float(intr[1]), float(intr[2]), float(intr[3]), 0.0, None,
+                          dict(zip(lens.params_order, intr[4:].tolist())), p.stem, model="splined",
+                          lens_config=lens.config)
+    except InputError as e:
+        raise FormatError(p, line_m, str(e)) from None
+    return cam, transform_from_rt(_extrinsics(p, text, d))
+
+
 def read_cameramodel_file(path: PathArg, text: str | None = None) -> tuple[CameraModel, Array]:
     """``(camera, T_cam_ref)`` of one ``.cameramodel`` file."""
     p = Path(path)
@@ -164,6 +219,9 @@ def read_cameramodel_file(path: PathArg, text: str | None = None) -> tuple[Camer
     if not isinstance(model, str):
         raise FormatError(p, _line_of(text, "lensmodel"), f"lensmodel must be a string, found {model!r}")
     model = model.replace("DISTORTION", "LENSMODEL")
+    spline = SPLINED_NAME.fullmatch(model)
+    if spline is not None:
+        return _read_splined(p, text, d, model, spline)
     if model not in LENSMODELS:
         raise FormatError(p, _line_of(text, "lensmodel"),
                           f"lens model {model} has no rigcal equivalent (rigcal reads {', '.join(LENSMODELS)})")

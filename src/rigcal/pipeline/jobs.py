@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal import geometry as geo
+from rigcal.analysis.fit_check import check_invertible
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import lens_model
@@ -277,6 +278,20 @@ def fit_inverse_models(cal: Calibration, tol_px: float | None = None) -> list[st
     return [f"camera {name}: the inverse model reaches {err:.2g} px over the image, not "
             f"{INVERSE_MODEL_LIMIT_PX:g} px (back-projection by it is approximate)"
             for name, err in reached.items() if not err <= INVERSE_MODEL_LIMIT_PX]
+
+
+def check_fits(cal: Calibration) -> list[str]:
+    """Check every camera's fitted model for folds and invertibility over its image
+    (:func:`rigcal.analysis.fit_check.check_invertible`, its observed region apart), record the findings in
+    ``cal.settings["fit_check"]`` and return the warnings worth printing."""
+    found, lines = {}, []
+    obs = cal.observations
+    for c, (name, cam) in enumerate(zip(cal.camera_names, cal.cameras)):
+        check = check_invertible(cam, obs.image_points[(obs.camera == c) & cal.inlier])
+        found[name] = check.to_dict()
+        lines += check.warnings(name)
+    cal.settings["fit_check"] = found
+    return lines
 
 
 def stage1_options(distortion: str | None = "radial3,radial5", skew: bool = False, reject: bool = True,
