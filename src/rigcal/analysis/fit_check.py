@@ -7,7 +7,7 @@ stereographic coordinates ``s = 2 (x, y) / (1 + z)`` (defined for every directio
 On a one-to-one model the map pixel -> s keeps its orientation: the Jacobian determinant of the grid's
 cells, by finite differences, has one sign.  A cell with the other sign is a fold; a pixel whose ray
 does not round-trip is outside the model's invertible region.  The region the observations covered
-(their pixels' bounding box) is checked on its own too: a fold there means the fit is not to be trusted,
+(the grid nodes next to an observed pixel) is checked on its own too: a fold there means the fit is not to be trusted,
 one only beyond it a model not to be used out there.
 """
 
@@ -33,8 +33,8 @@ class FitCheck:
     grid: tuple[int, int]               # pixels along u and v
     invertible_fraction: float          # of the grid's pixels whose unprojection converged and round-trips
     folded_fraction: float              # of the grid's cells whose orientation is reversed
-    covered_folded_fraction: float      # the same within the observations' bounding box (0 without one)
-    covered_invertible_fraction: float  # of the pixels within that box
+    covered_folded_fraction: float      # the same next to the observations (0 without them)
+    covered_invertible_fraction: float  # of the grid's pixels next to the observations
     roundtrip_max_px: float             # the largest round-trip error of the converged pixels
 
     @property
@@ -83,8 +83,16 @@ def check_invertible(camera: CameraModel, covered_uv: Array | None = None, n_lon
     ok2 = ok.reshape(nv, nu)
     in_box = np.zeros((nv, nu), bool)
     if covered_uv is not None and len(covered_uv):
-        lo, hi = np.nanmin(covered_uv, axis=0), np.nanmax(covered_uv, axis=0)
-        in_box = (uv[..., 0] >= lo[0]) & (uv[..., 0] <= hi[0]) & (uv[..., 1] >= lo[1]) & (uv[..., 1] <= hi[1])
+        # the grid nodes next to an observation: the observed pixels binned to their nearest node, and
+        # each such node's 8 neighbours
+        cu = np.clip(np.rint((covered_uv[:, 0] - uv[0, 0, 0]) / (uv[0, 1, 0] - uv[0, 0, 0])), 0, nu - 1)
+        cv = np.clip(np.rint((covered_uv[:, 1] - uv[0, 0, 1]) / (uv[1, 0, 1] - uv[0, 0, 1])), 0, nv - 1)
+        fin = np.isfinite(cu) & np.isfinite(cv)
+        hit = np.zeros((nv + 2, nu + 2), bool)
+        hit[cv[fin].astype(int) + 1, cu[fin].astype(int) + 1] = True
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                in_box |= hit[1 + dy:nv + 1 + dy, 1 + dx:nu + 1 + dx]
     box_cells = in_box[:-1, :-1] & in_box[1:, 1:]
     return FitCheck(
         grid=(nu, nv), invertible_fraction=float(ok.mean()), folded_fraction=float(folded.sum() / folded.size),

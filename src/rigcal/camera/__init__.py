@@ -25,12 +25,12 @@ from rigcal.camera.callab import (
                                   radial_slope_radius,
                                   undistort,
 )
-from rigcal.camera.family import LENS_MODELS, MODEL_NAMES, lens_model
+from rigcal.camera.family import LENS_MODELS, MODEL_NAMES, lens_model, split_model_spec
 from rigcal.camera.grid import GRID_EXTENTS, grid_shape, pixel_grid
 from rigcal.camera.lens import Lens
 from rigcal.camera.model import INVERSE_MIN_SLOPE, MAX_IMAGE_SIDE, PINHOLE_PARAMS, CameraModel, check_camera
 
-__all__ = ["CameraModel", "check_camera", "Lens", "LENS_MODELS", "MODEL_NAMES", "lens_model", "DEFAULT_TERMS",
+__all__ = ["CameraModel", "check_camera", "Lens", "LENS_MODELS", "MODEL_NAMES", "lens_model", "split_model_spec", "DEFAULT_TERMS",
            "DISTORTION_PARAMS", "DISTORTION_TERMS", "PINHOLE_PARAMS", "UNDISTORT_CHUNK", "MAX_IMAGE_SIDE",
            "INVERSE_MIN_SLOPE", "GRID_EXTENTS", "check_terms", "distort", "dx_distort", "params_of_terms",
            "radial_fold_radius", "radial_slope_radius", "undistort", "grid_shape", "pixel_grid"]

@@ -1,4 +1,5 @@
-"""The analysis commands: ``rigcal uncertainty``, ``rigcal diff``, ``rigcal crossvalidate``.
+"""The analysis commands: ``rigcal uncertainty``, ``rigcal diff``, ``rigcal crossvalidate``,
+``rigcal compare-models``.
 
 Each parses its arguments, calls one library function (:mod:`rigcal.analysis.uncertainty`, :mod:`rigcal.analysis.diff`)
 and prints rich tables.  Models are read with :func:`rigcal.io.importers.load_models` (any supported
@@ -232,8 +233,68 @@ def crossvalidate_command(
         raise typer.Exit(EXIT_FAILED)
 
 
+def compare_models_command(
+    paths: List[Path] = typer.Argument(..., help="CalLab .pts files or folders of them."),
+    models: str = typer.Option("callab,rational,kb4,omni", "--models",
+                               help="Comma list of lens models to fit (each with its default terms), e.g. "
+                                    "callab,kb4,splined:12x11:200."),
+    camera: str = typer.Option("0", "--camera", help="The camera compared (name or index)."),
+    no_crossvalidation: bool = typer.Option(False, "--no-crossvalidation",
+                                            help="Skip the even/odd cross-validation (3x faster)."),
+    no_reject: bool = opt.NO_REJECT, reject_k: float = opt.REJECT_K, max_iterations: int = opt.MAX_ITERATIONS,
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the comparison here (JSON)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
+) -> None:
+    """Fit several lens models to the same data: residuals, fit check, projection uncertainty,
+    cross-validation; recommends the simplest adequate model."""
+    from rigcal.analysis.compare_models import compare_models
+    from rigcal.calib.stage1 import Stage1Options
+    from rigcal.io.pts import find_pts_files, read_pts_folder
+    from rigcal.result import write_json_atomic
+
+    check_outputs([("--out", out)], list(paths), overwrite)
+    names = [m.strip() for m in models.split(",") if m.strip()]
+    with exit_on_error():
+        options = Stage1Options(reject=not no_reject, reject_k=reject_k, max_iterations=max_iterations)
+        dataset = read_pts_folder(find_pts_files(list(paths)))
+        c = dataset.camera_names.index(camera) if camera in dataset.camera_names else None
+        if c is None:
+            if not camera.isdigit() or int(camera) >= dataset.n_cameras:
+                raise fail(f"--camera {camera!r} is not one of the cameras ({', '.join(dataset.camera_names)})")
+            c = int(camera)
+        with console.status("fitting...") as status:
+            result = compare_models(dataset, names, options, c, not no_crossvalidation,
+                                    progress=lambda text: status.update(text))
+    table = Table(title=f"Lens models of camera {dataset.camera_names[c]}", box=box.SIMPLE_HEAD)
+    for col in ("model", "free intrinsics", "RMS [px]", "sigma [px]", "one-to-one", "proj. std [px]",
+                "cross-val. [px]", "expected [px]", "note"):
+        table.add_column(col, justify="left" if col in ("model", "note", "one-to-one") else "right")
+
+    def num(x, fmt=".4f"):
+        return "—" if x is None or not np.isfinite(x) else format(x, fmt)
+
+    for f in result.fits:
+        table.add_row(f.model, str(f.n_intrinsics) if not f.error or f.n_intrinsics else "—", num(f.rms_px),
+                      num(f.sigma_px), "yes" if f.fit_ok else ("—" if not np.isfinite(f.sigma_px) else "NO"),
+                      num(f.projection_std_px, ".3g"), num(f.crossvalidation_rms_px, ".3g"),
+                      num(f.crossvalidation_predicted_px, ".3g"),
+                      f.error or ("" if f.converged else "did not converge"))
+    console.print(table)
+    if result.recommended is None:
+        warn(f"no model recommended: {result.reason}")
+    else:
+        console.print(f"Recommended: {result.recommended} ({result.reason})", highlight=False)
+    if out is not None:
+        with exit_on_error():
+            console.print(f"wrote {write_json_atomic(out, result.to_dict(), overwrite)}", highlight=False)
+    if result.recommended is None:
+        raise typer.Exit(EXIT_FAILED)
+
+
 def register(app) -> None:
-    """Add this module's commands to the Typer app: ``uncertainty``, ``diff``, ``crossvalidate``."""
+    """Add this module's commands to the Typer app: ``uncertainty``, ``diff``, ``crossvalidate``,
+    ``compare-models``."""
     app.command("uncertainty")(uncertainty_command)
     app.command("diff")(diff_command)
     app.command("crossvalidate")(crossvalidate_command)
+    app.command("compare-models")(compare_models_command)

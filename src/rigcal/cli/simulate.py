@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from rigcal.cli._common import (
@@ -15,6 +16,7 @@ from rigcal.cli._common import (
     check_workers,
     console,
     exit_on_error,
+    fail,
     parse_pair,
 )
 
@@ -49,6 +51,11 @@ def simulate(
     projector: bool = typer.Option(False, "--projector", help="Instead: a camera-projector scanner (camera/ target "
                                                               "views, correspondences.csv, sphere_bar.csv, "
                                                               "scenario.toml: seed 001's Monte Carlo set-up)."),
+    fisheye: Optional[float] = typer.Option(None, "--fisheye", help="Instead: one Kannala-Brandt (kb4) fisheye "
+                                                                    "camera with this field of view (degrees, "
+                                                                    "e.g. 180) seeing a board over it."),
+    warp: Optional[str] = typer.Option(None, "--board-warp", help="The board's true warp: C1,C2 (paraboloid) or "
+                                                                   "C1,..,C5 (cubic5), target units."),
     overwrite: bool = typer.Option(False, "--overwrite"),
 ) -> None:
     """Write a simulated scene with ground truth: .pts files plus truth.json (--track: a tracking scene)."""
@@ -79,6 +86,34 @@ def simulate(
         return
     check_project(project)
     check_outputs([], [], overwrite, folders=[("OUT_DIR", out_dir, True)])
+    warp_c = ()
+    if warp is not None:
+        try:
+            warp_c = tuple(float(v) for v in warp.split(","))
+        except ValueError:
+            raise fail(f"--board-warp must be 2 or 5 numbers separated by commas, got {warp!r}") from None
+        if len(warp_c) not in (2, 5) or not all(np.isfinite(warp_c)):
+            raise fail(f"--board-warp must be 2 or 5 finite numbers separated by commas, got {warp!r}")
+    if fisheye is not None or warp_c:
+        from rigcal.simulate.wide import fisheye_camera, simulate_wide_scene
+
+        if fisheye is not None and not 60.0 <= fisheye <= 200.0:
+            raise fail(f"--fisheye must be a field of view in 60..200 degrees, got {fisheye}")
+        with exit_on_error():
+            if fisheye is not None:
+                cam = fisheye_camera(parse_pair(image_size, "--image-size"), fisheye)
+                dataset, truth = simulate_wide_scene(cam, stations, parse_pair(grid, "--grid"), pitch, sigma,
+                                                     min(89.0, fisheye / 2 - 1), seed, warp_c)
+            else:
+                from rigcal.simulate.scene import default_camera
+                cam = default_camera(np.random.default_rng(seed), parse_pair(image_size, "--image-size"),
+                                     parse_terms(distortion), skew)
+                half = float(np.degrees(np.arctan(0.5 * min(cam.width, cam.height) / cam.fx)))
+                dataset, truth = simulate_wide_scene(cam, stations, parse_pair(grid, "--grid"), pitch, sigma,
+                                                     0.9 * half, seed, warp_c)
+            files = write_scene(out_dir, dataset, truth, project=project, overwrite=overwrite)
+        console.print(f"wrote {len(files) - 1} station files and {files[-1]}")
+        return
     with exit_on_error():
         dataset, truth = simulate_scene(
             n_stations=stations, n_cameras=cameras, terms=parse_terms(distortion), planar=not target_3d,
