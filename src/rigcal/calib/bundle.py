@@ -66,6 +66,18 @@ class IntrinsicsOptions:
             if self.fix_aspect_ratio and n == "fx" and "fy" not in fixed:
                 col[names.index("fy")] = camera.fy / camera.fx
             cols.append(col)
+        constrained = getattr(camera.lens, "constrained_basis", None)
+        if constrained is not None and cols:
+            # the lens's coefficients move only within a subspace (the splined model: its affine modes
+            # removed, which duplicate fx, fy, cx, cy and the frame's roll)
+            M = np.stack(cols, axis=1)
+            lens_rows = np.arange(5, len(names))
+            free_lens = [i for i in lens_rows if M[i].any()]
+            keep = [j for j in range(M.shape[1]) if not M[free_lens, j].any()]
+            B = constrained([names[i] for i in free_lens])
+            extra = np.zeros((len(names), B.shape[1]))
+            extra[free_lens] = B
+            return np.concatenate([M[:, keep], extra], axis=1)
         return np.stack(cols, axis=1) if cols else np.zeros((len(names), 0))
 
 
@@ -289,6 +301,25 @@ class RigProblem:
         return r, GroupedJacobian(values, self._columns, self.n_global, self._group_rows, self._blocks,
                                   self._layouts), Jb
 
+    def prior(self, state: RigState) -> tuple[Array, Array] | None:
+        """The lens models' regularisation as prior residuals on the global parameters (the splined model:
+        ``fx c / prior_sigma_px`` per control value, a weak pull of the spline towards zero that takes the
+        frame's near-gauge out; mrcal regularises likewise), or None when no camera has one."""
+        rows_r, rows_J = [], []
+        for c, (cam, Mf, o) in enumerate(zip(self.cameras, self.free_maps, self.intrinsic_offsets)):
+            sigma = getattr(cam.lens, "prior_sigma_px", None)
+            if sigma is None or Mf.shape[1] == 0:
+                continue
+            scale = float(state.theta[c][0]) / float(sigma)          # fx / sigma: control values in pixels
+            lens_rows = np.arange(5, Mf.shape[0])
+            rows_r.append(scale * state.theta[c][lens_rows])
+            J = np.zeros((len(lens_rows), self.n_global))
+            J[:, o:o + Mf.shape[1]] = scale * Mf[lens_rows]
+            rows_J.append(J)
+        if not rows_r:
+            return None
+        return np.concatenate(rows_r), np.concatenate(rows_J)
+
     def retract(self, state: RigState, dg: Array, db: Array) -> RigState:
         theta = [state.theta[c] + self.free_maps[c] @ dg[o:o + self.free_maps[c].shape[1]]
                  for c, o in enumerate(self.intrinsic_offsets)]
@@ -309,7 +340,11 @@ class RigProblem:
         for cam, Mf in zip(self.cameras, self.free_maps):
             pn = cam.param_names
             for j in range(Mf.shape[1]):
-                names.append(f"{cam.name}.{pn[int(np.argmax(Mf[:, j] != 0))]}")
+                nz = np.flatnonzero(Mf[:, j])
+                if len(nz) > 1 and nz.min() >= 5:           # a combination of lens coefficients
+                    names.append(f"{cam.name}.lens_mode{j}")
+                else:
+                    names.append(f"{cam.name}.{pn[int(nz[0]) if len(nz) else 0]}")
         for cam in self.cameras[1:]:
             names += [f"{cam.name}.rig.{k}" for k in ("rx", "ry", "rz", "tx", "ty", "tz")]
         return names + [f"board.warp{i + 1}" for i in range(self.n_warp)]

@@ -189,8 +189,8 @@ def _with_lens_gauge(iopt: IntrinsicsOptions, cameras: list[CameraModel], obs: O
     control points no observed pixel reaches at the initial values)."""
     extra = {}
     for c, cam in enumerate(cameras):
-        gauge = getattr(cam.lens, "gauge_params", ())
-        if not gauge:
+        gauge = getattr(cam.lens, "gauge_params", None)
+        if gauge is None:
             continue
         uv = obs.image_points[obs.camera == c]
         xy = cam.normalised_from_pixels(uv)               # the spline is zero at the start: s = x_d

@@ -14,9 +14,9 @@ per knot.  The knots form an ``nx x ny`` grid centred on the axis with spacing
 ``fov`` (degrees, full angle across x), and ``|s_y| <= h (ny - 3) / 2``.  Outside that the model has no
 image (NaN).  The pixel is ``u = fx x_d + cx``, ``v = fy y_d + cy`` (no skew).
 
-The pinhole part and the spline overlap (a spline reproduces any affine map), so Stage 1 holds
-``fx, fy, cx, cy`` at their initial values (:attr:`SplinedLens.gauge_params`) and the control points no
-observation reaches; mrcal regularises instead.  The coefficients are named ``sx_<i>_<j>``,
+The pinhole part and the spline overlap (a spline reproduces any affine map), so Stage 1 moves the
+spline only orthogonally to its affine modes (:meth:`SplinedLens.constrained_basis`; that also removes
+the exact roll gauge) and holds the control points no observation reaches; mrcal regularises instead.  The coefficients are named ``sx_<i>_<j>``,
 ``sy_<i>_<j>`` (row i along y, column j along x), in mrcal's order.
 """
 
@@ -46,8 +46,13 @@ class SplinedLens(Lens):
     name = "splined"
     title = "splined stereographic (cubic B-spline correction; mrcal's LENSMODEL_SPLINED_STEREOGRAPHIC)"
     wide = True
-    #: held at their initial values in Stage 1 (module docstring)
-    gauge_params = ("fx", "fy", "cx", "cy")
+    #: held at their initial values in Stage 1: none (the overlap with the pinhole is taken out of the
+    #: spline instead, :meth:`constrained_basis`)
+    gauge_params: tuple[str, ...] = ()
+    #: the regularisation (:meth:`rigcal.calib.bundle.RigProblem.prior`): each control value's pixel
+    #: effect ``fx c`` costs ``(fx c / prior_sigma_px)^2 / 2``, far below one observation's for any real
+    #: correction, enough to pin the near-gauge direction (a tilt of the frame)
+    prior_sigma_px = 1000.0
 
     def __init__(self, nx: int = DEFAULT_CONFIG["nx"], ny: int = DEFAULT_CONFIG["ny"],
                  fov_deg: float = DEFAULT_CONFIG["fov_deg"]):
@@ -163,6 +168,28 @@ class SplinedLens(Lens):
     def covers(self, sx, sy):
         """True where stereographic points ``(sx, sy)`` lie in the spline's domain."""
         return self._locate(np.asarray(sx, float), np.asarray(sy, float))[4]
+
+    def constrained_basis(self, names: list[str]) -> np.ndarray:
+        """An orthonormal basis (len(names), F) of the moves of the coefficients ``names`` (the free ones)
+        that leave out the spline's affine modes: ``c = a + b kx_j + d ky_i`` per component, which a
+        cubic B-spline turns into the affine map ``a + b s_x + d s_y`` exactly.  Those duplicate fx, fy,
+        cx, cy (held by the pinhole) and the roll of the camera frame (an exact gauge of a model
+        symmetric about its axis), so Stage 1 leaves them out and the normal equations stay regular."""
+        index = {n: k for k, n in enumerate(self.params_order)}
+        rows = np.array([index[n] for n in names], dtype=np.int64)
+        cell, comp = rows // 2, rows % 2
+        kx, ky = self.kx[cell % self.nx], self.ky[cell // self.nx]
+        A = np.zeros((len(rows), 6))
+        for c in (0, 1):
+            on = comp == c
+            A[on, 3 * c] = 1.0
+            A[on, 3 * c + 1] = kx[on]
+            A[on, 3 * c + 2] = ky[on]
+        A = A[:, np.abs(A).sum(axis=0) > 0]
+        # the orthogonal complement of A's columns: the last singular vectors of the full SVD
+        U, s, _ = np.linalg.svd(A, full_matrices=True)
+        rank = int(np.sum(s > 1e-10 * s.max())) if len(s) else 0
+        return U[:, rank:]
 
     def reached_params(self, sx, sy) -> set[str]:
         """The coefficients whose basis function is nonzero at some of the stereographic points ``(sx, sy)``

@@ -262,7 +262,31 @@ WeightFn = Callable[[Array], Array]
 
 def _normal_equations(problem: Any, state: Any, layout: BlockLayout, weight_fn: WeightFn | None,
                       weighted: bool = True) -> tuple[NormalEquations, Array, Array | None]:
-    """The normal equations at ``state``, the residuals (M, k) and the weights (M,) or None.
+    """:func:`_data_normal_equations` plus the problem's prior on its global parameters, when it has one:
+    ``problem.prior(state)`` returns ``(r_p (K,), J_p (K, Pg))`` or None, residuals of a Gaussian prior
+    (a regularisation) whose ``0.5 |r_p|^2`` joins the cost and whose ``J_p^T J_p``, ``J_p^T r_p`` join
+    ``U`` and ``e_g``.  The residual count stays the data's."""
+    ne, r, w = _data_normal_equations(problem, state, layout, weight_fn, weighted)
+    prior = getattr(problem, "prior", None)
+    pr = prior(state) if prior is not None else None
+    if pr is not None:
+        r_p, J_p = pr
+        ne.U = ne.U + J_p.T @ J_p
+        ne.e_g = ne.e_g + J_p.T @ r_p
+        ne.cost = ne.cost + 0.5 * float(r_p @ r_p)
+    return ne, r, w
+
+
+def prior_cost(problem: Any, state: Any) -> float:
+    """``0.5 |r_p|^2`` of the problem's prior at ``state`` (0 without one)."""
+    prior = getattr(problem, "prior", None)
+    pr = prior(state) if prior is not None else None
+    return 0.0 if pr is None else 0.5 * float(pr[0] @ pr[0])
+
+
+def _data_normal_equations(problem: Any, state: Any, layout: BlockLayout, weight_fn: WeightFn | None,
+                           weighted: bool = True) -> tuple[NormalEquations, Array, Array | None]:
+    """The normal equations of the data at ``state``, the residuals (M, k) and the weights (M,) or None.
 
     A problem whose ``normal_equations(state, weight_fn, weighted)`` returns them (not None) computes
     them itself.  A problem with ``linearize_chunks`` (observations in consecutive block ranges) is linearised and
@@ -358,7 +382,7 @@ def levenberg_marquardt(problem: BlockProblem, state: Any, *, max_iterations: in
             new_cost = trial[0].cost
         else:
             # IRLS: the trial is judged with the current weights, then re-linearised with new ones
-            new_cost = weighted_cost(problem.residuals(new_state), w)
+            new_cost = weighted_cost(problem.residuals(new_state), w) + prior_cost(problem, new_state)
         if ctl.judge(ne.cost, new_cost, pred):
             old_cost = ne.cost
             state = new_state
