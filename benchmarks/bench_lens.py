@@ -153,7 +153,9 @@ def run(quick: bool, out: Path | None) -> str:
         f"Median time per calibration: rigcal {info['t_rigcal']:.2f} s, cv2.fisheye.calibrate {info['t_cv2']:.2f} s "
         f"(ratio {info['t_rigcal'] / info['t_cv2']:.2f}).", "",
         "Splined model (12 x 11 knots over 200 degrees) fitted to KB4 data (0.3 px noise), compared with the truth at "
-        "the observed pixels after the implied rotation (the unregularised spline's gauge, as mrcal's differencing):", "",
+        "the observed pixels after the implied rotation (a tilt of the frame is a near-gauge of the spline, held only "
+        "by its weak prior; mrcal's differencing fits it likewise). The noise is 0.3 px per axis, 0.42 px in norm; "
+        "the residual RMS is in norm:", "",
         *spline_rows, "",
         f"Board warp: 1 mm (c1) and 0.6 mm (c2) paraboloid over a 500 x 350 mm board, {n_warp} seeds, 0.2 px:", "",
         *warp_rows, "",

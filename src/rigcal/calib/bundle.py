@@ -44,6 +44,9 @@ class IntrinsicsOptions:
     fixed: tuple[str, ...] = ()        # parameter names held at their initial value, e.g. ("k3",)
     #: per camera name, more parameters held (the splined model's gauge and unreached control points)
     camera_fixed: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: per camera name, the stereographic points (sx, sy) of its observations at the start: the metric
+    #: of the splined model's gauge constraint (:meth:`rigcal.camera.splined.SplinedLens.constrained_basis`)
+    lens_points: dict[str, tuple[Array, Array]] = field(default_factory=dict)
 
     def free_map(self, camera: CameraModel) -> Array:
         """The (P, F) matrix M with ``theta = theta0 + M z`` for this camera's parameter vector."""
@@ -74,7 +77,7 @@ class IntrinsicsOptions:
             lens_rows = np.arange(5, len(names))
             free_lens = [i for i in lens_rows if M[i].any()]
             keep = [j for j in range(M.shape[1]) if not M[free_lens, j].any()]
-            B = constrained([names[i] for i in free_lens])
+            B = constrained([names[i] for i in free_lens], self.lens_points.get(camera.name))
             extra = np.zeros((len(names), B.shape[1]))
             extra[free_lens] = B
             return np.concatenate([M[:, keep], extra], axis=1)

@@ -184,28 +184,70 @@ def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[
     return list(ids), out, r_all
 
 
+def _seeded_guess(dataset: Dataset, options: Stage1Options,
+                  progress: Callable[[str], None] | None) -> InitialGuess | None:
+    """The start of a lens model that is seeded by a simpler one (``Lens.seed_model``; the splined model
+    by KB4): Stage 1 with the seed model, then per camera the lens coefficients fitted to the seed's
+    projection of the observed points (in the seed's camera frame), the seed's fx, fy, cx, cy and
+    every pose kept.  None when the seed's calibration fails (the model's own initialisation is used)."""
+    lens = lens_model(options.model)
+    seed_options = dataclasses.replace(options, model=lens.seed_model, terms=None, intrinsics=None)
+
+    def told(text: str) -> None:
+        if progress is not None:
+            progress(f"{lens.seed_model} start: {text}")
+
+    try:
+        seed = calibrate_stage1(dataset, seed_options, progress=told)
+    except (CalibrationError, ConvergenceError, ValueError):
+        return None
+    obs = seed.observations
+    cameras = []
+    for c, cam in enumerate(seed.cameras):
+        sel = np.flatnonzero((obs.camera == c) & seed.inlier & np.isfinite(seed.residuals).all(axis=1))
+        T = [seed.T_cam_cam0[c] @ seed.T_cam0_object[int(s)] for s in obs.station[sel]]
+        P = np.einsum("nij,nj->ni", np.asarray(T)[:, :3, :3], obs.object_points[sel]) + np.asarray(T)[:, :3, 3]
+        xd, yd, _, _ = cam.lens.project(P[:, 0], P[:, 1], P[:, 2], cam.distortion, (), False)
+        target = lens_model(options.model)
+        coeffs = target.coefficients_fitted_to(P[:, 0], P[:, 1], P[:, 2], xd, yd)
+        coeffs = {p: coeffs.get(p, 0.0) for p in target.params_of_terms(options.terms)}
+        cameras.append(CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, 0.0, options.terms,
+                                   coeffs, cam.name, model=options.model))
+    T_cam_object = [[None if T is None else Tc @ T for T in seed.T_cam0_object] for Tc in seed.T_cam_cam0]
+    return InitialGuess(cameras, [np.array(T) for T in seed.T_cam_cam0], list(seed.T_cam0_object), T_cam_object)
+
+
 def _with_lens_gauge(iopt: IntrinsicsOptions, cameras: list[CameraModel], obs: Observations) -> IntrinsicsOptions:
     """``iopt`` with the parameters a lens model's gauge holds (the splined model: fx, fy, cx, cy, and the
-    control points no observed pixel reaches at the initial values)."""
-    extra = {}
+    control points no observed pixel reaches at the initial values) and the observations' stereographic
+    points, the metric of its rotation constraint."""
+    extra, points = {}, {}
     for c, cam in enumerate(cameras):
         gauge = getattr(cam.lens, "gauge_params", None)
         if gauge is None:
             continue
         uv = obs.image_points[obs.camera == c]
-        xy = cam.normalised_from_pixels(uv)               # the spline is zero at the start: s = x_d
-        outside = int(np.sum(~cam.lens.covers(xy[:, 0], xy[:, 1])))
+        # the stereographic coordinates of the pixels' rays under the start (NaN beyond the knots)
+        rays = cam.unproject(uv, normalize=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            xy = 2.0 * rays[:, :2] / (1.0 + rays[:, 2:3])
+        found = np.isfinite(xy).all(axis=1)
+        # beyond the knots the spline has no inverse: there the pinhole's value (exact for a zero spline)
+        xy = np.where(found[:, None], xy, cam.normalised_from_pixels(uv))
+        outside = int(np.sum(~found)) + int(np.sum(~cam.lens.covers(xy[found, 0], xy[found, 1])))
         if outside:
             raise InputError(f"camera {cam.name}: {outside} of {len(uv)} observed points lie beyond the knots of "
                              f"the splined model {cam.lens.spec()} (it covers |s_x| <= {cam.lens.span[0]:.3g}, "
                              f"|s_y| <= {cam.lens.span[1]:.3g} in stereographic coordinates, here up to "
                              f"{np.abs(xy[:, 0]).max():.3g}, {np.abs(xy[:, 1]).max():.3g}): widen its field or add "
                              f"rows of knots", option="model")
-        reached = cam.lens.reached_params(xy[:, 0], xy[:, 1])
+        reached = cam.lens.reached_params(xy[found, 0], xy[found, 1])
         extra[cam.name] = tuple(gauge) + tuple(p for p in cam.distortion if p not in reached)
+        points[cam.name] = (xy[found, 0], xy[found, 1])
     if not extra:
         return iopt
-    return dataclasses.replace(iopt, camera_fixed={**iopt.camera_fixed, **extra})
+    return dataclasses.replace(iopt, camera_fixed={**iopt.camera_fixed, **extra},
+                               lens_points={**iopt.lens_points, **points})
 
 
 def _warp_settings(warp: BoardWarpSpec, c: Array, prob: RigProblem, cov) -> dict:
@@ -236,6 +278,8 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     check_distinct_stations(dataset)
     dataset, refused = drop_impossible_points(dataset)
     iopt = options.intrinsics or IntrinsicsOptions()
+    if initial is None and lens_model(options.model).seed_model is not None:
+        initial = _seeded_guess(dataset, options, progress)
     init = initial or initialise(dataset, terms, estimate_skew=iopt.estimate_skew, model=options.model)
     located = [s for s, T in enumerate(init.T_cam0_object) if T is not None]
     if not located:

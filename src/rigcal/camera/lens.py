@@ -61,6 +61,9 @@ class Lens:
     required_terms: tuple[str, ...] = ()
     #: True when the lens sees 90 degrees and more off axis (initialised by unprojection, not Zhang)
     wide: bool = False
+    #: a simpler model whose Stage 1 fit starts this one's (None: the model starts from its own
+    #: initialisation); such a lens implements ``coefficients_fitted_to(X, Y, Z, xd, yd)``
+    seed_model: str | None = None
 
     @property
     def config(self) -> dict:

@@ -14,9 +14,11 @@ per knot.  The knots form an ``nx x ny`` grid centred on the axis with spacing
 ``fov`` (degrees, full angle across x), and ``|s_y| <= h (ny - 3) / 2``.  Outside that the model has no
 image (NaN).  The pixel is ``u = fx x_d + cx``, ``v = fy y_d + cy`` (no skew).
 
-The pinhole part and the spline overlap (a spline reproduces any affine map), so Stage 1 moves the
-spline only orthogonally to its affine modes (:meth:`SplinedLens.constrained_basis`; that also removes
-the exact roll gauge) and holds the control points no observation reaches; mrcal regularises instead.  The coefficients are named ``sx_<i>_<j>``,
+The pinhole part and the spline overlap (a spline reproduces any affine map), so Stage 1 holds
+``fx, fy, cx, cy`` at their initial values (:attr:`SplinedLens.gauge_params`), moves the spline only
+orthogonally to the fields of a rotation of the camera frame (:meth:`SplinedLens.constrained_basis`),
+holds the control points no observation reaches, and adds a weak prior on the control values (mrcal
+regularises likewise).  The coefficients are named ``sx_<i>_<j>``,
 ``sy_<i>_<j>`` (row i along y, column j along x), in mrcal's order.
 """
 
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rigcal.camera.lens import Lens, newton_invert_2d
+from rigcal.camera.lens import Array, Lens, newton_invert_2d
 from rigcal.errors import InputError
 
 #: the default knot layout (columns, rows, field of view in degrees)
@@ -46,9 +48,9 @@ class SplinedLens(Lens):
     name = "splined"
     title = "splined stereographic (cubic B-spline correction; mrcal's LENSMODEL_SPLINED_STEREOGRAPHIC)"
     wide = True
-    #: held at their initial values in Stage 1: none (the overlap with the pinhole is taken out of the
-    #: spline instead, :meth:`constrained_basis`)
-    gauge_params: tuple[str, ...] = ()
+    #: held at their initial values in Stage 1 (the spline's affine modes take their place; the frame's
+    #: rotation is taken out of the spline, :meth:`constrained_basis`)
+    gauge_params: tuple[str, ...] = ("fx", "fy", "cx", "cy")
     #: the regularisation (:meth:`rigcal.calib.bundle.RigProblem.prior`): each control value's pixel
     #: effect ``fx c`` costs ``(fx c / prior_sigma_px)^2 / 2``, far below one observation's for any real
     #: correction, enough to pin the near-gauge direction (a tilt of the frame)
@@ -169,27 +171,85 @@ class SplinedLens(Lens):
         """True where stereographic points ``(sx, sy)`` lie in the spline's domain."""
         return self._locate(np.asarray(sx, float), np.asarray(sy, float))[4]
 
-    def constrained_basis(self, names: list[str]) -> np.ndarray:
+    def constrained_basis(self, names: list[str], points: tuple[Array, Array] | None = None) -> np.ndarray:
         """An orthonormal basis (len(names), F) of the moves of the coefficients ``names`` (the free ones)
-        that leave out the spline's affine modes: ``c = a + b kx_j + d ky_i`` per component, which a
-        cubic B-spline turns into the affine map ``a + b s_x + d s_y`` exactly.  Those duplicate fx, fy,
-        cx, cy (held by the pinhole) and the roll of the camera frame (an exact gauge of a model
-        symmetric about its axis), so Stage 1 leaves them out and the normal equations stay regular."""
+        that leave out the spline's rotation modes.  A rotation of the camera frame by a small angle
+        ``e`` moves every stereographic point ``s`` by a field a cubic B-spline reproduces exactly (it
+        reproduces every polynomial of degree <= 3; with knots ``k``, ``s_x s_y`` has the coefficients
+        ``kx ky`` and ``s_x^2 - s_y^2`` the coefficients ``kx^2 - ky^2``):
+
+        * about the optical axis (roll): ``e (-s_y, s_x)``;
+        * about the y axis: ``e (1 + (s_x^2 - s_y^2) / 4, s_x s_y / 2)``; about x: the same with x and
+          y swapped.
+
+        The spline absorbs any of them to first order, and the rest of the model (the board poses) the
+        rotation itself, so each is a gauge (roll exactly, the tilts nearly: a flat, curved valley a
+        solver crawls along).  With fx, fy, cx, cy held (:attr:`gauge_params`) and the spline moving only
+        in the complement of these three fields, the camera frame is the one whose spline has no
+        rotation component and the normal equations stay regular; the spline's affine modes take the
+        place of the held pinhole values.
+
+        ``points = (sx, sy)``, the stereographic points of the observations: the complement is taken in
+        their metric ``N = B^T B`` (B the basis functions at the points), ``A^T N c = 0``, so a move the
+        data cannot tell from a rotation (a rotation field changed only at control points few points
+        reach) is left out too.  Without them, the plain orthogonal complement ``A^T c = 0``."""
         index = {n: k for k, n in enumerate(self.params_order)}
         rows = np.array([index[n] for n in names], dtype=np.int64)
-        cell, comp = rows // 2, rows % 2
+        every = np.arange(len(self.params_order))
+        cell, comp = every // 2, every % 2
         kx, ky = self.kx[cell % self.nx], self.ky[cell // self.nx]
-        A = np.zeros((len(rows), 6))
-        for c in (0, 1):
-            on = comp == c
-            A[on, 3 * c] = 1.0
-            A[on, 3 * c + 1] = kx[on]
-            A[on, 3 * c + 2] = ky[on]
+        on_x = comp == 0
+        A = np.stack([np.where(on_x, -ky, kx),
+                      np.where(on_x, 1.0 + (kx ** 2 - ky ** 2) / 4.0, kx * ky / 2.0),
+                      np.where(on_x, kx * ky / 2.0, 1.0 + (ky ** 2 - kx ** 2) / 4.0)], axis=1)
+        if points is not None and len(points[0]):
+            N = self._knot_normal_matrix(np.asarray(points[0], float), np.asarray(points[1], float))
+            n = self.nx * self.ny
+            A = np.einsum("kl,lcm->kcm", N, A.reshape(n, 2, -1)).reshape(2 * n, -1)
+        A = A[rows]
         A = A[:, np.abs(A).sum(axis=0) > 0]
         # the orthogonal complement of A's columns: the last singular vectors of the full SVD
         U, s, _ = np.linalg.svd(A, full_matrices=True)
         rank = int(np.sum(s > 1e-10 * s.max())) if len(s) else 0
         return U[:, rank:]
+
+    def _knot_normal_matrix(self, sx: Array, sy: Array) -> Array:
+        """``B^T B`` (knots, knots) of the basis functions at the stereographic points inside the knots."""
+        _, _, _, W, idx, inside = self._surface(sx, sy, {}, False)
+        W, idx = W[inside], idx[inside]
+        n = self.nx * self.ny
+        # B (points, knots) is 16-sparse per row: its normal matrix by accumulation over the pairs
+        N = np.zeros((n, n))
+        np.add.at(N, (idx[:, :, None], idx[:, None, :]), W[:, :, None] * W[:, None, :])
+        return N
+
+    #: Stage 1 starts a splined camera from this model's fit (the spline fitted to its projection,
+    #: :meth:`coefficients_fitted_to`): a zero spline on the focal-length search's stereographic start is
+    #: too far from a real fisheye for the bundle adjustment, which then stops in a local minimum
+    seed_model = "kb4"
+
+    def coefficients_fitted_to(self, X, Y, Z, xd, yd, ridge: float = 1e-9) -> dict[str, float]:
+        """The control values whose model maps the camera-frame points ``(X, Y, Z)`` closest to the
+        normalised image points ``(xd, yd)`` (linear least squares: the spline is linear in them; ``ridge``
+        times the largest diagonal keeps the control points no point reaches at zero).  Points beyond the
+        knots are left out."""
+        X, Y, Z = (np.asarray(a, float).ravel() for a in (X, Y, Z))
+        xd, yd = np.asarray(xd, float).ravel(), np.asarray(yd, float).ravel()
+        s = np.sqrt(X * X + Y * Y + Z * Z) + Z
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sx, sy = 2.0 * X / s, 2.0 * Y / s
+        ok = np.isfinite(sx) & np.isfinite(sy) & np.isfinite(xd) & np.isfinite(yd)
+        sx, sy, xd, yd = sx[ok], sy[ok], xd[ok], yd[ok]
+        _, _, _, W, idx, inside = self._surface(sx, sy, {}, False)
+        W, idx = W[inside], idx[inside]
+        n = self.nx * self.ny
+        N = self._knot_normal_matrix(sx, sy)
+        rhs = np.zeros((n, 2))
+        for c, target in enumerate((xd[inside] - sx[inside], yd[inside] - sy[inside])):
+            np.add.at(rhs[:, c], idx, W * target[:, None])
+        N[np.diag_indices(n)] += ridge * max(float(N.diagonal().max()), 1.0)
+        grid = np.linalg.solve(N, rhs)                    # (knots, 2), knot k = i nx + j
+        return {name: float(grid[k // 2, k % 2]) for k, name in enumerate(self.params_order)}
 
     def reached_params(self, sx, sy) -> set[str]:
         """The coefficients whose basis function is nonzero at some of the stereographic points ``(sx, sy)``

@@ -1,0 +1,107 @@
+"""Stage 1 with the wide lens models (issue 17): KB4 on a 180-degree fisheye recovers the truth within
+its reported std, agrees with cv2.fisheye.calibrate on the same points and (slow) sits at the Cramer-Rao
+bound over seeds; the splined model fitted to KB4 data reproduces the truth's projection within the
+pixel noise; the splined gauge constraint leaves out exactly the frame's rotation fields."""
+
+import numpy as np
+import pytest
+
+from rigcal.analysis.crb import cramer_rao_covariance
+from rigcal.analysis.diff import _fit_rotation
+from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.camera import lens_model
+from rigcal.simulate.wide import fisheye_camera, simulate_wide_scene
+
+NAMES = ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"]
+SIGMA = 0.3
+
+
+def cv2_fisheye(dataset):
+    """cv2.fisheye.calibrate on the same points, from the equidistant guess f = min(w, h) / pi (its own
+    start fails for views beyond about 75 degrees): fx fy cx cy k1..k4."""
+    cv2 = pytest.importorskip("cv2")
+    obj = [v.views[0].object_points.reshape(1, -1, 3).astype(np.float64) for v in dataset.stations]
+    img = [v.views[0].image_points.reshape(1, -1, 2).astype(np.float64) for v in dataset.stations]
+    w, h = dataset.stations[0].views[0].image_size
+    f0 = min(w, h) / np.pi
+    K = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1.0]])
+    flags = (cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+             | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS)
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    _, K, D, _, _ = cv2.fisheye.calibrate(obj, img, (w, h), K, np.zeros((4, 1)), flags=flags, criteria=crit)
+    return np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], D.ravel()]
+
+
+def kb4_fit(seed: int):
+    truth = fisheye_camera()
+    ds, tr = simulate_wide_scene(truth, n_stations=25, seed=seed, pixel_sigma=SIGMA)
+    cal = calibrate_stage1(ds, Stage1Options(model="kb4", reject=False))
+    est = dict(zip(cal.cameras[0].param_names, cal.cameras[0].params))
+    tru = dict(zip(truth.param_names, truth.params))
+    std = cal.camera_std(0)
+    return ds, tr, cal, np.array([est[n] - tru[n] for n in NAMES]), np.array([std[n] for n in NAMES])
+
+
+def test_kb4_on_a_180_degree_fisheye_recovers_the_truth_and_agrees_with_cv2_fisheye():
+    ds, _, cal, err, std = kb4_fit(seed=4)
+    assert cal.solver.converged
+    # the residual is the noise: RMS of the norm sqrt(2) sigma, less the parameters' share
+    assert 0.9 * np.sqrt(2) * SIGMA < cal.rms < 1.05 * np.sqrt(2) * SIGMA
+    assert np.all(np.abs(err) < 4.0 * std), dict(zip(NAMES, err / std))
+    est = np.array([dict(zip(cal.cameras[0].param_names, cal.cameras[0].params))[n] for n in NAMES])
+    # the same maximum-likelihood estimate: cv2 differs by far less than the estimate's own std
+    assert np.all(np.abs(est - cv2_fisheye(ds)) < 0.05 * std)
+
+
+@pytest.mark.slow
+def test_kb4_errors_over_seeds_are_at_the_cramer_rao_bound():
+    err, crb = [], []
+    for seed in range(30):
+        ds, tr, _, e, _ = kb4_fit(seed=300 + seed)
+        gnames, C = cramer_rao_covariance(ds, tr.cameras, tr.T_cam_cam0, tr.T_cam0_object, SIGMA)
+        idx = [gnames.index(f"cam0.{n}") for n in NAMES]
+        err.append(e)
+        crb.append(np.sqrt(np.diag(C.global_cov)[idx]))
+    ratio = np.sqrt(np.mean(np.square(err), axis=0)) / np.sqrt(np.mean(np.square(crb), axis=0))
+    # 30 seeds: the RMS of 30 normal errors has a relative spread of about 1 / sqrt(60) = 0.13
+    assert np.all((ratio > 0.6) & (ratio < 1.4)), dict(zip(NAMES, ratio))
+
+
+def test_a_splined_model_fitted_to_kb4_data_reproduces_the_truth_within_the_noise():
+    truth = fisheye_camera()
+    ds, _ = simulate_wide_scene(truth, n_stations=40, seed=2001, pixel_sigma=SIGMA)
+    cal = calibrate_stage1(ds, Stage1Options(model="splined:12x11:200", reject=False))
+    assert cal.solver.converged and cal.solver.iterations < 40
+    assert cal.rms < 1.05 * np.sqrt(2) * SIGMA
+    cam = cal.cameras[0]
+    q = ds.observations().image_points
+    p = truth.unproject(q, normalize=True)
+    R, _ = _fit_rotation(cam, p, q)                  # the frames differ by a rotation (the gauge)
+    e = np.linalg.norm(cam.project(p @ R.T) - q, axis=1)
+    # over the observed field the fitted projection is the truth's to within the pixel noise
+    assert np.sqrt(np.mean(e ** 2)) < SIGMA and np.percentile(e, 99) < 3 * SIGMA
+
+
+def test_the_splined_gauge_constraint_leaves_out_the_rotation_fields_in_the_datas_metric():
+    lens = lens_model("splined:10x9:200")
+    rng = np.random.default_rng(3)
+    sx, sy = rng.uniform(-2.0, 2.0, 3000), rng.uniform(-1.5, 1.5, 3000)
+    names = list(lens.params_order)
+    for points in (None, (sx, sy)):
+        B = lens.constrained_basis(names, points)
+        assert B.shape == (len(names), len(names) - 3)
+        assert np.allclose(B.T @ B, np.eye(B.shape[1]), atol=1e-10)
+    # a small rotation of the frame about y moves the stereographic points by this field; its spline
+    # coefficients (the field at the knots) have no component in the constrained moves' N-metric
+    N = lens._knot_normal_matrix(sx, sy)
+    k = np.arange(lens.nx * lens.ny)
+    kx, ky = lens.kx[k % lens.nx], lens.ky[k // lens.nx]
+    tilt = np.stack([1 + (kx ** 2 - ky ** 2) / 4, kx * ky / 2], axis=1)
+    NB = np.einsum("kl,lcf->kcf", N, B.reshape(len(k), 2, -1))
+    assert np.abs(np.einsum("kc,kcf->f", tilt, NB)).max() < 1e-8 * np.abs(NB).max() * np.abs(tilt).max()
+    # and the spline with those coefficients is the field itself (cubic B-splines reproduce quadratics)
+    coeffs = dict(zip(names, tilt.ravel()))
+    Dx, Dy, *_ = lens._surface(sx, sy, coeffs, False)
+    ok = np.isfinite(Dx)
+    assert np.allclose(Dx[ok], 1 + (sx[ok] ** 2 - sy[ok] ** 2) / 4, atol=1e-12)
+    assert np.allclose(Dy[ok], sx[ok] * sy[ok] / 2, atol=1e-12)
