@@ -96,20 +96,36 @@ def kb4_study(seeds: int) -> tuple[list[str], dict]:
 def spline_study(seeds: int) -> list[str]:
     truth = fisheye_camera()
     rows = ["| seed | stations | splined RMS residual [px] | RMS \\|splined - truth\\| [px] | 99 % [px] | "
-            "implied rotation [deg] | time [s] |", "| --- | --- | --- | --- | --- | --- | --- |"]
+            "KB4 fit: RMS \\|KB4 - truth\\| [px] | 99 % [px] | implied rotation [deg] | iterations | time [s] |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    q_all, e_all = [], []
     for seed in range(seeds):
         ds, _ = simulate_wide_scene(truth, n_stations=40, seed=2000 + seed, pixel_sigma=0.3)
         t0 = time.perf_counter()
         cal = calibrate_stage1(ds, Stage1Options(model="splined:12x11:200", reject=False))
         dt = time.perf_counter() - t0
-        cam = cal.cameras[0]
+        kb4 = calibrate_stage1(ds, Stage1Options(model="kb4", reject=False))
         q = ds.observations().image_points
         p = truth.unproject(q, normalize=True)
-        R, _ = _fit_rotation(cam, p, q)
-        e = np.linalg.norm(cam.project(p @ R.T) - q, axis=1)
-        angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+        errors, angle = [], 0.0
+        for k, cam in enumerate((cal.cameras[0], kb4.cameras[0])):
+            R, _ = _fit_rotation(cam, p, q)
+            errors.append(np.linalg.norm(cam.project(p @ R.T) - q, axis=1))
+            if k == 0:
+                angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+        e, e_kb4 = errors
+        q_all.append(np.degrees(np.arccos(np.clip(p[:, 2], -1, 1))))
+        e_all.append(e)
         rows.append(f"| {seed} | 40 | {cal.rms:.3f} | {np.sqrt(np.mean(e ** 2)):.3f} | {np.percentile(e, 99):.3f} | "
-                    f"{angle:.2f} | {dt:.1f} |")
+                    f"{np.sqrt(np.mean(e_kb4 ** 2)):.3f} | {np.percentile(e_kb4, 99):.3f} | {angle:.2f} | "
+                    f"{cal.solver.iterations} | {dt:.1f} |")
+    theta, e = np.concatenate(q_all), np.concatenate(e_all)
+    rows += ["", "RMS \\|splined - truth\\| by the angle off axis, all seeds:", "",
+             "| off axis [deg] | points | RMS [px] |", "| --- | --- | --- |"]
+    for lo in range(0, 90, 15):
+        m = (theta >= lo) & (theta < lo + 15)
+        if m.any():
+            rows.append(f"| {lo}-{lo + 15} | {int(m.sum())} | {np.sqrt(np.mean(e[m] ** 2)):.3f} |")
     return rows
 
 
@@ -139,7 +155,7 @@ def warp_study(seeds: int) -> list[str]:
 
 
 def run(quick: bool, out: Path | None) -> str:
-    n_kb4, n_spline, n_warp = (10, 1, 5) if quick else (120, 3, 40)
+    n_kb4, n_spline, n_warp = (10, 1, 5) if quick else (120, 10, 40)
     t0 = time.perf_counter()
     kb4_rows, info = kb4_study(n_kb4)
     spline_rows = spline_study(n_spline)
@@ -153,9 +169,9 @@ def run(quick: bool, out: Path | None) -> str:
         f"Median time per calibration: rigcal {info['t_rigcal']:.2f} s, cv2.fisheye.calibrate {info['t_cv2']:.2f} s "
         f"(ratio {info['t_rigcal'] / info['t_cv2']:.2f}).", "",
         "Splined model (12 x 11 knots over 200 degrees) fitted to KB4 data (0.3 px noise), compared with the truth at "
-        "the observed pixels after the implied rotation (a tilt of the frame is a near-gauge of the spline, held only "
-        "by its weak prior; mrcal's differencing fits it likewise). The noise is 0.3 px per axis, 0.42 px in norm; "
-        "the residual RMS is in norm:", "",
+        "the observed pixels after the implied rotation (fitted as rigcal diff does: the spline's camera frame is fixed "
+        "by its rotation constraint, not by the truth's). The noise is 0.3 px per axis, 0.42 px in norm; the "
+        "residual RMS is in norm:", "",
         *spline_rows, "",
         f"Board warp: 1 mm (c1) and 0.6 mm (c2) paraboloid over a 500 x 350 mm board, {n_warp} seeds, 0.2 px:", "",
         *warp_rows, "",

@@ -92,7 +92,8 @@ def test_omni_to_kalibr_round_trips_and_matches_cv2_omnidir_where_present(tmp_pa
     assert back.model == "omni" and np.array_equal(back.params, OMNI.params)
     if not hasattr(cv2, "omnidir"):
         pytest.skip("cv2.omnidir is in opencv-contrib only (not in opencv-python-headless): Kalibr's file "
-                    "checked by rigcal's reader")
+                    "checked by rigcal's reader; with opencv-contrib-python-headless on PYTHONPATH this checks it "
+                    "against cv2.omnidir.projectPoints (docs/lens-models.md)")
     p = points(95.0)
     D = np.array([[OMNI.distortion[k] for k in ("k1", "k2", "p1", "p2")]])
     uv, _ = cv2.omnidir.projectPoints(p[:, None, :], np.zeros(3), np.zeros(3), OMNI.K, OMNI.distortion["xi"], D)

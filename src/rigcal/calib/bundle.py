@@ -146,6 +146,7 @@ class RigProblem:
         self.n_warp = 0 if self.warp_basis is None else int(self.warp_basis.shape[1])
         self.warp_offset = self.n_intrinsics + 6 * (len(self.cameras) - 1)
         self._padded = None
+        self._prior_operators: dict[int, Array] = {}     # per camera, its lens's prior operator (built once)
         if len(self.cameras) == 1 and self.padded and not self.n_warp:
             self._padded = PaddedViews.of(self.cameras[0], self.free_maps[0], self._layout, self.object_points,
                                           self.image_points, PADDED_CHUNK_POINTS)
@@ -305,19 +306,22 @@ class RigProblem:
                                   self._layouts), Jb
 
     def prior(self, state: RigState) -> tuple[Array, Array] | None:
-        """The lens models' regularisation as prior residuals on the global parameters (the splined model:
-        ``fx c / prior_sigma_px`` per control value, a weak pull of the spline towards zero that takes the
-        frame's near-gauge out; mrcal regularises likewise), or None when no camera has one."""
+        """The lens models' regularisation as prior residuals on the global parameters, or None when no
+        camera's lens has one: ``fx D c`` with the lens's ``prior_operator()`` D over its coefficients c
+        (the splined model: a weak pull of every control value towards zero and, optionally, of its
+        third differences; mrcal regularises likewise), with the Jacobian by the free parameters."""
         rows_r, rows_J = [], []
         for c, (cam, Mf, o) in enumerate(zip(self.cameras, self.free_maps, self.intrinsic_offsets)):
-            sigma = getattr(cam.lens, "prior_sigma_px", None)
-            if sigma is None or Mf.shape[1] == 0:
+            operator = getattr(cam.lens, "prior_operator", None)
+            if operator is None or Mf.shape[1] == 0:
                 continue
-            scale = float(state.theta[c][0]) / float(sigma)          # fx / sigma: control values in pixels
-            lens_rows = np.arange(5, Mf.shape[0])
-            rows_r.append(scale * state.theta[c][lens_rows])
-            J = np.zeros((len(lens_rows), self.n_global))
-            J[:, o:o + Mf.shape[1]] = scale * Mf[lens_rows]
+            D = self._prior_operators.setdefault(c, operator())
+            fx = float(state.theta[c][0])
+            coeffs = state.theta[c][5:]
+            Dc = D @ coeffs
+            rows_r.append(fx * Dc)
+            J = np.zeros((D.shape[0], self.n_global))
+            J[:, o:o + Mf.shape[1]] = fx * (D @ Mf[5:]) + np.outer(Dc, Mf[0])
             rows_J.append(J)
         if not rows_r:
             return None

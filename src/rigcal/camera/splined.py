@@ -55,6 +55,10 @@ class SplinedLens(Lens):
     #: effect ``fx c`` costs ``(fx c / prior_sigma_px)^2 / 2``, far below one observation's for any real
     #: correction, enough to pin the near-gauge direction (a tilt of the frame)
     prior_sigma_px = 1000.0
+    def prior_operator(self) -> Array:
+        """``D`` (K, 2 nx ny): the prior residuals are ``fx D c`` (c the control values in
+        :attr:`params_order`), each of unit variance: ``I / prior_sigma_px``."""
+        return np.eye(2 * self.nx * self.ny) / self.prior_sigma_px
 
     def __init__(self, nx: int = DEFAULT_CONFIG["nx"], ny: int = DEFAULT_CONFIG["ny"],
                  fov_deg: float = DEFAULT_CONFIG["fov_deg"]):

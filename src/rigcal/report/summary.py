@@ -25,6 +25,18 @@ def _fmt(value: float, std: float) -> tuple[str, str]:
     return (f"{value:.6g}", "fixed")
 
 
+#: a lens with more coefficients than this has them summarised in the terminal table
+COLLAPSE_ABOVE = 24
+
+
+def _collapsed(cam):
+    """A predicate: is this parameter name one of the camera's summarised coefficients?  (Called with
+    ``""``: None when the camera has none.)"""
+    if len(cam.distortion) <= COLLAPSE_ABOVE:
+        return lambda name: None if name == "" else False
+    return lambda name: True if name == "" else name in cam.distortion
+
+
 def camera_table(cal: Calibration) -> Table:
     t = Table(title="Intrinsics (value ± standard deviation)", title_justify="left")
     t.add_column("parameter")
@@ -33,7 +45,7 @@ def camera_table(cal: Calibration) -> Table:
         t.add_column("±", justify="right", style="dim")
     names: list[str] = []
     for cam in cal.cameras:
-        names += [n for n in cam.param_names if n not in names]
+        names += [n for n in cam.param_names if n not in names and not _collapsed(cam)(n)]
     stds = [cal.camera_std(c) for c in range(len(cal.cameras))]
     for n in names:
         row = [n]
@@ -43,6 +55,23 @@ def camera_table(cal: Calibration) -> Table:
             else:
                 row += ["", ""]
         t.add_row(*row)
+    if any(_collapsed(cam)("") is not None for cam in cal.cameras):
+        # a model of hundreds of coefficients (the splined model) is summarised; the result file has them all
+        rows = {"control values (estimated)": [], "largest |value|": [], "median std": []}
+        for c, cam in enumerate(cal.cameras):
+            many = [n for n in cam.distortion if _collapsed(cam)(n)]
+            if not many:
+                for v in rows.values():
+                    v += ["", ""]
+                continue
+            value = np.array([cam.distortion[n] for n in many])
+            std = np.array([stds[c][n] for n in many])
+            k = int(np.argmax(np.abs(value)))
+            rows["control values (estimated)"] += [f"{len(many)} ({int(np.sum(std > 0))})", ""]
+            rows["largest |value|"] += [*_fmt(float(value[k]), float(std[k]))]
+            rows["median std"] += [f"{np.median(std[std > 0]):.2g}" if np.any(std > 0) else "fixed", ""]
+        for label, cells in rows.items():
+            t.add_row(f"spline: {label}", *cells)
     stats = [cal.residual_stats(c) for c in range(len(cal.cameras))]
     t.add_section()
     t.add_row(Text("RMS residual [px]"), *sum(([f"{s['rms']:.4f}", ""] for s in stats), []))
