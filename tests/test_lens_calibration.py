@@ -105,3 +105,20 @@ def test_the_splined_gauge_constraint_leaves_out_the_rotation_fields_in_the_data
     ok = np.isfinite(Dx)
     assert np.allclose(Dx[ok], 1 + (sx[ok] ** 2 - sy[ok] ** 2) / 4, atol=1e-12)
     assert np.allclose(Dy[ok], sx[ok] * sy[ok] / 2, atol=1e-12)
+
+
+def test_a_splined_calibration_with_outlier_rejection_keeps_its_prior_and_covariance():
+    # the rejection rounds update the normal equations point by point: the lens prior stays in them
+    # once (taken out with the dropped points it would leave the unreached edges singular)
+    ds, _ = simulate_wide_scene(fisheye_camera(), n_stations=30, seed=11, pixel_sigma=SIGMA)
+    rng = np.random.default_rng(0)
+    for st in ds.stations[::5]:
+        v = st.views[0]
+        k = rng.choice(len(v.image_points), 3, replace=False)
+        v.image_points[k] += rng.choice([-1, 1], (3, 2)) * rng.uniform(15, 40, (3, 2))
+    cal = calibrate_stage1(ds, Stage1Options(model="splined:12x11:200"))
+    assert cal.solver.converged and len(cal.dropped) >= 15
+    std = cal.camera_std(0)
+    free = [n for n in cal.cameras[0].distortion if std[n] > 0]
+    assert len(free) > 100 and np.all(np.isfinite([std[n] for n in free]))
+    assert cal.rms < 1.1 * np.sqrt(2) * SIGMA

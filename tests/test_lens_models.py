@@ -158,9 +158,9 @@ def test_bad_models_terms_and_coefficients_are_refused():
     with pytest.raises(InputError, match="p1 are not coefficients of the kb4 model"):
         CameraModel(640, 480, 300.0, 300.0, 320.0, 240.0, model="kb4", distortion={"p1": 0.1})
     d = make_camera("omni").to_dict()
-    d["distortion"]["xi"] = -0.5
+    d["distortion"]["xi"] = -1.5
     from rigcal.camera import check_camera
-    with pytest.raises(InputError, match="xi must be >= 0"):
+    with pytest.raises(InputError, match="xi must be > -1"):
         check_camera(CameraModel.from_dict(d))
     d = make_camera("omni").to_dict()
     d["terms"] = ["radial3"]

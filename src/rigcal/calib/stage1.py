@@ -29,7 +29,7 @@ from rigcal.errors import ConvergenceError, InputError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
 from rigcal.solve import cauchy_weights, covariance_after_solve, levenberg_marquardt, robust_rms_norm
 from rigcal.solve.lm import BlockLayout, NormalEquations
-from rigcal.solve.lm import _normal_equations as lm_normal_equations
+from rigcal.solve.lm import _data_normal_equations as lm_data_normal_equations
 
 Array = NDArray[np.float64]
 
@@ -173,7 +173,7 @@ def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[
         prob, _ = build_problem(obs, n_stations, cameras, sub_ids, iopt, mask, warp)
         st = RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0, state.R_cam0_object[sub],
                       state.t_cam0_object[sub], state.warp)
-        part, _, _ = lm_normal_equations(prob, st, BlockLayout.of(prob.block, prob.n_blocks), None)
+        part, _, _ = lm_data_normal_equations(prob, st, BlockLayout.of(prob.block, prob.n_blocks), None)
         out.U += sign * part.U
         out.e_g += sign * part.e_g
         out.V[sub] += sign * part.V

@@ -11,7 +11,7 @@ says:
   ``d (x_d, y_d) / d p`` and ``d (x_d, y_d) / d c`` for the coefficients ``c`` switched on;
 * :meth:`Lens.unproject`: the unit ray of ``(x_d, y_d)``, NaN where the inversion fails (a fold, a
   region the model does not cover, no convergence);
-* :meth:`Lens.check_coefficients`: the coefficients' bounds (omni: ``xi >= 0``);
+* :meth:`Lens.check_coefficients`: the coefficients' bounds (omni: ``xi > -1``);
 * ``wide``: the lens can see 90 degrees and more off axis, so Zhang's homographies cannot initialise it
   (:func:`rigcal.calib.init.initialise` then searches the focal length over the unprojection of the
   lens with its :meth:`Lens.base_coefficients`).

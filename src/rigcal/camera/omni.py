@@ -10,7 +10,9 @@ decentering2 terms, which are Kalibr's ``[k1, k2, r1, r2]``)::
     (x_d, y_d) = radtan(m; k1, k2, p1, p2)
 
 and ``u = fx x_d + skew y_d + cx``, ``v = fy y_d + cy`` (Kalibr: ``[xi, fu, fv, pu, pv]``, no skew).
-``xi = 0`` is the pinhole; points with ``Z + xi |p| <= 0`` have no image.  ``xi`` must be >= 0.
+``xi = 0`` is the pinhole; points with ``Z + xi |p| <= 0`` have no image.  ``xi`` must be > -1: a
+fisheye fits ``xi > 1``, a mirror ``0..1``, and a narrow lens may fit a small negative ``xi`` (a
+pincushion-like profile; its field then ends at ``acos(-xi)`` off axis).
 
 >>> from rigcal.camera import CameraModel
 >>> cam = CameraModel(1000, 1000, 250.0, 250.0, 499.5, 499.5, model="omni", distortion={"xi": 1.2, "k1": -0.05})
@@ -48,8 +50,8 @@ class OmniLens(Lens):
 
     def check_coefficients(self, coeffs, where):
         xi = coeffs.get("xi", 0.0)
-        if not xi >= 0:
-            raise InputError(f"{where}: omni's xi must be >= 0, got {xi!r}")
+        if not xi > -1:
+            raise InputError(f"{where}: omni's xi must be > -1, got {xi!r}")
 
     def project(self, X, Y, Z, coeffs, params, jacobians):
         xi = float(coeffs.get("xi", 0.0))

@@ -148,8 +148,8 @@ def read_camchain(path: PathArg, text: str | None = None):
         xi = None
         if model == "omni":
             xi, intr = float(intr[0]), intr[1:]
-            if not xi >= 0:
-                raise FormatError(p, c.line_of("intrinsics"), f"{key}: omni's xi must be >= 0, found {xi!r}")
+            if not xi > -1:
+                raise FormatError(p, c.line_of("intrinsics"), f"{key}: omni's xi must be > -1, found {xi!r}")
         dmodel = str(c["distortion_model"])
         coeffs = (as_floats(c.get("distortion_coeffs", []), p, c.line_of("distortion_coeffs"),
                             f"{key}.distortion_coeffs") if c.get("distortion_coeffs") is not None else np.zeros(0))
