@@ -214,3 +214,34 @@ def test_the_local_cluster_has_no_dashboard_and_a_busy_port_8787_gives_no_warnin
         assert not [w for w in recwarn if "already in use" in str(w.message)]     # (pytest holds warnings)
     finally:
         busy.close()
+
+
+def test_this_process_works_beside_a_cluster_and_the_order_and_failures_hold(capfd):
+    # 12 items of up to 30 ms: this process starts on them while the one-worker cluster comes up
+    items = list(range(12)) * 4
+    result = run_batch(slow_square, items, workers=2, progress=False, this_process_works=True,
+                       chunks_per_worker=6)
+    assert len(result.results) == len(items)
+    for k, (x, r) in enumerate(zip(items, result.results)):
+        if x == 5:
+            assert isinstance(r, TaskFailure) and r.message == "RuntimeError: item five is broken"
+        else:
+            assert r == x * x, k
+    info = result.info
+    assert info.mode == "local-cluster" and info.workers == 2 and info.n_items == len(items)
+    assert 0 < info.in_process_items <= len(items)
+    assert "this process and 1 worker process" in info.reason
+    assert capfd.readouterr().err == ""
+
+
+def test_this_process_does_the_batch_alone_when_the_cluster_cannot_start(monkeypatch):
+    import rigcal.pipeline.batch as batch
+
+    def refuse(n_workers, dashboard):
+        raise OSError("no ports left")
+
+    monkeypatch.setattr(batch, "_local_cluster", refuse)
+    result = run_batch(slow_square, ITEMS, workers=2, progress=False, this_process_works=True)
+    check(result.results)
+    assert result.info.mode == "in-process" and result.info.in_process_items == len(ITEMS)
+    assert "did not start (OSError: no ports left)" in result.info.reason

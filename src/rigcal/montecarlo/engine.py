@@ -137,8 +137,11 @@ def run_montecarlo(scenario: Scenario, trials: int | None = None, seed: int | No
     items = [(d, p, a, min(a + CHUNK_TRIALS, sc.trials)) for p in sc.pipelines
              for a in range(0, sc.trials, CHUNK_TRIALS)]
     # chunks of ~0.5 s: fine enough that the last ones leave no worker idle for long
+    # this process works beside the cluster's workers: it has built the scene already, and on a
+    # 2-core machine a second worker process would pay its imports and the scene again
     result = run_batch(run_chunk, items, scheduler=scheduler, workers=workers, progress=progress,
-                       description="Monte Carlo trials", chunks_per_worker=CHUNKS_PER_WORKER)
+                       description="Monte Carlo trials", chunks_per_worker=CHUNKS_PER_WORKER,
+                       this_process_works=True)
     samples: dict[str, list[Array]] = {p: [] for p in sc.pipelines}
     for (_, p, a, b), r in zip(items, result.results):
         samples[p].append(np.full((b - a, len(QUANTITIES)), np.nan) if isinstance(r, TaskFailure) else r)

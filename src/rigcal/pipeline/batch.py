@@ -14,7 +14,9 @@ per-image work of a few milliseconds.
   :data:`CLUSTER_STARTUP_S`; so a small batch (a few dozen images) never pays a cluster's start-up
   and a large one runs on every core.  :class:`BatchInfo` records the mode and why (``reason``).
 * ``workers=N`` (N > 1): a :class:`distributed.LocalCluster` of N worker *processes* (at most one
-  per item; one thread each), started for the batch and shut down after it.
+  per item; one thread each), started for the batch and shut down after it.  With
+  ``this_process_works=True`` (the Monte Carlo) the N workers are this process and a cluster of N - 1
+  (:func:`_run_shared`): CPU-bound items whose set-up this process has paid already.
 * ``scheduler="tcp://host:8786"``: the tasks go to that running Dask scheduler and its workers
   (``workers`` is then ignored).  The workers need rigcal installed and must see the same files.
 * ``workers=1``, or a single item, runs in this process without a cluster (no start-up cost).
@@ -345,13 +347,111 @@ def _show_dashboard(client: Any) -> str | None:
     return str(link)
 
 
+def _run_shared(func: Callable[[Any], Any], items: Sequence[Any], n_workers: int, progress: bool,
+                description: str, done: int = 0, per_worker: int = CHUNKS_PER_WORKER) -> BatchResult:
+    """The items on ``n_workers`` processes of which this is one: a local cluster of ``n_workers - 1``
+    worker processes is started in a thread while this process works through the chunks from the front;
+    once it is up, the cluster is kept fed with chunks from the back (two per worker in flight), so the
+    two ends meet wherever the speeds put them.  This process has the imports and caches already
+    (e.g. the Monte Carlo scene); a worker process that would have to pay them again is saved.  When
+    the cluster cannot start, this process does everything (``info.reason`` says so)."""
+    import threading
+    from collections import deque
+
+    bounds = chunk_bounds(len(items), max(1, n_workers), per_worker)
+    queue = deque(range(len(bounds)))
+    results: list[Any] = [None] * len(items)
+    info = BatchInfo("local-cluster", n_workers, len(items))
+    up: dict[str, Any] = {}
+
+    def start() -> None:
+        t = time.perf_counter()
+        try:
+            from distributed import Client  # Dask only when a batch runs on a cluster
+
+            cluster = _local_cluster(n_workers - 1, False)
+            up["cluster"], up["client"] = cluster, Client(cluster, set_as_default=False)
+        except Exception as e:  # noqa: BLE001 - without a cluster this process does the batch alone
+            up["error"] = _one_line(e)
+        up["startup_s"] = time.perf_counter() - t
+
+    starter = threading.Thread(target=start, name="rigcal-cluster-start", daemon=True)
+    in_flight: dict[Any, int] = {}
+    here = 0
+    t0 = time.perf_counter()
+    with _quiet_distributed(), _progress(progress, done + len(items), description) as bar:
+        task = bar.add_task(description, total=done + len(items), completed=done)
+        if n_workers > 1:
+            starter.start()
+
+        completed: list[Any] = []        # distributed.as_completed over the submitted futures
+
+        def harvest(block: bool) -> None:
+            if block:
+                # the next future to finish that is still in flight (those harvested by done() are
+                # yielded again by the iterator and skipped)
+                for fut in completed[0]:
+                    if fut in in_flight:
+                        break
+            for fut in [f for f in in_flight if f.done()]:
+                a, b = bounds[in_flight.pop(fut)]
+                if fut.status == "error":
+                    results[a:b] = [TaskFailure(_one_line(fut.exception()))] * (b - a)
+                elif fut.status == "cancelled":
+                    results[a:b] = [TaskFailure("the task was cancelled (its worker was lost)")] * (b - a)
+                else:
+                    results[a:b] = fut.result()
+                fut.release()
+                bar.advance(task, b - a)
+
+        try:
+            while queue or in_flight:
+                client = up.get("client")
+                if client is not None:
+                    if not completed:
+                        from distributed import as_completed  # Dask only when a batch runs on a cluster
+
+                        completed.append(as_completed(loop=client.loop))
+                    if in_flight:
+                        harvest(block=not queue)
+                    while queue and len(in_flight) < 2 * (n_workers - 1):
+                        k = queue.pop()
+                        a, b = bounds[k]
+                        fut = client.submit(functools.partial(_run_chunk, func), items[a:b], pure=False)
+                        in_flight[fut] = k
+                        completed[0].add(fut)
+                if queue:
+                    a, b = bounds[queue.popleft()]
+                    results[a:b] = [_run_task(func, item, on_worker=False) for item in items[a:b]]
+                    here += b - a
+                    bar.advance(task, b - a)
+        finally:
+            t2 = time.perf_counter()
+            if starter.is_alive():
+                starter.join()
+            for key in ("client", "cluster"):
+                if key in up:
+                    up[key].close()
+            info.shutdown_s = time.perf_counter() - t2
+    info.run_s = t2 - t0
+    info.startup_s = float(up.get("startup_s", 0.0))
+    info.in_process_items = here
+    if "error" in up:
+        info.mode, info.workers = "in-process", 1
+        info.reason = f"the local cluster did not start ({up['error']})"
+    return BatchResult(results, info)
+
+
 def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str | None = None,
               workers: int | None = None, progress: bool = True, description: str = "working",
-              dashboard: bool = False, chunks_per_worker: int = CHUNKS_PER_WORKER) -> BatchResult:
+              dashboard: bool = False, chunks_per_worker: int = CHUNKS_PER_WORKER,
+              this_process_works: bool = False) -> BatchResult:
     """:func:`map_images` that also says how the batch ran (:class:`BatchInfo`: mode, why, workers, times).
 
     ``chunks_per_worker``: how finely a cluster's share is cut (more: a better balance at the end of the
-    batch for long items, at a task's cost each)."""
+    batch for long items, at a task's cost each).  ``this_process_works``: a local cluster of N workers
+    is this process and N - 1 worker processes (:func:`_run_shared`), for CPU-bound items whose set-up
+    this process has already paid; not with a scheduler or a dashboard."""
     items = list(items)
     if workers is not None and workers < 1:
         raise InputError(f"the number of workers must be at least 1, got {workers}", option="workers")
@@ -370,9 +470,27 @@ def run_batch(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str |
                 return head
             done, first = head.results, head.info
 
+    rest = items[len(done):]
+    if this_process_works and scheduler is None and not dashboard:
+        n = min(workers or available_cpus(), len(rest) + 1)
+        if first is not None:
+            reason = first.reason
+        else:
+            reason = f"{workers} workers asked"
+        shared = _run_shared(func, rest, n, progress, description, len(done), chunks_per_worker)
+        if shared.info.mode == "local-cluster":
+            shared.info.reason = f"{reason} (this process and {n - 1} worker process(es))"
+        else:
+            shared.info.reason = f"{reason}, but {shared.info.reason}"
+        if first is not None:
+            shared.info.estimate_s = first.estimate_s
+            shared.info.in_process_items += len(done)
+            shared.info.run_s += first.run_s
+        shared.info.n_items = len(items)
+        return BatchResult(done + shared.results, shared.info)
+
     from distributed import Client  # Dask only when a batch runs on a cluster: a .pts calibration never loads it
 
-    rest = items[len(done):]
     with _quiet_distributed():
         t0 = time.perf_counter()
         cluster = None
