@@ -108,8 +108,13 @@ def run(quick: bool, out: Path | None) -> str:
         n = 500 if quick else 5000
         scen.write_text(f'trials = {n}\nseed = 7\npipelines = ["zhang-dlc"]\npixel_sigma = 0.2\n')
         base = ["montecarlo", str(scen), "--no-first-order", "--overwrite"]
-        t2 = _cli_time(base + ["--workers", "2", "--out", str(Path(d) / "w2.json")])
-        t1 = _cli_time(base + ["--workers", "1", "--out", str(Path(d) / "w1.json")])
+        # interleaved rounds (the machine is shared and noisy): the medians and each round's ratio
+        rounds = 1 if quick else 3
+        t1s, t2s = [], []
+        for _ in range(rounds):
+            t2s.append(_cli_time(base + ["--workers", "2", "--out", str(Path(d) / "w2.json")]))
+            t1s.append(_cli_time(base + ["--workers", "1", "--out", str(Path(d) / "w1.json")]))
+        t1, t2 = float(np.median(t1s)), float(np.median(t2s))
         import json
         a, b = (json.loads((Path(d) / f).read_text())["pipelines"]["zhang-dlc"]["quantities"] for f in ("w1.json",
                                                                                                      "w2.json"))
@@ -126,8 +131,11 @@ def run(quick: bool, out: Path | None) -> str:
             p.wait()
         both = time.perf_counter() - t
     lines += ["", f"### Speed ({n} Zhang-DLC trials, whole command, no first order)", "",
+              f"Median of {rounds} interleaved round(s); per round (1 worker / 2 workers): "
+              + ", ".join(f"{a:.1f} / {b:.1f} s ({a / b:.2f}x)" for a, b in zip(t1s, t2s)) + ".", "",
               "| workers | seconds | speed-up |", "| --- | --- | --- |",
-              f"| 1 (this process) | {t1:.1f} | 1.00 |", f"| 2 (local cluster) | {t2:.1f} | {t1 / t2:.2f} |", "",
+              f"| 1 (this process) | {t1:.1f} | 1.00 |",
+              f"| 2 (this process and a local cluster of 1 worker process) | {t2:.1f} | {t1 / t2:.2f} |", "",
               f"Identical results with 1 and 2 workers: {'yes' if same else 'NO'}. The machine's ceiling for two "
               f"processes: two independent 1-worker runs of {m} trials at once take {both:.1f} s against "
               f"{one:.1f} s for one alone, a throughput of {2 * one / both:.2f}x."]
