@@ -14,7 +14,7 @@ from rigcal.errors import DegenerateDataError, InputError
 from rigcal.measure.spheres import fit_sphere, fit_sphere_bar
 from rigcal.montecarlo.engine import CHUNK_TRIALS, run_chunk, run_montecarlo
 from rigcal.montecarlo.pipelines import QUANTITIES
-from rigcal.montecarlo.scenario import parse_scenario
+from rigcal.montecarlo.scenario import parse_scenario, read_scenario
 from rigcal.montecarlo.stats import anderson_darling
 
 
@@ -99,6 +99,68 @@ def test_the_command_writes_the_contracted_json_and_report(tmp_path):
         assert v["std"] > 0 and 0 <= v["ad_p"] <= 1 and v["first_order_std"] > 0
     html = (tmp_path / "mc.html").read_text()
     assert html.count("<img") == 2 and "convergence" in html
+
+
+# ------------------------------------------------------------------ a user's own calibration
+@pytest.fixture(scope="module")
+def rig_calibration(tmp_path_factory):
+    """A 2-camera rig calibrated from a simulated scene with a few outliers (dropped by rejection)."""
+    from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+    from rigcal.simulate import simulate_scene
+    ds, _ = simulate_scene(n_stations=12, n_cameras=2, pixel_sigma=0.3, outlier_fraction=0.01, seed=5)
+    cal = calibrate_stage1(ds, Stage1Options(terms=("radial3", "radial5")))
+    assert cal.dropped
+    path = tmp_path_factory.mktemp("own") / "cal.json"
+    cal.save_json(path)
+    return path
+
+
+def test_a_calibrations_own_monte_carlo_matches_its_covariance(rig_calibration, tmp_path):
+    (tmp_path / "s.toml").write_text(f'trials = 200\nseed = 4\n[pipelines.calibration]\nfile = "{rig_calibration}"\n')
+    res = run_montecarlo(read_scenario(tmp_path / "s.toml"), progress=False)
+    doc = res.to_json()["pipelines"]["calibration"]
+    q = doc["quantities"]
+    assert list(q)[:2] == ["left.fx", "left.fy"] and "right.Tz" in q and "right.Rz" in q and "left.Tx" not in q
+    assert doc["failed_trials"] == 0 and doc["pixel_sigma"] == pytest.approx(0.3, rel=0.1)
+    n = res.trials
+    for name, v in q.items():
+        # the std of a std over n normal samples is std / sqrt(2 n): 5 % here; 4 sigma
+        assert abs(v["std"] / v["first_order_std"] - 1) < 4 / np.sqrt(2 * n), (name, v)
+        assert abs(v["mean"]) < 4 * v["first_order_std"] / np.sqrt(n), (name, v)
+        assert abs(v["nominal"]) < 1e-6 * v["first_order_std"]        # no noise: the calibration itself
+    # a chosen noise scales every std
+    (tmp_path / "t.toml").write_text(f'trials = 20\n[pipelines.calibration]\nfile = "{rig_calibration}"\n'
+                                     'pixel_sigma = 0.6\n')
+    fo = run_montecarlo(read_scenario(tmp_path / "t.toml"), progress=False).first_order["calibration"]
+    ratio = fo / np.array([v["first_order_std"] for v in q.values()])
+    assert np.allclose(ratio, 0.6 / doc["pixel_sigma"])
+
+
+def test_a_calibrations_trials_do_not_depend_on_their_chunk(rig_calibration):
+    sc = parse_scenario({"trials": 6, "pipelines": {"calibration": {"file": str(rig_calibration)}}})
+    d = sc.to_dict()
+    a = run_chunk((d, "calibration", 0, 6))
+    b = np.concatenate([run_chunk((d, "calibration", 0, 2)), run_chunk((d, "calibration", 2, 6))])
+    assert np.array_equal(a, b) and np.all(np.isfinite(a))
+
+
+@pytest.mark.parametrize("text, words", [
+    ('pipelines = ["calibration"]\n', "needs its result file"),
+    ('[pipelines.calibration]\nfile = "nope.json"\n', "does not exist"),
+    ('[pipelines.calibration]\nfile = "{cal}"\nperturb = {{ k1 = 0.05 }}\n', "unknown key 'perturb'"),
+    ('[pipelines.calibration]\nfile = "{cal}"\npixel_sigma = -1\n', "pixel_sigma must be a number > 0"),
+])
+def test_bad_calibration_pipelines_are_refused(rig_calibration, tmp_path, text, words):
+    (tmp_path / "s.toml").write_text(text.format(cal=rig_calibration))
+    r = CliRunner().invoke(app, ["montecarlo", str(tmp_path / "s.toml"), "--trials", "3"])
+    assert r.exit_code == 2 and words in r.output and len(r.output.strip().splitlines()) == 1, r.output
+
+
+def test_a_file_that_is_no_calibration_is_a_one_line_error(tmp_path):
+    (tmp_path / "x.json").write_text("[1, 2]\n")
+    (tmp_path / "s.toml").write_text('[pipelines.calibration]\nfile = "x.json"\n')
+    r = CliRunner().invoke(app, ["montecarlo", str(tmp_path / "s.toml"), "--trials", "3"])
+    assert r.exit_code == 2 and "x.json" in r.output and len(r.output.strip().splitlines()) == 1, r.output
 
 
 def test_the_seeds_findings_tsai_largest_zhang_smallest():

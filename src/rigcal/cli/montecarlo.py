@@ -41,21 +41,26 @@ def montecarlo_command(
         sc = read_scenario(scenario)
         result = run_montecarlo(sc, trials, seed, workers, scheduler, with_first_order=not no_first_order)
     doc = result.to_json()
-    table = Table(box=box.SIMPLE_HEAVY, title=f"{result.trials} trials per pipeline, seed {result.seed} "
-                                              "(mm, degrees; mean, std, first-order std, Anderson-Darling p)")
-    table.add_column("quantity")
-    for p in doc["pipelines"]:
-        table.add_column(p, justify="right")
-    first = next(iter(doc["pipelines"].values()))
-    for q in first["quantities"]:
-        cells = []
-        for p, e in doc["pipelines"].items():
-            v = e["quantities"][q]
-            fo = v["first_order_std"]
-            cells.append(f"{_g(v['mean'])} ± {_g(v['std'])}" + (f" ({_g(fo)})" if fo is not None else "")
-                         + f" p={_g(v['ad_p'], 2)}")
-        table.add_row(q, *cells)
-    console.print(table)
+    # one table per set of quantities: the seed's pipelines share theirs, a calibration has its own
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for p, e in doc["pipelines"].items():
+        groups.setdefault(tuple(e["quantities"]), []).append(p)
+    for names, pipes in groups.items():
+        units = ("target units, degrees, the model's own" if pipes == ["calibration"] else "mm, degrees")
+        table = Table(box=box.SIMPLE_HEAVY, title=f"{result.trials} trials per pipeline, seed {result.seed} "
+                                                  f"({units}; mean, std, first-order std, Anderson-Darling p)")
+        table.add_column("quantity")
+        for p in pipes:
+            table.add_column(p, justify="right")
+        for q in names:
+            cells = []
+            for p in pipes:
+                v = doc["pipelines"][p]["quantities"][q]
+                fo = v["first_order_std"]
+                cells.append(f"{_g(v['mean'])} ± {_g(v['std'])}" + (f" ({_g(fo)})" if fo is not None else "")
+                             + f" p={_g(v['ad_p'], 2)}")
+            table.add_row(q, *cells)
+        console.print(table)
     for p, e in doc["pipelines"].items():
         if e["failed_trials"]:
             say(f"{p}: {e['failed_trials']} of {result.trials} trials failed (left out of the statistics)")

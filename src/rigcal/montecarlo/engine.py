@@ -2,12 +2,15 @@
 propagation of the same scenario.
 
 Trial k of pipeline p draws its inputs from its own generator, ``default_rng([seed, p's index in
-PIPELINES, k])``: the result of a trial does not depend on which chunk, worker or machine ran it, so a
+ALL_PIPELINES, k])``: the result of a trial does not depend on which chunk, worker or machine ran it, so a
 run is reproducible for a given seed whatever the worker count.  Chunks of :data:`CHUNK_TRIALS`
 trials are the Dask tasks (:func:`rigcal.pipeline.batch.run_batch`: in this process for a small run,
 a local cluster of one process per CPU for a large one, ``workers=N``, or a running scheduler), so the
 scheduler's cost per task stays small against the trials'.  A trial whose calibration fails counts as
 failed (NaN), and is reported.
+
+The ``calibration`` pipeline (a user's own calibration, :mod:`rigcal.montecarlo.own_calibration`)
+runs through the same chunks and streams; its quantities are the calibration's parameters.
 
 First order (:func:`first_order`): at the nominal inputs (no noise, no error), the derivative of every
 quantity with respect to every perturbed input, by central differences, gives ``var q = sum_k
@@ -32,8 +35,8 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.dataset import Dataset, Station, View
+from rigcal.montecarlo.own_calibration import CalibrationTrials, trials_of_file
 from rigcal.montecarlo.pipelines import (
-    PIPELINES,
     QUANTITIES,
     ZHANG_TERMS,
     CameraEstimate,
@@ -43,7 +46,7 @@ from rigcal.montecarlo.pipelines import (
     evaluate,
     nominal_zhang_guess,
 )
-from rigcal.montecarlo.scenario import Scenario
+from rigcal.montecarlo.scenario import ALL_PIPELINES, CALIBRATION, Scenario
 from rigcal.montecarlo.scene import Scene, SceneSpec, build_scene
 from rigcal.montecarlo.stats import anderson_darling, convergence
 from rigcal.pipeline.batch import BatchInfo, TaskFailure, run_batch
@@ -65,9 +68,31 @@ def _zhang_start(spec: SceneSpec):
     return nominal_zhang_guess(_scene(spec))
 
 
+def _rng(scenario: Scenario, pipeline: str, trial: int) -> np.random.Generator:
+    return np.random.default_rng([scenario.seed, ALL_PIPELINES.index(pipeline), trial])
+
+
+def calibration_trials(scenario: Scenario) -> CalibrationTrials:
+    """The ``calibration`` pipeline's trials (:mod:`rigcal.montecarlo.own_calibration`)."""
+    if scenario.calibration is None:
+        raise ValueError("the scenario names no calibration file")
+    return trials_of_file(scenario.calibration)
+
+
+def calibration_sigma(scenario: Scenario) -> float:
+    """The ``calibration`` pipeline's pixel noise per axis: the scenario's, else the file's own estimate."""
+    s = scenario.calibration_sigma
+    return calibration_trials(scenario).sigma if s is None else float(s)
+
+
+def quantity_names(scenario: Scenario, pipeline: str) -> tuple[str, ...]:
+    """The quantities a pipeline reports: the seed's :data:`QUANTITIES`, or a calibration's parameters."""
+    return calibration_trials(scenario).names if pipeline == CALIBRATION else QUANTITIES
+
+
 def draw_inputs(scenario: Scenario, pipeline: str, trial: int, scene: Scene) -> Draw:
     """Trial ``trial``'s inputs (module docstring: its own generator)."""
-    rng = np.random.default_rng([scenario.seed, list(PIPELINES).index(pipeline), trial])
+    rng = _rng(scenario, pipeline, trial)
     factors = {k: float(rng.normal(0.0, e / 2.0)) for k, e in sorted(scenario.perturb.get(pipeline, {}).items())}
     s = scenario.pixel_sigma
     noise_t = rng.normal(0.0, s, (len(scene.uv_target),) + scene.uv_target[0].shape)
@@ -79,6 +104,8 @@ def run_chunk(item: tuple[dict, str, int, int]) -> Array:
     """One Dask task: trials ``start..stop`` of a pipeline, (stop - start, Q) (NaN rows: failed trials)."""
     scenario_d, pipeline, start, stop = item
     scenario = Scenario.from_dict(scenario_d)
+    if pipeline == CALIBRATION:
+        return _calibration_chunk(scenario, start, stop)
     scene = _scene(scenario.scene)
     start_guess = _zhang_start(scenario.scene) if pipeline == "zhang-dlc" else None
     out = np.full((stop - start, len(QUANTITIES)), np.nan)
@@ -87,6 +114,19 @@ def run_chunk(item: tuple[dict, str, int, int]) -> Array:
             out[k - start] = evaluate(scene, pipeline, draw_inputs(scenario, pipeline, k, scene), start_guess)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             pass                              # a failed calibration: NaN, counted in the summary
+    return out
+
+
+def _calibration_chunk(scenario: Scenario, start: int, stop: int) -> Array:
+    """Trials ``start..stop`` of the ``calibration`` pipeline, (stop - start, Q)."""
+    ct = calibration_trials(scenario)
+    sigma = calibration_sigma(scenario)
+    out = np.full((stop - start, len(ct.names)), np.nan)
+    for k in range(start, stop):
+        try:
+            out[k - start] = ct.trial(_rng(scenario, CALIBRATION, k).normal(0.0, sigma, ct.predicted.shape))
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+            pass
     return out
 
 
@@ -100,6 +140,11 @@ class MonteCarloResult:
     nominal: dict[str, Array] = field(default_factory=dict)
     seconds: float = 0.0
     batch: BatchInfo | None = None
+    #: pipeline -> its quantities' names (default :data:`QUANTITIES`)
+    names: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def quantities(self, pipeline: str) -> tuple[str, ...]:
+        return self.names.get(pipeline, QUANTITIES)
 
     def failed(self, pipeline: str) -> int:
         return int(np.sum(~np.all(np.isfinite(self.samples[pipeline]), axis=1)))
@@ -109,7 +154,7 @@ class MonteCarloResult:
         pipes = {}
         for p, x in self.samples.items():
             quantities = {}
-            for k, q in enumerate(QUANTITIES):
+            for k, q in enumerate(self.quantities(p)):
                 v = x[:, k][np.isfinite(x[:, k])]
                 a, pv = anderson_darling(v)
                 quantities[q] = {"mean": float(v.mean()) if v.size else None,
@@ -120,6 +165,9 @@ class MonteCarloResult:
                                  "convergence": convergence(x[:, k])}
             pipes[p] = {"quantities": quantities, "failed_trials": self.failed(p),
                         "perturb": self.scenario.perturb.get(p, {})}
+            if p == CALIBRATION:
+                pipes[p].update(file=self.scenario.calibration, pixel_sigma=calibration_sigma(self.scenario),
+                                units={"T": "target units", "R": "degrees", "intrinsics": "the model's own"})
         return {"format": "rigcal-montecarlo", "version": 1, "trials": self.trials, "seed": self.seed,
                 "pixel_sigma": self.scenario.pixel_sigma, "units": {"T": "mm", "R": "degrees", "X": "mm"},
                 "pipelines": pipes, "seconds": self.seconds,
@@ -133,6 +181,8 @@ def run_montecarlo(scenario: Scenario, trials: int | None = None, seed: int | No
     sc = dataclasses.replace(scenario, trials=int(trials or scenario.trials),
                              seed=int(scenario.seed if seed is None else seed))
     t0 = time.perf_counter()
+    if CALIBRATION in sc.pipelines:
+        calibration_trials(sc)                 # a bad calibration file refused before any trial runs
     d = sc.to_dict()
     items = [(d, p, a, min(a + CHUNK_TRIALS, sc.trials)) for p in sc.pipelines
              for a in range(0, sc.trials, CHUNK_TRIALS)]
@@ -142,11 +192,12 @@ def run_montecarlo(scenario: Scenario, trials: int | None = None, seed: int | No
     result = run_batch(run_chunk, items, scheduler=scheduler, workers=workers, progress=progress,
                        description="Monte Carlo trials", chunks_per_worker=CHUNKS_PER_WORKER,
                        this_process_works=True)
+    names = {p: quantity_names(sc, p) for p in sc.pipelines}
     samples: dict[str, list[Array]] = {p: [] for p in sc.pipelines}
     for (_, p, a, b), r in zip(items, result.results):
-        samples[p].append(np.full((b - a, len(QUANTITIES)), np.nan) if isinstance(r, TaskFailure) else r)
+        samples[p].append(np.full((b - a, len(names[p])), np.nan) if isinstance(r, TaskFailure) else r)
     out = MonteCarloResult(sc, sc.trials, sc.seed, {p: np.concatenate(v) for p, v in samples.items()},
-                           batch=result.info)
+                           batch=result.info, names=names)
     if with_first_order:
         for p in sc.pipelines:
             out.nominal[p], out.first_order[p] = first_order(sc, p)
@@ -163,7 +214,11 @@ def _central(f, x0: float, h: float) -> Array:
 
 
 def first_order(scenario: Scenario, pipeline: str) -> tuple[Array, Array]:
-    """``(nominal quantities, first-order std)`` (Q,) of one pipeline (module docstring)."""
+    """``(nominal quantities, first-order std)`` (Q,) of one pipeline (module docstring); for the
+    ``calibration`` pipeline the calibration's own covariance at the trials' noise."""
+    if pipeline == CALIBRATION:
+        ct = calibration_trials(scenario)
+        return ct.trial(None), ct.first_order_std(calibration_sigma(scenario))
     scene = _scene(scenario.scene)
     sigma = scenario.pixel_sigma
     nominal = evaluate(scene, pipeline, Draw())

@@ -21,18 +21,28 @@ def _histograms(result: MonteCarloResult, pipeline: str) -> bytes:
     from rigcal.report.figures import _fig, to_png  # matplotlib: only when a report is asked for
 
     x = result.samples[pipeline]
+    names = result.quantities(pipeline)
     fig, axes = _fig((9.0, 5.2), nrows=2, ncols=3)
-    for ax, q in zip(np.ravel(axes), HISTOGRAMS):
-        v = x[:, QUANTITIES.index(q)]
+    for ax in np.ravel(axes)[len(_shown(result, pipeline)):]:
+        ax.set_visible(False)
+    for ax, q in zip(np.ravel(axes), _shown(result, pipeline)):
+        v = x[:, names.index(q)]
         v = v[np.isfinite(v)]
         ax.hist(v, bins=40, density=True, color="#4477aa", alpha=0.8)
         if v.size > 1 and v.std() > 0:
             g = np.linspace(v.min(), v.max(), 200)
             m, s = v.mean(), v.std(ddof=1)
             ax.plot(g, np.exp(-0.5 * ((g - m) / s) ** 2) / (s * np.sqrt(2 * np.pi)), color="#cc3311")
-        ax.set_title(f"{q} error [mm]", fontsize=9)
-    fig.suptitle(f"{pipeline}: measurement errors over {x.shape[0]} trials (red: normal fit)", fontsize=10)
+        ax.set_title(f"{q} error" + (" [mm]" if names is QUANTITIES else ""), fontsize=9)
+    what = "measurement errors" if names is QUANTITIES else "parameter errors"
+    fig.suptitle(f"{pipeline}: {what} over {x.shape[0]} trials (red: normal fit)", fontsize=10)
     return to_png(fig)
+
+
+def _shown(result: MonteCarloResult, pipeline: str) -> tuple[str, ...]:
+    """The quantities plotted: the seed's measurement errors, or a calibration's first six parameters."""
+    names = result.quantities(pipeline)
+    return HISTOGRAMS if names is QUANTITIES else names[:6]
 
 
 def _convergence(result: MonteCarloResult, pipeline: str) -> bytes:
@@ -40,8 +50,9 @@ def _convergence(result: MonteCarloResult, pipeline: str) -> bytes:
 
     x = result.samples[pipeline]
     fig, ax = _fig((7.0, 4.0))
-    for q in HISTOGRAMS:
-        c = convergence(x[:, QUANTITIES.index(q)])
+    names = result.quantities(pipeline)
+    for q in _shown(result, pipeline):
+        c = convergence(x[:, names.index(q)])
         final = c["std"][-1]
         if final and np.isfinite(final) and final > 0:
             ax.plot(c["n"], np.array(c["std"]) / final, marker="o", ms=3, label=q)
@@ -67,10 +78,15 @@ def write_montecarlo_report(result: MonteCarloResult, path: str | Path, overwrit
         for q, v in e["quantities"].items():
             rows.append([esc(q)] + [("-" if v[k] is None else f"{v[k]:.4g}")
                                     for k in ("mean", "std", "first_order_std", "ad_statistic", "ad_p")])
-        parts.append(f"<h2>{esc(p)}</h2>" + table(["quantity", "mean", "std", "first-order std", "A*^2", "p"], rows))
+        if "file" in e:
+            parts.append(f"<h2>{esc(p)}</h2><p>{esc(e['file'])}: its own data re-simulated with "
+                         f"{e['pixel_sigma']:.4g} px noise per axis; first order: its covariance.</p>")
+        else:
+            parts.append(f"<h2>{esc(p)}</h2>")
+        parts.append(table(["quantity", "mean", "std", "first-order std", "A*^2", "p"], rows))
         if e["failed_trials"]:
             parts.append(f"<p>{e['failed_trials']} trials failed and are left out.</p>")
-        parts.append(img(_histograms(result, p), f"histograms of the measurement errors of {p}"))
+        parts.append(img(_histograms(result, p), f"histograms of the errors of {p}"))
         parts.append(img(_convergence(result, p), f"convergence of the standard deviations of {p}"))
     parts.append("</body></html>")
     return write_texts_atomic([(Path(path), "\n".join(parts) + "\n")], overwrite=overwrite)[0]

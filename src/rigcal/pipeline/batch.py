@@ -42,8 +42,10 @@ import functools
 import importlib.util
 import logging
 import os
+import threading
 import time
 import warnings
+from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, Sequence
@@ -355,9 +357,6 @@ def _run_shared(func: Callable[[Any], Any], items: Sequence[Any], n_workers: int
     two ends meet wherever the speeds put them.  This process has the imports and caches already
     (e.g. the Monte Carlo scene); a worker process that would have to pay them again is saved.  When
     the cluster cannot start, this process does everything (``info.reason`` says so)."""
-    import threading
-    from collections import deque
-
     bounds = chunk_bounds(len(items), max(1, n_workers), per_worker)
     queue = deque(range(len(bounds)))
     results: list[Any] = [None] * len(items)
