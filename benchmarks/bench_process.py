@@ -50,6 +50,8 @@ N_VIEWS, N_VIEWS_QUICK = (100, 300, 1000, 5000), (100,)
 ROUNDS, ROUNDS_QUICK = 3, 1
 ONE_CAMERA = (300, 1000, 5000)
 RIGS = (2, 4, 16)
+#: the largest rig's stations, for its own scaling rows (linear in the observations at a fixed rig)
+RIG16_STATIONS = (125, 250, 1000)
 RIG_STATIONS = 500
 MRCAL_MAX_N = 1000      # mrcal-calibrate-cameras takes minutes beyond (its uncertainty step is dense)
 RIG_SEEN = 0.4          # the fraction of the cameras that see each station
@@ -144,7 +146,8 @@ def scale_child(kind: str, size: int) -> dict:
     if kind == "views":
         ds, _ = simulate_scene(n_stations=size, terms=terms, grid=GRID, image_size=SIZE, pixel_sigma=SIGMA, seed=7)
     else:
-        ds, _ = simulate_scene(n_stations=RIG_STATIONS, n_cameras=size, terms=terms, grid=GRID, image_size=SIZE,
+        cams, stations = (size, RIG_STATIONS) if kind == "cameras" else (16, size)
+        ds, _ = simulate_scene(n_stations=stations, n_cameras=cams, terms=terms, grid=GRID, image_size=SIZE,
                                pixel_sigma=SIGMA, seed=7)
         ds = partial_visibility(ds, RIG_SEEN, seed=8)
     obs = ds.observations()
@@ -249,12 +252,14 @@ def scale_section(rows: list[dict], quick: bool) -> str:
             "the fraction of (station, camera) views with points), the time "
             "of one LM iteration's work from the closed-form start (median of 3), then the whole default "
             "`calibrate_stage1` (rejection on) with the full covariance; peak resident memory of the process. "
-            "Linear cost: per-iteration time / points constant (issue 12 c, d: within 25 %).\n")
+            "Linear cost: per-iteration time / points constant (issue 12 c, d: within 25 %); the last rows "
+            "grow the 16-camera rig's stations.\n")
     cols = ["configuration", "points", "seen", "one LM iteration (ms)", "per point (µs)", "calibrate (s)",
             "iterations", "covariance size", "peak (MB)"]
     lines = ["| " + " | ".join(cols) + " |", "| " + " | ".join("---" for _ in cols) + " |"]
     for r in rows:
-        name = f"1 camera, {r['size']} views" if r["kind"] == "views" else f"{r['size']} cameras x {RIG_STATIONS}"
+        name = (f"1 camera, {r['size']} views" if r["kind"] == "views" else
+                f"{r['size']} cameras x {RIG_STATIONS}" if r["kind"] == "cameras" else f"16 cameras x {r['size']}")
         lines.append("| " + " | ".join([name, str(r["points"]), _f(r["seen"], 2), _f(1e3 * r["iteration"]),
                                         _f(1e6 * r["iteration"] / r["points"]), _f(r["calibrate"]),
                                         str(r["iterations"]), f"{r['covariance']} + 6 per station",
@@ -320,7 +325,8 @@ def run_in_process_only(out: Path | None, quick: bool = False) -> str:
 
 def run_scale_only(out: Path | None) -> str:
     """Only the scale section (a few minutes; the whole-process section takes ten)."""
-    b = scale_section(scale([("views", n) for n in ONE_CAMERA] + [("cameras", c) for c in RIGS]), False)
+    b = scale_section(scale([("views", n) for n in ONE_CAMERA] + [("cameras", c) for c in RIGS]
+                            + [("stations", n) for n in RIG16_STATIONS]), False)
     if out is not None:
         write_section(out, b, SCALE_START, SCALE_END)
     return b
@@ -330,7 +336,8 @@ def run(quick: bool, out: Path | None) -> str:
     rounds = ROUNDS_QUICK if quick else ROUNDS
     rows = whole_process(N_VIEWS_QUICK if quick else N_VIEWS, rounds, with_mrcal=not quick)   # mrcal: 8 s
     configs = ([("views", 300), ("cameras", 2)] if quick else
-               [("views", n) for n in ONE_CAMERA] + [("cameras", c) for c in RIGS])
+               [("views", n) for n in ONE_CAMERA] + [("cameras", c) for c in RIGS]
+               + [("stations", n) for n in RIG16_STATIONS])
     scale_rows = scale(configs) if not quick else scale([("views", 300)])
     a, b = process_section(rows, rounds, quick), scale_section(scale_rows, quick)
     if out is not None:
