@@ -122,3 +122,14 @@ def test_a_splined_calibration_with_outlier_rejection_keeps_its_prior_and_covari
     free = [n for n in cal.cameras[0].distortion if std[n] > 0]
     assert len(free) > 100 and np.all(np.isfinite([std[n] for n in free]))
     assert cal.rms < 1.1 * np.sqrt(2) * SIGMA
+
+
+def test_a_splined_layout_that_does_not_reach_the_observed_field_is_refused_with_the_figures():
+    # 8 x 5 knots over 200 degrees cover |s_y| <= 0.95 in stereographic y: a 180-degree fisheye's points
+    # reach far beyond; the seed's rays are checked before the spline is fitted to them
+    from rigcal.errors import InputError
+    ds, _ = simulate_wide_scene(fisheye_camera(), n_stations=12, seed=3, pixel_sigma=SIGMA)
+    with pytest.raises(InputError) as e:
+        calibrate_stage1(ds, Stage1Options(model="splined:8x5:200", reject=False))
+    text = str(e.value)
+    assert "beyond the knots of the splined model splined:8x5:200" in text and "add rows of knots" in text

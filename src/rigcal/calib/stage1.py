@@ -209,12 +209,27 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
         P = np.einsum("nij,nj->ni", np.asarray(T)[:, :3, :3], obs.object_points[sel]) + np.asarray(T)[:, :3, 3]
         xd, yd, _, _ = cam.lens.project(P[:, 0], P[:, 1], P[:, 2], cam.distortion, (), False)
         target = lens_model(options.model)
+        covers = getattr(target, "covers", None)
+        if covers is not None:                 # the seed's rays of the observed points must be on the knots
+            with np.errstate(divide="ignore", invalid="ignore"):
+                sx, sy = (2.0 * P[:, :2] / (np.linalg.norm(P, axis=1) + P[:, 2])[:, None]).T
+            outside = int(np.sum(~covers(np.nan_to_num(sx, nan=np.inf), np.nan_to_num(sy, nan=np.inf))))
+            if outside:
+                raise _beyond_the_knots(cam.name, target, outside, len(P), sx, sy)
         coeffs = target.coefficients_fitted_to(P[:, 0], P[:, 1], P[:, 2], xd, yd)
         coeffs = {p: coeffs.get(p, 0.0) for p in target.params_of_terms(options.terms)}
         cameras.append(CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, 0.0, options.terms,
                                    coeffs, cam.name, model=options.model))
     T_cam_object = [[None if T is None else Tc @ T for T in seed.T_cam0_object] for Tc in seed.T_cam_cam0]
     return InitialGuess(cameras, [np.array(T) for T in seed.T_cam_cam0], list(seed.T_cam0_object), T_cam_object)
+
+
+def _beyond_the_knots(name: str, lens, outside: int, total: int, sx: Array, sy: Array) -> InputError:
+    """The error for observed points that a splined camera's knots do not reach (stereographic ``sx, sy``)."""
+    return InputError(f"camera {name}: {outside} of {total} observed points lie beyond the knots of the splined "
+                      f"model {lens.spec()} (it covers |s_x| <= {lens.span[0]:.5g}, |s_y| <= "
+                      f"{lens.span[1]:.5g} in stereographic coordinates, here up to {np.nanmax(np.abs(sx)):.5g}, "
+                      f"{np.nanmax(np.abs(sy)):.5g}): widen its field or add rows of knots", option="model")
 
 
 def _with_lens_gauge(iopt: IntrinsicsOptions, cameras: list[CameraModel], obs: Observations) -> IntrinsicsOptions:
@@ -236,11 +251,7 @@ def _with_lens_gauge(iopt: IntrinsicsOptions, cameras: list[CameraModel], obs: O
         xy = np.where(found[:, None], xy, cam.normalised_from_pixels(uv))
         outside = int(np.sum(~found)) + int(np.sum(~cam.lens.covers(xy[found, 0], xy[found, 1])))
         if outside:
-            raise InputError(f"camera {cam.name}: {outside} of {len(uv)} observed points lie beyond the knots of "
-                             f"the splined model {cam.lens.spec()} (it covers |s_x| <= {cam.lens.span[0]:.3g}, "
-                             f"|s_y| <= {cam.lens.span[1]:.3g} in stereographic coordinates, here up to "
-                             f"{np.abs(xy[:, 0]).max():.3g}, {np.abs(xy[:, 1]).max():.3g}): widen its field or add "
-                             f"rows of knots", option="model")
+            raise _beyond_the_knots(cam.name, cam.lens, outside, len(uv), xy[:, 0], xy[:, 1])
         reached = cam.lens.reached_params(xy[found, 0], xy[found, 1])
         extra[cam.name] = tuple(gauge) + tuple(p for p in cam.distortion if p not in reached)
         points[cam.name] = (xy[found, 0], xy[found, 1])

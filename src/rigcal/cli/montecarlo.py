@@ -1,5 +1,5 @@
 """``rigcal montecarlo SCENARIO.toml``: Monte Carlo propagation of calibration uncertainty through the
-camera-projector pipelines of seed 001, on Dask (docs/montecarlo.md)."""
+camera-projector pipelines of seed 001, or through a user's own calibration, on Dask (docs/montecarlo.md)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from rigcal.cli._common import check_outputs, check_workers, console, exit_on_er
 
 
 def montecarlo_command(
-    scenario: Path = typer.Argument(..., help="SCENARIO.toml: pipelines, perturbations, trials, seed."),
+    scenario: Path = typer.Argument(..., help="SCENARIO.toml: pipelines (dlc-dlc, tsai-dlc, zhang-dlc; calibration: "
+                                              "your own result file), perturbations, trials, seed."),
     trials: Optional[int] = typer.Option(None, "--trials", help="Trials per pipeline (default: the scenario's)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default: the scenario's)."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: this process "

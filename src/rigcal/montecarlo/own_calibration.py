@@ -18,7 +18,10 @@ calibration result (any model, any rig, with or without a board warp) as the tru
 The first-order std of the same scenario is the calibration's covariance, ``sigma2 (J^T J)^-1``, scaled
 to the trials' noise, ``pixel_sigma^2 / sigma2``.  Monte Carlo std over first-order std near 1 says the
 reported uncertainty is what repeated calibrations would show; far from 1 (a poorly constrained
-parameter, a strongly nonlinear model) it says where the first-order figure cannot be trusted.
+parameter, a strongly nonlinear model) it says where the first-order figure cannot be trusted.  A
+regularised model (the splined one) is the exception by construction: for the control values the data
+barely reach, its covariance is the prior's own spread (``fx c / 1000``), which the trials, drawing the
+pixel noise alone, do not sample; their std is smaller there.
 """
 
 from __future__ import annotations
