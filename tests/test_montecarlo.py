@@ -136,6 +136,24 @@ def test_a_calibrations_own_monte_carlo_matches_its_covariance(rig_calibration, 
     assert np.allclose(ratio, 0.6 / doc["pixel_sigma"])
 
 
+def test_a_calibrations_board_warp_is_a_quantity_of_its_monte_carlo(tmp_path):
+    from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+    from rigcal.camera import CameraModel
+    from rigcal.montecarlo.own_calibration import build_trials
+    from rigcal.simulate.wide import simulate_wide_scene
+    cam = CameraModel(1280, 960, 1100.0, 1101.0, 640.5, 479.0, 0.0, ("radial3",), {"k1": -0.15})
+    ds, _ = simulate_wide_scene(cam, n_stations=12, grid=(11, 8), pitch=50.0, pixel_sigma=0.2, seed=3,
+                                max_angle_deg=28, warp=(1.0, 0.6))
+    cal = calibrate_stage1(ds, Stage1Options(terms=("radial3",), reject=False, board_warp="paraboloid"))
+    ct = build_trials(cal)
+    assert ct.names[-2:] == ("board.warp1", "board.warp2")
+    assert np.all(ct.trial(None) == 0)                        # no noise: the calibration itself
+    rng = np.random.default_rng(1)
+    e = np.array([ct.trial(rng.normal(0, ct.sigma, ct.predicted.shape)) for _ in range(60)])
+    ratio = e.std(axis=0, ddof=1) / ct.first_order_std(ct.sigma)
+    assert np.all(np.abs(ratio - 1) < 4 / np.sqrt(2 * len(e))), dict(zip(ct.names, ratio.round(3)))
+
+
 def test_a_calibrations_trials_do_not_depend_on_their_chunk(rig_calibration):
     sc = parse_scenario({"trials": 6, "pipelines": {"calibration": {"file": str(rig_calibration)}}})
     d = sc.to_dict()

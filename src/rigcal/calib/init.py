@@ -42,6 +42,8 @@ class InitialGuess:
     T_cam_cam0: list[Array]              # per camera, [0] = identity
     T_cam0_object: list[Array | None]    # per station; None where no camera could locate the target
     T_cam_object: list[list[Array | None]]   # [camera][station] per-view poses used
+    #: the board warp's coefficients to start from (None: a flat board; used when Stage 1 estimates one)
+    warp: Array | None = None
 
 
 def target_plane_frame(points: Array) -> tuple[Array, bool]:

@@ -303,6 +303,8 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         lo, hi = board_extent(obs.object_points)
         warp = BoardWarpSpec(options.board_warp, lo, hi)
     warp_c = np.zeros(0 if warp is None else warp.n)
+    if warp is not None and init.warp is not None and np.size(init.warp) == warp.n:
+        warp_c = np.asarray(init.warp, dtype=float).copy()      # e.g. a re-solve started at a calibration
     # the current estimate of every located station's pose, kept across solves over station subsets
     poses = {s: init.T_cam0_object[s] for s in located}
     theta = [c.params for c in cameras]

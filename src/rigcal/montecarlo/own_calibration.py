@@ -13,7 +13,8 @@ calibration result (any model, any rig, with or without a board warp) as the tru
   at the truth, and records the errors ``estimate - truth`` of every free intrinsic parameter of every
   camera (``cam0.fx``, ``cam0.k1``, ...) and of every other camera's rig pose (``cam1.Tx`` ... ``cam1.Rz``:
   translation difference in target units, rotation vector of ``R_est R_true^T`` in degrees, the
-  perturbation Stage 1's covariance is expressed in).
+  perturbation Stage 1's covariance is expressed in) and, when the board's warp was estimated, of its
+  coefficients (``board.warp1``, ...: target units).
 
 The first-order std of the same scenario is the calibration's covariance, ``sigma2 (J^T J)^-1``, scaled
 to the trials' noise, ``pixel_sigma^2 / sigma2``.  Monte Carlo std over first-order std near 1 says the
@@ -70,7 +71,7 @@ class CalibrationTrials:
     predicted: Array                       # (M, 2)
     stations: list[int]                    # the calibration's stations that take part, in order
     names: tuple[str, ...]                 # the quantities
-    index: list[tuple[int, str, int]]      # per quantity: (camera, "intrinsic" | "pose", column)
+    index: list[tuple[int, str, int]]      # per quantity: (camera, "intrinsic" | "pose" | "warp", column)
 
     @property
     def sigma(self) -> float:
@@ -102,6 +103,9 @@ class CalibrationTrials:
         for q, (c, kind, j) in enumerate(self.index):
             if kind == "intrinsic":
                 out[q] = estimate.cameras[c].params[j] - truth.cameras[c].params[j]
+            elif kind == "warp":
+                out[q] = (estimate.settings["board_warp"]["coefficients"][j]
+                          - truth.settings["board_warp"]["coefficients"][j])
             else:
                 T, T0 = np.asarray(estimate.T_cam_cam0[c]), np.asarray(truth.T_cam_cam0[c])
                 e = np.r_[T[:3, 3] - T0[:3, 3], np.degrees(geo.rotvec_from_matrix(T[:3, :3] @ T0[:3, :3].T))]
@@ -122,6 +126,8 @@ class CalibrationTrials:
         for q, (c, kind, j) in enumerate(self.index):
             if kind == "intrinsic":
                 out[q] = intr[c][j]
+            elif kind == "warp":
+                out[q] = cal.settings["board_warp"]["std"][j]
             else:
                 rt = cal.rig_std(c)                                  # rx ry rz (rad) tx ty tz
                 out[q] = rt[3 + j] if j < 3 else np.degrees(rt[j - 3])
@@ -142,7 +148,9 @@ def build_trials(cal: Calibration) -> CalibrationTrials:
     stations = sorted(set(obs.station[rows].tolist()))
     poses = [np.asarray(cal.T_cam0_object[s], dtype=float) for s in stations]
     rig = [np.asarray(T, dtype=float) for T in cal.T_cam_cam0]
-    initial = InitialGuess(list(cal.cameras), rig, poses, [[T @ P for P in poses] for T in rig])
+    warp = cal.settings.get("board_warp")
+    initial = InitialGuess(list(cal.cameras), rig, poses, [[T @ P for P in poses] for T in rig],
+                           np.asarray(warp["coefficients"], float) if isinstance(warp, dict) else None)
     names, index = [], []
     for c, (cam, cname) in enumerate(zip(cal.cameras, cal.camera_names)):
         free = np.flatnonzero(np.any(cal.free_maps[c] != 0, axis=1))
@@ -153,6 +161,9 @@ def build_trials(cal: Calibration) -> CalibrationTrials:
             for j, p in enumerate(POSE_NAMES):
                 names.append(f"{cname}.{p}")
                 index.append((c, "pose", j))
+    for j in range(len(warp["coefficients"]) if isinstance(warp, dict) else 0):
+        names.append(f"board.warp{j + 1}")
+        index.append((0, "warp", j))
     return CalibrationTrials(cal, options_of(cal), initial, rows, predicted, stations, tuple(names), index)
 
 
