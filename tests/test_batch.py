@@ -217,8 +217,9 @@ def test_the_local_cluster_has_no_dashboard_and_a_busy_port_8787_gives_no_warnin
 
 
 def test_this_process_works_beside_a_cluster_and_the_order_and_failures_hold(capfd):
-    # 12 items of up to 30 ms: this process starts on them while the one-worker cluster comes up
-    items = list(range(12)) * 4
+    # items of up to 30 ms (about 2 s in all): this process starts on them while the one-worker cluster
+    # comes up (about 1 s), and the cluster takes the rest from the back
+    items = list(range(12)) * 12
     result = run_batch(slow_square, items, workers=2, progress=False, this_process_works=True,
                        chunks_per_worker=6)
     assert len(result.results) == len(items)
@@ -229,7 +230,7 @@ def test_this_process_works_beside_a_cluster_and_the_order_and_failures_hold(cap
             assert r == x * x, k
     info = result.info
     assert info.mode == "local-cluster" and info.workers == 2 and info.n_items == len(items)
-    assert 0 < info.in_process_items <= len(items)
+    assert 0 < info.in_process_items < len(items)
     assert "this process and 1 worker process" in info.reason
     assert capfd.readouterr().err == ""
 

@@ -152,6 +152,10 @@ def test_a_calibrations_board_warp_is_a_quantity_of_its_monte_carlo(tmp_path):
     e = np.array([ct.trial(rng.normal(0, ct.sigma, ct.predicted.shape)) for _ in range(60)])
     ratio = e.std(axis=0, ddof=1) / ct.first_order_std(ct.sigma)
     assert np.all(np.abs(ratio - 1) < 4 / np.sqrt(2 * len(e))), dict(zip(ct.names, ratio.round(3)))
+    # the board's last column among the dropped points: the trials keep the calibration's warp extent
+    X = cal.observations.object_points[:, 0]
+    cal.inlier = cal.inlier & (X < X.max())
+    assert np.all(build_trials(cal).trial(None) == 0)
 
 
 def test_a_calibrations_trials_do_not_depend_on_their_chunk(rig_calibration):
@@ -160,6 +164,23 @@ def test_a_calibrations_trials_do_not_depend_on_their_chunk(rig_calibration):
     a = run_chunk((d, "calibration", 0, 6))
     b = np.concatenate([run_chunk((d, "calibration", 0, 2)), run_chunk((d, "calibration", 2, 6))])
     assert np.array_equal(a, b) and np.all(np.isfinite(a))
+
+
+def test_a_failed_calibration_trial_is_one_failed_trial_not_its_chunk(rig_calibration, monkeypatch):
+    import rigcal.montecarlo.own_calibration as own
+    from rigcal.calib.stage1 import CalibrationError
+    real, calls = own.calibrate_stage1, []
+
+    def sometimes(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise CalibrationError("singular normal matrix")
+        return real(*a, **k)
+
+    monkeypatch.setattr(own, "calibrate_stage1", sometimes)
+    sc = parse_scenario({"trials": 4, "pipelines": {"calibration": {"file": str(rig_calibration)}}})
+    out = run_chunk((sc.to_dict(), "calibration", 0, 4))
+    assert np.isnan(out[1]).all() and np.isfinite(out[[0, 2, 3]]).all()
 
 
 @pytest.mark.parametrize("text, words", [

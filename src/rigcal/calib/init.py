@@ -43,7 +43,10 @@ class InitialGuess:
     T_cam0_object: list[Array | None]    # per station; None where no camera could locate the target
     T_cam_object: list[list[Array | None]]   # [camera][station] per-view poses used
     #: the board warp's coefficients to start from (None: a flat board; used when Stage 1 estimates one)
+    #: and the board extent ``(lo, hi)`` they are normalised over (None: the extent of the data's points;
+    #: a re-solve over a subset of a calibration's points must keep the calibration's)
     warp: Array | None = None
+    warp_extent: tuple[Array, Array] | None = None
 
 
 def target_plane_frame(points: Array) -> tuple[Array, bool]:

@@ -221,7 +221,10 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
         cameras.append(CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, 0.0, options.terms,
                                    coeffs, cam.name, model=options.model))
     T_cam_object = [[None if T is None else Tc @ T for T in seed.T_cam0_object] for Tc in seed.T_cam_cam0]
-    return InitialGuess(cameras, [np.array(T) for T in seed.T_cam_cam0], list(seed.T_cam0_object), T_cam_object)
+    w = seed.settings.get("board_warp")           # a warp estimated with the seed: the start of this one
+    return InitialGuess(cameras, [np.array(T) for T in seed.T_cam_cam0], list(seed.T_cam0_object), T_cam_object,
+                        None if w is None else np.asarray(w["coefficients"], dtype=float),
+                        None if w is None else tuple(np.asarray(e, dtype=float) for e in w["extent"]))
 
 
 def _beyond_the_knots(name: str, lens, outside: int, total: int, sx: Array, sy: Array) -> InputError:
@@ -300,8 +303,8 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     iopt = _with_lens_gauge(iopt, cameras, obs)
     warp = None
     if options.board_warp != "none":
-        lo, hi = board_extent(obs.object_points)
-        warp = BoardWarpSpec(options.board_warp, lo, hi)
+        lo, hi = board_extent(obs.object_points) if init.warp_extent is None else init.warp_extent
+        warp = BoardWarpSpec(options.board_warp, np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
     warp_c = np.zeros(0 if warp is None else warp.n)
     if warp is not None and init.warp is not None and np.size(init.warp) == warp.n:
         warp_c = np.asarray(init.warp, dtype=float).copy()      # e.g. a re-solve started at a calibration

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.dataset import Dataset, Station, View
+from rigcal.errors import RigcalError
 from rigcal.montecarlo.own_calibration import CalibrationTrials, trials_of_file
 from rigcal.montecarlo.pipelines import (
     QUANTITIES,
@@ -112,7 +113,7 @@ def run_chunk(item: tuple[dict, str, int, int]) -> Array:
     for k in range(start, stop):
         try:
             out[k - start] = evaluate(scene, pipeline, draw_inputs(scenario, pipeline, k, scene), start_guess)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        except (RigcalError, ValueError, ArithmeticError, np.linalg.LinAlgError):
             pass                              # a failed calibration: NaN, counted in the summary
     return out
 
@@ -125,7 +126,7 @@ def _calibration_chunk(scenario: Scenario, start: int, stop: int) -> Array:
     for k in range(start, stop):
         try:
             out[k - start] = ct.trial(_rng(scenario, CALIBRATION, k).normal(0.0, sigma, ct.predicted.shape))
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        except (RigcalError, ValueError, ArithmeticError, np.linalg.LinAlgError):
             pass
     return out
 

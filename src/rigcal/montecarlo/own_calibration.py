@@ -39,6 +39,7 @@ from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.init import InitialGuess
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.dataset import Dataset, Station, View
+from rigcal.errors import InputError
 from rigcal.result import Calibration
 
 Array = NDArray[np.float64]
@@ -143,14 +144,17 @@ def build_trials(cal: Calibration) -> CalibrationTrials:
     order = np.lexsort((obs.point_id[rows], obs.camera[rows], obs.station[rows]))
     rows = rows[order]
     if rows.size == 0:
-        raise ValueError("the calibration has no inlier observations to simulate")
+        raise InputError("the calibration has no inlier observations of a solved station to simulate")
     predicted = obs.image_points[rows] + cal.residuals[rows]
     stations = sorted(set(obs.station[rows].tolist()))
     poses = [np.asarray(cal.T_cam0_object[s], dtype=float) for s in stations]
     rig = [np.asarray(T, dtype=float) for T in cal.T_cam_cam0]
     warp = cal.settings.get("board_warp")
+    # an estimated warp: its coefficients and the board extent they are normalised over (the extent of
+    # all the calibration's points, which the inliers alone may not span)
     initial = InitialGuess(list(cal.cameras), rig, poses, [[T @ P for P in poses] for T in rig],
-                           np.asarray(warp["coefficients"], float) if isinstance(warp, dict) else None)
+                           np.asarray(warp["coefficients"], float) if isinstance(warp, dict) else None,
+                           tuple(np.asarray(e, float) for e in warp["extent"]) if isinstance(warp, dict) else None)
     names, index = [], []
     for c, (cam, cname) in enumerate(zip(cal.cameras, cal.camera_names)):
         free = np.flatnonzero(np.any(cal.free_maps[c] != 0, axis=1))
@@ -167,7 +171,22 @@ def build_trials(cal: Calibration) -> CalibrationTrials:
     return CalibrationTrials(cal, options_of(cal), initial, rows, predicted, stations, tuple(names), index)
 
 
-@functools.lru_cache(maxsize=2)
 def trials_of_file(path: str) -> CalibrationTrials:
-    """:func:`build_trials` of a calibration JSON (cached: a worker reads it once)."""
+    """:func:`build_trials` of a calibration JSON (cached: a worker reads it once, and again when the file
+    changes)."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the calibration ({e.strerror})") from None
+    try:
+        return _trials_of_file(str(p), st.st_mtime_ns, st.st_size)
+    except InputError as e:
+        if str(path) in str(e):
+            raise
+        raise InputError(f"{path}: {e}") from None
+
+
+@functools.lru_cache(maxsize=2)
+def _trials_of_file(path: str, mtime_ns: int, size: int) -> CalibrationTrials:
     return build_trials(Calibration.load_json(Path(path)))

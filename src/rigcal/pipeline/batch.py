@@ -111,6 +111,9 @@ CLUSTER_STARTUP_S = 2.0
 #: the speed-up of n local workers over one process is about ``n * CLUSTER_EFFICIENCY``
 #: (benchmarks/bench_detect.py: 1.8-2.0 on 2 cores)
 CLUSTER_EFFICIENCY = 0.9
+#: how long a batch that this process has finished alone waits for a local cluster still starting
+#: before it returns (the start-up thread is then left to end on its own)
+CLUSTER_START_TIMEOUT_S = 60.0
 
 
 #: dask settings for the workers of a local cluster (see :func:`run_batch`).  Two of distributed's
@@ -369,7 +372,12 @@ def _run_shared(func: Callable[[Any], Any], items: Sequence[Any], n_workers: int
             from distributed import Client  # Dask only when a batch runs on a cluster
 
             cluster = _local_cluster(n_workers - 1, False)
-            up["cluster"], up["client"] = cluster, Client(cluster, set_as_default=False)
+            try:
+                client = Client(cluster, set_as_default=False)
+            except Exception:
+                cluster.close()                  # no orphan worker processes
+                raise
+            up["cluster"], up["client"] = cluster, client
         except Exception as e:  # noqa: BLE001 - without a cluster this process does the batch alone
             up["error"] = _one_line(e)
         up["startup_s"] = time.perf_counter() - t
@@ -427,7 +435,7 @@ def _run_shared(func: Callable[[Any], Any], items: Sequence[Any], n_workers: int
         finally:
             t2 = time.perf_counter()
             if starter.is_alive():
-                starter.join()
+                starter.join(timeout=CLUSTER_START_TIMEOUT_S)   # a hung start-up is left to its thread
             for key in ("client", "cluster"):
                 if key in up:
                     up[key].close()
@@ -438,6 +446,9 @@ def _run_shared(func: Callable[[Any], Any], items: Sequence[Any], n_workers: int
     if "error" in up:
         info.mode, info.workers = "in-process", 1
         info.reason = f"the local cluster did not start ({up['error']})"
+    elif here == len(items):
+        info.mode, info.workers = "in-process", 1
+        info.reason = "this process did every chunk before the local cluster could take one"
     return BatchResult(results, info)
 
 
