@@ -277,3 +277,16 @@ def test_std_under_robot_errors_are_cluster_robust():
         z.append(pose_error(r.X, truth.T_tcp_cam0) / np.sqrt(np.diag(r.covariance)[:6]))
     rms = np.sqrt(np.mean(np.square(z), axis=0))
     assert np.all(rms < 3.5), rms
+
+
+def test_joint_stage3_sees_the_stations_through_the_joint_cameras():
+    # robot errors make the joint fit move the intrinsics away from Stage 1's: Stage 3's reprojection
+    # through X, Z must then be the solver's own (the model X, Z were fitted with), not Stage 1's cameras'
+    from rigcal.handeye.calibrate import HandEyeOptions, calibrate_handeye
+    ds, tr = simulate_scene(n_stations=12, robot=True, seed=5, tcp_sigma_mm=0.5, tcp_sigma_deg=0.05)
+    cal = calibrate_stage1(ds, OPTS)
+    res = calibrate_handeye(cal, HandEyeOptions(method="reprojection", joint=True))
+    assert res.cameras[0].fx != cal.cameras[0].fx
+    # (Stage 3's figure is the RMS of the stations' RMS, the solver's that of every point: near, not equal;
+    # through Stage 1's cameras it was several times the solver's)
+    assert res.stage3.reprojection_rms() == pytest.approx(res.solver["rms_px"], rel=0.03)

@@ -24,7 +24,7 @@ from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.calib.init import InitialGuess, initialise
 from rigcal.calib.sanity import check_distinct_stations, drop_impossible_points
 from rigcal.camera import CameraModel, lens_model
-from rigcal.dataset import Dataset, Observations
+from rigcal.dataset import Dataset, Observations, Station, View
 from rigcal.errors import ConvergenceError, InputError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
 from rigcal.solve import cauchy_weights, covariance_after_solve, levenberg_marquardt, robust_rms_norm
@@ -125,6 +125,37 @@ def state_from(cameras: list[CameraModel], T_cam_cam0: list[Array], T_cam0_objec
     Ts = np.stack(T_cam0_object)
     return RigState([c.params for c in cameras], Tr[:, :3, :3].copy(), Tr[:, :3, 3].copy(),
                     Ts[:, :3, :3].copy(), Ts[:, :3, 3].copy(), np.zeros(0) if warp is None else np.asarray(warp))
+
+
+def inlier_dataset(cal: Calibration, image_points: Array | None = None
+                   ) -> tuple[Dataset, list[int], NDArray[np.int64]]:
+    """A calibration's inlier observations of its solved stations as a :class:`Dataset`, for re-solves.
+
+    Returns ``(dataset, stations, rows)``: the dataset's stations in the calibration's order (a camera
+    that sees no inlier there gets an empty view), the calibration's index of each, and the observation
+    rows used, in the dataset's order (station, camera, point id).  ``image_points`` (len(rows), 2), in
+    that order, replace the observed pixels (e.g. simulated ones)."""
+    obs = cal.observations
+    solved = np.array([T is not None for T in cal.T_cam0_object])
+    ok = cal.inlier & solved[obs.station] & np.all(np.isfinite(cal.residuals), axis=1)
+    rows = np.flatnonzero(ok)
+    rows = rows[np.lexsort((obs.point_id[rows], obs.camera[rows], obs.station[rows]))]
+    if rows.size == 0:
+        raise InputError("the calibration has no inlier observations of a solved station")
+    uv = obs.image_points[rows] if image_points is None else np.asarray(image_points, dtype=float)
+    n_cam = len(cal.cameras)
+    key = obs.station[rows] * n_cam + obs.camera[rows]          # ascending: the rows are sorted so
+    bounds = np.flatnonzero(np.diff(key)) + 1
+    pieces = dict(zip(key[np.r_[0, bounds]].tolist(), np.split(np.arange(len(key)), bounds)))
+    stations = sorted(set(obs.station[rows].tolist()))
+    out = []
+    for s in stations:
+        views = []
+        for c, model in enumerate(cal.cameras):
+            i = pieces.get(s * n_cam + c, np.zeros(0, np.int64))
+            views.append(View(obs.object_points[rows[i]], uv[i], model.image_size, obs.point_id[rows[i]]))
+        out.append(Station(views, cal.T_world_tcp[s], cal.station_names[s]))
+    return Dataset(out, list(cal.camera_names)), stations, rows
 
 
 def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel], state: RigState,

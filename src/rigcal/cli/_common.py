@@ -33,8 +33,10 @@ def _console(stderr: bool = False) -> Console:
     stream = sys.stderr if stderr else sys.stdout
     piped = not (hasattr(stream, "isatty") and stream.isatty()) and "COLUMNS" not in os.environ
     # markup off: every string printed, table cells included, is user or file text shown literally
-    # (a camera named "[/b] CAM", a path "[x].json", a YAML message quoting "[fx, s, cx]")
-    return Console(stderr=stderr, width=PIPED_WIDTH if piped else None, markup=False)
+    # (a camera named "[/b] CAM", a path "[x].json", a YAML message quoting "[fx, s, cx]"); soft wrap:
+    # a line of text stays one line whatever its length (a pipe keeps it whole, a terminal folds it
+    # itself), tables still fit the width
+    return Console(stderr=stderr, width=PIPED_WIDTH if piped else None, markup=False, soft_wrap=True)
 
 
 console = _console()

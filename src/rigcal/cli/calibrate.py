@@ -177,8 +177,8 @@ def calibrate(
         except typer.Exit:
             # Stage 1 succeeded: keep its results, then report the hand-eye failure
             cal.handeye = None
-            _write_outputs(cal, outputs, overwrite)
-            err_console.print("Stage 1 results written; the hand-eye stage failed (above).", highlight=False)
+            if _write_outputs(cal, outputs, overwrite):      # else no output was asked for: one line
+                err_console.print("Stage 1 results written; the hand-eye stage failed (above).", highlight=False)
             raise
     _write_outputs(cal, outputs, overwrite)
     if report is not None:
@@ -189,11 +189,14 @@ def calibrate(
         raise typer.Exit(EXIT_FAILED)
 
 
-def _write_outputs(cal, outputs, overwrite: bool) -> None:
+def _write_outputs(cal, outputs, overwrite: bool) -> list:
+    """Write the requested outputs; the paths written (none when none was asked for)."""
     from rigcal.pipeline.jobs import write_outputs
     with exit_on_error():
-        for p in write_outputs(cal, outputs, overwrite):
+        written = list(write_outputs(cal, outputs, overwrite))
+        for p in written:
             say(f"wrote {p}")
+    return written
 
 
 def _handeye_converged(cal) -> bool:

@@ -20,6 +20,7 @@ is followed by Stage 3 (:mod:`rigcal.handeye.stage3`).  The result is a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -28,6 +29,9 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.calib.bundle import IntrinsicsOptions
+from rigcal.calib.init import InitialGuess
+from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, inlier_dataset
 from rigcal.errors import DegenerateDataError
 from rigcal.geometry import dx_inverse_pose, invert_transform
 from rigcal.handeye.closed_form import (
@@ -214,7 +218,10 @@ def _calibrate_handeye(cal: Calibration, options: HandEyeOptions | None,
             res.pattern_scale = {"sx": sx, "sy": sy, "sx_std": std.get("pattern.sx"), "sy_std": std.get("pattern.sy")}
             object_scale = (sx, sy, 1.0)
         if opt.joint:
+            # X, Z belong to the jointly fitted cameras: Stage 3 sees the stations through them too
             res.cameras = list(r.cameras)
+            cal = _with_joint_cameras(cal, r.cameras, r.T_cam_cam0, stations, object_scale)
+            B = _station_poses(cal, stations, opt.eye_to_hand)
         e = error_model_jacobians(A, B, r.X, r.Z)[0]
         res.sigma_t, res.sigma_r = _sigmas_from_errors(e)
         robot_e = e
@@ -223,6 +230,35 @@ def _calibrate_handeye(cal: Calibration, options: HandEyeOptions | None,
     _sanity_checks(cal, res, stations)
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def _station_poses(cal: Calibration, stations: list[int], eye_to_hand: bool) -> Array:
+    """B of :func:`handeye_inputs` for ``stations``: ``T_cam0_object``, inverted for eye-in-hand."""
+    T = np.stack([np.asarray(cal.T_cam0_object[s], float) for s in stations])
+    return T if eye_to_hand else invert_transform(T)
+
+
+def _with_joint_cameras(cal: Calibration, cameras: list, T_cam_cam0: list, stations: list[int],
+                        object_scale: Sequence[float]) -> Calibration:
+    """A copy of ``cal`` with the jointly fitted cameras and rig, and its station poses re-solved through
+    them (every intrinsic held; the inliers of Stage 1; the object points times ``object_scale``), so
+    that Stage 3's B and reprojection are those of the model X, Z were fitted with."""
+    data, ids, _ = inlier_dataset(cal)
+    scale = np.asarray(object_scale, float)
+    for st in data.stations:
+        for v in st.views:
+            v.object_points = v.object_points * scale
+    poses = [np.asarray(cal.T_cam0_object[s], float) for s in ids]
+    rig = [np.asarray(T, float) for T in T_cam_cam0]
+    start = InitialGuess(list(cameras), rig, poses, [[T @ P for P in poses] for T in rig])
+    held = IntrinsicsOptions(camera_fixed={c.name: tuple(c.param_names) for c in cameras})
+    solved = calibrate_stage1(data, Stage1Options(model=cameras[0].model, terms=cameras[0].terms, reject=False,
+                                                  intrinsics=held), initial=start)
+    T_cam0_object = list(cal.T_cam0_object)
+    for k, s in enumerate(ids):
+        T_cam0_object[s] = solved.T_cam0_object[k]
+    return dataclasses.replace(cal, cameras=list(cameras), T_cam_cam0=list(solved.T_cam_cam0),
+                               T_cam0_object=T_cam0_object)
 
 
 #: a right set-up with the right units has world->TCP errors far below these

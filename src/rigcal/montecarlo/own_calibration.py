@@ -37,8 +37,8 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.init import InitialGuess
-from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
-from rigcal.dataset import Dataset, Station, View
+from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, inlier_dataset
+from rigcal.dataset import Dataset
 from rigcal.errors import InputError
 from rigcal.result import Calibration
 
@@ -81,21 +81,7 @@ class CalibrationTrials:
 
     def dataset(self, noise: Array | None) -> Dataset:
         """The trial's data: the truth's pixels plus ``noise`` (M, 2)."""
-        cal, obs = self.calibration, self.calibration.observations
-        uv = self.predicted if noise is None else self.predicted + noise
-        st, cam = obs.station[self.rows], obs.camera[self.rows]
-        key = st * len(cal.cameras) + cam                 # ascending: the rows are sorted so
-        bounds = np.flatnonzero(np.diff(key)) + 1
-        pieces = dict(zip(key[np.r_[0, bounds]].tolist(), np.split(np.arange(len(key)), bounds)))
-        stations = []
-        for s in self.stations:
-            views = []
-            for c, model in enumerate(cal.cameras):
-                i = pieces.get(s * len(cal.cameras) + c, np.zeros(0, np.int64))
-                r = self.rows[i]
-                views.append(View(obs.object_points[r], uv[i], model.image_size, obs.point_id[r]))
-            stations.append(Station(views, cal.T_world_tcp[s], cal.station_names[s]))
-        return Dataset(stations, list(cal.camera_names))
+        return inlier_dataset(self.calibration, self.predicted if noise is None else self.predicted + noise)[0]
 
     def errors(self, estimate: Calibration) -> Array:
         """(Q,) the quantities of an estimate: its errors against the truth (module docstring)."""
@@ -138,15 +124,8 @@ class CalibrationTrials:
 def build_trials(cal: Calibration) -> CalibrationTrials:
     """:class:`CalibrationTrials` of a calibration (module docstring)."""
     obs = cal.observations
-    solved = np.array([T is not None for T in cal.T_cam0_object])
-    ok = cal.inlier & solved[obs.station] & np.all(np.isfinite(cal.residuals), axis=1)
-    rows = np.flatnonzero(ok)
-    order = np.lexsort((obs.point_id[rows], obs.camera[rows], obs.station[rows]))
-    rows = rows[order]
-    if rows.size == 0:
-        raise InputError("the calibration has no inlier observations of a solved station to simulate")
+    _, stations, rows = inlier_dataset(cal)
     predicted = obs.image_points[rows] + cal.residuals[rows]
-    stations = sorted(set(obs.station[rows].tolist()))
     poses = [np.asarray(cal.T_cam0_object[s], dtype=float) for s in stations]
     rig = [np.asarray(T, dtype=float) for T in cal.T_cam_cam0]
     warp = cal.settings.get("board_warp")
