@@ -178,3 +178,17 @@ def test_mrcal_projects_rigcals_splined_model_like_rigcal(tmp_path):
     got = json.loads(r.stdout)
     assert got["lensmodel"].startswith("LENSMODEL_SPLINED_STEREOGRAPHIC_order=3")
     assert ok.sum() > 300 and np.abs(np.array(got["uv"]) - uv[ok]).max() < 1e-6
+
+
+def test_a_rational_calibration_reads_back_whatever_its_conditioning(tmp_path):
+    # the rational model's k1..k6 are strongly correlated: the inverse of its normal matrix was
+    # symmetric only to 5e-5 relative, and the reader refused the file as "not symmetric"
+    from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+    from rigcal.result import Calibration
+    from rigcal.simulate import simulate_scene
+    ds, _ = simulate_scene(n_stations=15, seed=5)
+    cal = calibrate_stage1(ds, Stage1Options(model="rational"))
+    C = cal.covariance.matrix
+    assert np.array_equal(C, C.T)
+    back = Calibration.load_json(cal.save_json(tmp_path / "rational.json"))
+    assert back.cameras[0].model == "rational" and np.array_equal(back.covariance.matrix, C)

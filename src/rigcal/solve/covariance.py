@@ -103,9 +103,13 @@ def scaled_inverse(A: Array, *, cond_limit: float = COND_LIMIT) -> Array:
     d = np.sqrt(np.maximum(np.diag(A), 1e-300))
     dd = np.outer(d, d)
     As = A / dd
+    As = 0.5 * (As + As.T)               # symmetric to the last bit (the rounding of forming A is not)
     if not np.all(np.isfinite(As)) or np.linalg.cond(As) > cond_limit:
         raise SingularNormalMatrix("singular normal matrix")
-    return np.linalg.inv(As) / dd
+    inv = np.linalg.inv(As)
+    # inv() of a badly conditioned symmetric matrix is symmetric only to cond * eps: a covariance must be
+    # exactly (a strongly correlated model such as the rational one showed 5e-5 relative asymmetry)
+    return 0.5 * (inv + inv.T) / dd
 
 
 def covariance_from_normal_equations(ne: ArrowSystem, sigma2: float) -> Covariance:
@@ -122,6 +126,7 @@ def covariance_from_normal_equations(ne: ArrowSystem, sigma2: float) -> Covarian
     Sinv = scaled_inverse(S)
     cross = -(Sinv @ WVinv)                                             # (nb, Pg, B)
     blocks = Vinv - np.swapaxes(WVinv, 1, 2) @ cross                    # V^-1 + V^-1 W^T S^-1 W V^-1
+    blocks = 0.5 * (blocks + np.swapaxes(blocks, 1, 2))
     return Covariance(sigma2, sigma2 * Sinv, sigma2 * blocks, sigma2 * cross)
 
 
