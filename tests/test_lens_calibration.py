@@ -133,3 +133,41 @@ def test_a_splined_layout_that_does_not_reach_the_observed_field_is_refused_with
         calibrate_stage1(ds, Stage1Options(model="splined:8x5:200", reject=False))
     text = str(e.value)
     assert "beyond the knots of the splined model splined:8x5:200" in text and "add rows of knots" in text
+
+
+@pytest.mark.parametrize("spec, default, per_camera", [
+    ("kb4", "kb4", {}), ("splined:8x8:180", "splined:8x8:180", {}),
+    ("left=kb4,right=callab", "callab", {"left": "kb4", "right": "callab"}),
+    ("omni, right=kb4", "omni", {"right": "kb4"}),
+])
+def test_a_model_option_names_one_model_or_one_per_camera(spec, default, per_camera):
+    from rigcal.calib.stage1 import parse_model_spec
+    assert parse_model_spec(spec) == (default, per_camera)
+
+
+@pytest.mark.parametrize("spec, words", [
+    ("left=kb5", "'kb5' is not one rigcal knows"), ("left=kb4,left=omni", "camera 'left' is given twice"),
+    ("=kb4", "names no camera"), ("left=", "an empty entry"),
+])
+def test_bad_model_options_are_refused_with_the_reason(spec, words):
+    from rigcal.calib.stage1 import parse_model_spec
+    from rigcal.errors import InputError
+    with pytest.raises(InputError, match=words):
+        parse_model_spec(spec)
+
+
+def test_each_camera_of_a_rig_takes_its_own_lens_model(tmp_path):
+    from rigcal.errors import InputError
+    from rigcal.result import Calibration
+    from rigcal.simulate import simulate_scene
+    ds, _ = simulate_scene(n_stations=15, n_cameras=2, pixel_sigma=0.3, seed=4)
+    options = Stage1Options(model="left=kb4", terms=("radial3", "radial5"), reject=False)
+    assert options.model_for("left") == "kb4" and options.terms_for("right") == ("radial3", "radial5")
+    cal = calibrate_stage1(ds, options)
+    assert [c.model for c in cal.cameras] == ["kb4", "callab"] and cal.solver.converged
+    assert cal.cameras[0].param_names[-4:] == ("k1", "k2", "k3", "k4") and cal.cameras[1].terms == ("radial3", "radial5")
+    assert cal.rms < 1.1 * np.sqrt(2) * 0.3
+    back = Calibration.load_json(cal.save_json(tmp_path / "mixed.json"))
+    assert [c.model for c in back.cameras] == ["kb4", "callab"]
+    with pytest.raises(InputError, match="no such camera"):
+        calibrate_stage1(ds, Stage1Options(model="middle=kb4"))

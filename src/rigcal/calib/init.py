@@ -16,6 +16,7 @@ unprojection of its base model, as Zhang's homographies of pixels fail beyond 90
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -232,22 +233,30 @@ def _span_planes(point_sets: list[Array]) -> NDArray[np.bool_]:
     return (ev[:, 0] > 0) & (ev[:, 1] > COLLINEAR_TOL ** 2 * ev[:, 0])
 
 
-def initialise(dataset: Dataset, terms: tuple[str, ...] | None, estimate_skew: bool = False,
-               model: str = "callab") -> InitialGuess:
-    """Initial intrinsics of every camera (lens ``model`` with ``terms``, None: the model's default),
-    per-view poses, rig extrinsics and station poses.
+def initialise(dataset: Dataset, terms: tuple[str, ...] | None | Sequence[tuple[str, ...] | None],
+               estimate_skew: bool = False, model: str | Sequence[str] = "callab") -> InitialGuess:
+    """Initial intrinsics of every camera (lens ``model`` with ``terms``, None: the model's default;
+    either one for every camera or a list, one per camera), per-view poses, rig extrinsics and station
+    poses.
 
     Views with too few points, or whose target or image points lie on one line, are left without a
     pose (their stations are not solved unless another camera locates them)."""
-    lens = lens_model(model)
-    terms = lens.check_terms(lens.default_terms if terms is None else terms)
-    coeffs = {p: 0.0 for p in lens.params_of_terms(terms)}
+    n_cam = dataset.n_cameras
+    models = [model] * n_cam if isinstance(model, str) else list(model)
+    per_terms = list(terms) if terms is not None and len(terms) and not isinstance(terms[0], str) else \
+        [terms] * n_cam
+    if len(models) != n_cam or len(per_terms) != n_cam:
+        raise ValueError(f"{len(models)} models and {len(per_terms)} term lists for {n_cam} cameras")
     obj_all = np.concatenate([v.object_points for s in dataset.stations for v in s.views if v.n_points])
     T_plane_object, planar = target_plane_frame(obj_all)
-    n_cam, n_st = dataset.n_cameras, dataset.n_stations
+    n_st = dataset.n_stations
     cameras: list[CameraModel] = []
     T_cam_object: list[list[Array | None]] = []
     for c in range(n_cam):
+        model = models[c]
+        lens = lens_model(model)
+        terms = lens.check_terms(lens.default_terms if per_terms[c] is None else per_terms[c])
+        coeffs = {p: 0.0 for p in lens.params_of_terms(terms)}
         size = dataset.image_size(c)
         name = dataset.camera_names[c]
         idx = [s for s in range(n_st) if dataset.stations[s].views[c].n_points >=

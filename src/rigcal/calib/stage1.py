@@ -49,10 +49,41 @@ class CalibrationError(ConvergenceError):
     """The calibration could not be carried out on these data."""
 
 
+def parse_model_spec(spec: str) -> tuple[str, dict[str, str]]:
+    """``(default model, {camera name: model})`` of a ``model`` option: one model for every camera
+    (``"kb4"``, ``"splined:12x11:200"``) or per camera, ``"left=kb4,right=callab"``, where an entry without
+    a name sets the model of the cameras not named (default ``callab``).  InputError for an unknown model,
+    a camera named twice or an empty entry."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise InputError(f"camera model must be a name such as callab or kb4, got {spec!r}", option="model")
+    if "=" not in spec:
+        lens_model(spec.strip())
+        return spec.strip(), {}
+    default, per_camera = "callab", {}
+    for entry in spec.split(","):
+        name, eq, model = (x.strip() for x in entry.partition("="))
+        if not (model if eq else name):
+            raise InputError(f"camera model {spec!r}: an empty entry (NAME=MODEL, or MODEL for the other cameras)",
+                             option="model")
+        if not eq:
+            default = name
+        elif not name:
+            raise InputError(f"camera model {spec!r}: {entry.strip()!r} names no camera", option="model")
+        elif name in per_camera:
+            raise InputError(f"camera model {spec!r}: camera {name!r} is given twice", option="model")
+        else:
+            per_camera[name] = model
+    for m in (default, *per_camera.values()):
+        lens_model(m)
+    return default, per_camera
+
+
 @dataclass
 class Stage1Options:
-    """What Stage 1 estimates and how: the lens ``model`` (:data:`rigcal.camera.MODEL_NAMES`) with its
-    distortion ``terms`` (None: the model's default terms), the intrinsics options, outlier rejection."""
+    """What Stage 1 estimates and how: the lens ``model`` (:data:`rigcal.camera.MODEL_NAMES`; per camera
+    ``"left=kb4,right=callab"``, :func:`parse_model_spec`) with its distortion ``terms`` (None: the
+    model's default terms; given, they are those of the cameras of the default model, the others take
+    their model's default), the intrinsics options, outlier rejection."""
 
     terms: tuple[str, ...] | None = None
     intrinsics: IntrinsicsOptions | None = None
@@ -65,7 +96,9 @@ class Stage1Options:
     board_warp: str = "none"
 
     def __post_init__(self) -> None:
-        lens = lens_model(self.model)
+        default, self._per_camera = parse_model_spec(self.model)
+        lens = lens_model(default)
+        self._default_model = default
         self.terms = lens.check_terms(lens.default_terms if self.terms is None else self.terms)
         self.board_warp = check_warp_kind(self.board_warp)
         k = self.reject_k
@@ -77,6 +110,25 @@ class Stage1Options:
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "max_iterations" else 0):
                 raise InputError(f"{name} must be a whole number >= {1 if name == 'max_iterations' else 0}, "
                                  f"got {v!r}", option=name)
+
+    def model_for(self, camera: str) -> str:
+        """The lens model of the camera named ``camera``."""
+        return self._per_camera.get(camera, self._default_model)
+
+    def terms_for(self, camera: str) -> tuple[str, ...]:
+        """The distortion terms of the camera named ``camera`` (module docstring of the class)."""
+        model = self.model_for(camera)
+        if model == self._default_model:
+            return tuple(self.terms)
+        lens = lens_model(model)
+        return tuple(lens.check_terms(lens.default_terms))
+
+    def check_cameras(self, names: list[str]) -> None:
+        """InputError when the per-camera models name a camera the data do not have."""
+        unknown = sorted(set(self._per_camera) - set(names))
+        if unknown:
+            raise InputError(f"camera model for {', '.join(map(repr, unknown))}: no such camera (the cameras are "
+                             f"{', '.join(names)})", option="model")
 
 
 @dataclass(frozen=True)
@@ -218,15 +270,19 @@ def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[
 def _seeded_guess(dataset: Dataset, options: Stage1Options,
                   progress: Callable[[str], None] | None) -> InitialGuess | None:
     """The start of a lens model that is seeded by a simpler one (``Lens.seed_model``; the splined model
-    by KB4): Stage 1 with the seed model, then per camera the lens coefficients fitted to the seed's
-    projection of the observed points (in the seed's camera frame), the seed's fx, fy, cx, cy and
-    every pose kept.  None when the seed's calibration fails (the model's own initialisation is used)."""
-    lens = lens_model(options.model)
-    seed_options = dataclasses.replace(options, model=lens.seed_model, terms=None, intrinsics=None)
+    by KB4): Stage 1 with each camera's seed model (its own model where it has none), then per seeded
+    camera the lens coefficients fitted to the seed's projection of the observed points (in the seed's
+    camera frame), the seed's fx, fy, cx, cy and every pose kept; the other cameras start from their
+    seed calibration.  None when the seed's calibration fails (the models' own initialisation is used)."""
+    names = list(dataset.camera_names)
+    models = [options.model_for(n) for n in names]
+    seeds = [lens_model(m).seed_model or m for m in models]
+    seed_options = dataclasses.replace(options, model=",".join(f"{n}={m}" for n, m in zip(names, seeds)),
+                                       terms=None, intrinsics=None)
 
     def told(text: str) -> None:
         if progress is not None:
-            progress(f"{lens.seed_model} start: {text}")
+            progress(f"{', '.join(sorted(set(seeds)))} start: {text}")
 
     try:
         seed = calibrate_stage1(dataset, seed_options, progress=told)
@@ -235,11 +291,17 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
     obs = seed.observations
     cameras = []
     for c, cam in enumerate(seed.cameras):
+        model, terms = models[c], options.terms_for(names[c])
+        target = lens_model(model)
+        if target.seed_model is None:          # not seeded: its seed calibration, in its own terms
+            coeffs = {p: cam.distortion.get(p, 0.0) for p in target.params_of_terms(terms)}
+            cameras.append(CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.skew, terms,
+                                       coeffs, cam.name, model=model))
+            continue
         sel = np.flatnonzero((obs.camera == c) & seed.inlier & np.isfinite(seed.residuals).all(axis=1))
         T = [seed.T_cam_cam0[c] @ seed.T_cam0_object[int(s)] for s in obs.station[sel]]
         P = np.einsum("nij,nj->ni", np.asarray(T)[:, :3, :3], obs.object_points[sel]) + np.asarray(T)[:, :3, 3]
         xd, yd, _, _ = cam.lens.project(P[:, 0], P[:, 1], P[:, 2], cam.distortion, (), False)
-        target = lens_model(options.model)
         covers = getattr(target, "covers", None)
         if covers is not None:                 # the seed's rays of the observed points must be on the knots
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -248,9 +310,9 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
             if outside:
                 raise _beyond_the_knots(cam.name, target, outside, len(P), sx, sy)
         coeffs = target.coefficients_fitted_to(P[:, 0], P[:, 1], P[:, 2], xd, yd)
-        coeffs = {p: coeffs.get(p, 0.0) for p in target.params_of_terms(options.terms)}
-        cameras.append(CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, 0.0, options.terms,
-                                   coeffs, cam.name, model=options.model))
+        coeffs = {p: coeffs.get(p, 0.0) for p in target.params_of_terms(terms)}
+        cameras.append(CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, 0.0, terms,
+                                   coeffs, cam.name, model=model))
     T_cam_object = [[None if T is None else Tc @ T for T in seed.T_cam0_object] for Tc in seed.T_cam_cam0]
     w = seed.settings.get("board_warp")           # a warp estimated with the seed: the start of this one
     return InitialGuess(cameras, [np.array(T) for T in seed.T_cam_cam0], list(seed.T_cam0_object), T_cam_object,
@@ -321,11 +383,15 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     options = options or Stage1Options()
     terms = options.terms
     check_distinct_stations(dataset)
+    names = list(dataset.camera_names)
+    options.check_cameras(names)
+    models = [options.model_for(n) for n in names]
     dataset, refused = drop_impossible_points(dataset)
     iopt = options.intrinsics or IntrinsicsOptions()
-    if initial is None and lens_model(options.model).seed_model is not None:
+    if initial is None and any(lens_model(m).seed_model is not None for m in models):
         initial = _seeded_guess(dataset, options, progress)
-    init = initial or initialise(dataset, terms, estimate_skew=iopt.estimate_skew, model=options.model)
+    init = initial or initialise(dataset, [options.terms_for(n) for n in names], estimate_skew=iopt.estimate_skew,
+                                 model=models)
     located = [s for s, T in enumerate(init.T_cam0_object) if T is not None]
     if not located:
         raise CalibrationError("no station could be located")

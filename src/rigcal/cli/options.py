@@ -16,7 +16,9 @@ STAGE1_DISTORTION = typer.Option(None, "--distortion",
                                       "radial3, radial5, decentering2); none for a pinhole.  Default: the "
                                       "model's (callab: radial3,radial5).")
 MODEL = typer.Option("callab", "--model", help="Lens model of every camera: callab (pinhole + CalLab distortion), "
-                                               "rational (OpenCV's), kb4 (fisheye), omni (unified).")
+                                               "rational (OpenCV's), kb4 (fisheye), omni (unified), splined:NXxNY:FOV; "
+                                               "or per camera, e.g. left=kb4,right=callab (--distortion: the "
+                                               "terms of the cameras of the default model).")
 BOARD_WARP = typer.Option("none", "--board-warp", help="Estimate the target's flatness jointly: none, paraboloid "
                                                       "(2 coefficients, mrcal's) or cubic5 (5).")
 SKEW = typer.Option(False, "--skew", help="Estimate the skew (default: fixed at 0).")

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.analysis.fit_check import check_invertible
 from rigcal.calib.bundle import IntrinsicsOptions
-from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, parse_model_spec
 from rigcal.camera import lens_model
 from rigcal.dataset import Dataset
 from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
@@ -298,9 +298,11 @@ def stage1_options(distortion: str | None = "radial3,radial5", skew: bool = Fals
                    reject_k: float = 3.0, fix_principal_point: bool = False, fix_aspect_ratio: bool = False,
                    fixed: Sequence[str] = (), max_iterations: int = 100, model: str = "callab",
                    board_warp: str = "none") -> Stage1Options:
-    """Stage 1 options from the command line's vocabulary (``distortion=None``: the model's default terms)."""
-    lens_model(model)                          # an unknown model named before its terms are read
-    return Stage1Options(model=model, board_warp=board_warp, terms=parse_terms(distortion, model),
+    """Stage 1 options from the command line's vocabulary (``distortion=None``: the model's default terms;
+    ``model`` one for every camera or per camera, ``left=kb4,right=callab``: the terms are those of the
+    cameras of the default model)."""
+    default, _ = parse_model_spec(model)       # an unknown model named before its terms are read
+    return Stage1Options(model=model, board_warp=board_warp, terms=parse_terms(distortion, default),
                          intrinsics=IntrinsicsOptions(estimate_skew=skew, fix_principal_point=fix_principal_point,
                                                       fix_aspect_ratio=fix_aspect_ratio, fixed=tuple(fixed)),
                          reject=reject, reject_k=reject_k, max_iterations=max_iterations)
