@@ -343,6 +343,25 @@ def test_designed_sets_beat_random_and_the_prediction_matches_the_simulation(tmp
     assert 7 <= study.recommended_n <= 21
 
 
+def test_a_design_does_not_depend_on_where_the_worlds_origin_is(tmp_path):
+    # the world's origin moved onto camera 0 (as a volumetric calibration whose points are given in
+    # camera 0's frame has it): m34 = 1 of the DLT model was then a division by zero, "sees none of the volume"
+    import dataclasses
+    cal = calibrate_volumetric([read_point_csv(p) for p in _rig_csvs(tmp_path, n=40)], ("radial3",))
+    volume = np.array([-200, 200, -200, 200, -200, 200], float)
+    T0 = np.asarray(cal.T_cam0_object[0], float)
+    d = T0[:3, :3].T @ T0[:3, 3]                               # minus camera 0's centre in the world
+    shift = np.eye(4)
+    shift[:3, 3] = -d
+    moved = dataclasses.replace(cal, T_cam0_object=[T0 @ shift] + list(cal.T_cam0_object[1:]))
+    a = design_study(cal, volume, (7, 9), "grid", trials=20, n_test=60, seed=2)
+    b = design_study(moved, volume + np.repeat(d, 2), (7, 9), "grid", trials=20, n_test=60, seed=2)
+    for ra, rb in zip(a.rows, b.rows):
+        assert (ra.n, ra.strategy) == (rb.n, rb.strategy)
+        assert rb.predicted == pytest.approx(ra.predicted, rel=1e-6) and rb.simulated == pytest.approx(ra.simulated, rel=1e-6)
+    assert np.allclose(b.designed_points[9], a.designed_points[9] + d)
+
+
 def test_design_cli_refuses_bad_options(tmp_path):
     runner = CliRunner()
     for args, words in [(["--volume", "1,2,3"], "six"), (["--volume", "0,1,0,1,1,0"], "Z0 < Z1"),

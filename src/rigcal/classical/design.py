@@ -70,15 +70,24 @@ class DesignStudy:
                 "designed_points": {str(n): p.tolist() for n, p in self.designed_points.items()}}
 
 
-def _cameras(cal: Calibration) -> tuple[Array, list[tuple[int, int]]]:
-    """The 3x4 matrices ``K [R | t]`` (C, 3, 4), m34 = 1, in the design frame (module docstring)."""
+def _cameras(cal: Calibration, origin: Array | None = None) -> tuple[Array, list[tuple[int, int]]]:
+    """The 3x4 matrices ``K [R | t]`` (C, 3, 4), m34 = 1, in the design frame (module docstring) moved to
+    ``origin`` (its point ``origin`` the new zero).  m34 is the depth of the frame's origin in the camera:
+    the origin must be in front of every camera (the volume's centre is; the world's own origin, at a
+    camera or behind it, would flip the sign of m34 = 1 or divide by zero)."""
     if len(cal.cameras) < 2:
         raise InputError("design: the calibration has one camera; a volumetric design needs two or more")
     stations = [T for T in cal.T_cam0_object if T is not None]
     T0 = np.asarray(stations[0], dtype=float) if stations else np.eye(4)
+    shift = np.eye(4)
+    if origin is not None:
+        shift[:3, 3] = origin
     P = []
     for cam, Tc in zip(cal.cameras, cal.T_cam_cam0):
-        M = cam.K @ (np.asarray(Tc, dtype=float) @ T0)[:3]
+        M = cam.K @ (np.asarray(Tc, dtype=float) @ T0 @ shift)[:3]
+        if not M[2, 3] > 1e-9 * np.linalg.norm(M[2, :3]):
+            raise DegenerateDataError(f"design: the volume's centre is not in front of camera {cam.name}: check "
+                                      "the volume and the calibration's frame")
         P.append(M / M[2, 3])
     return np.stack(P), [c.image_size for c in cal.cameras]
 
@@ -251,7 +260,24 @@ def design_study(cal: Calibration, volume, n_values, strategy: str = "grid", pix
         raise InputError("design: the numbers of points must be >= 6 (a projection matrix needs 6)")
     if not (pixel_sigma > 0 and trials >= 2):
         raise InputError("design: pixel sigma must be > 0 and trials >= 2")
-    P, sizes = _cameras(cal)
+    # the study runs in a frame centred on the volume (errors do not depend on the frame's origin;
+    # m34 = 1 needs an origin in front of the cameras), the designed points are given back in the world's
+    centre = 0.5 * (volume[0::2] + volume[1::2])
+    P, sizes = _cameras(cal, centre)
+    volume = volume - np.repeat(centre, 2)
+    try:
+        study = _study(P, sizes, volume, n_values, strategy, pixel_sigma, trials, n_test, seed)
+    except np.linalg.LinAlgError:
+        raise DegenerateDataError("design: the test points cannot be triangulated from these cameras (their "
+                                  "views of the volume are too alike: a short baseline against the volume's "
+                                  "distance, or the volume on the cameras' baseline)") from None
+    study.designed_points = {n: X + centre for n, X in study.designed_points.items()}
+    return study
+
+
+def _study(P: Array, sizes, volume: Array, n_values: list[int], strategy: str, pixel_sigma: float, trials: int,
+           n_test: int, seed: int) -> DesignStudy:
+    """:func:`design_study` in the volume's frame (``volume`` centred on zero)."""
     rng = np.random.default_rng(seed)
     X_test = _uniform(volume, n_test, rng, P, sizes)
     lattice = _box_points(volume, 7)
