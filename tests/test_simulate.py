@@ -394,3 +394,18 @@ def test_scalar_robot_noise_unchanged():
     np.testing.assert_allclose(ds.stations[2].views[0].image_points[0], [389.33578070989586, 188.27100922305607],
                                rtol=1e-12)
     assert tr.T_world_cam0 is None and tr.T_tcp_object is None
+
+
+def test_simulate_refuses_a_camera_count_its_scene_cannot_have_and_records_a_board_warp(tmp_path):
+    from typer.testing import CliRunner
+
+    from rigcal.cli.app import app
+    runner = CliRunner()
+    for args, words in [(["--track", "--cameras", "1", "--frames", "5"], "2..16 cameras"),
+                        (["--fisheye", "120", "--cameras", "2"], "--fisheye scene has one camera")]:
+        r = runner.invoke(app, ["simulate", str(tmp_path / "x"), *args])
+        assert r.exit_code == 2 and words in r.output, r.output
+    r = runner.invoke(app, ["simulate", str(tmp_path / "w"), "--board-warp", "1,0.6", "--stations", "6"])
+    assert r.exit_code == 0, r.output
+    truth = SceneTruth.load_json(tmp_path / "w" / "truth.json")
+    assert truth.board_warp["kind"] == "paraboloid" and truth.board_warp["coefficients"] == [1.0, 0.6]

@@ -26,7 +26,7 @@ __all__ = ["register"]
 def simulate(
     out_dir: Path = typer.Argument(..., help="Folder for the .pts files and truth.json."),
     stations: int = typer.Option(20, "--stations"),
-    cameras: int = typer.Option(1, "--cameras"),
+    cameras: Optional[int] = typer.Option(None, "--cameras", help="Cameras of the rig (default 1; with --track 4)."),
     distortion: str = typer.Option("radial3,radial5", "--distortion"),
     target_3d: bool = typer.Option(False, "--3d", help="A non-planar target."),
     grid: str = typer.Option("10x7", "--grid", help="Target points, columns x rows."),
@@ -62,6 +62,10 @@ def simulate(
     from rigcal.pipeline.jobs import parse_terms
     from rigcal.simulate import simulate_scene, write_scene
 
+    one_camera = [flag for flag, on in (("--projector", projector), ("--fisheye", fisheye is not None),
+                                        ("--board-warp", warp is not None)) if on]
+    if one_camera and cameras not in (None, 1):
+        raise fail(f"--cameras {cameras}: the {one_camera[0]} scene has one camera")
     if projector:
         from rigcal.montecarlo.scenario import seed_scenario_text
         from rigcal.simulate.projector import simulate_projector_scene, write_projector_scene
@@ -77,7 +81,7 @@ def simulate(
     if track:
         from rigcal.pipeline.tracking import write_track_scene
 
-        n_cam = cameras if cameras > 1 else 4
+        n_cam = 4 if cameras is None else cameras          # an explicit 1 is refused by the scene
         check_outputs([], [], overwrite, folders=[("OUT_DIR", out_dir, True)])
         with exit_on_error(), console.status(f"rendering {frames} frames x {n_cam} cameras..."):
             written = write_track_scene(out_dir, n_cam, frames, path, fps, ball_diameter, seed, overwrite)
@@ -116,7 +120,8 @@ def simulate(
         return
     with exit_on_error():
         dataset, truth = simulate_scene(
-            n_stations=stations, n_cameras=cameras, terms=parse_terms(distortion), planar=not target_3d,
+            n_stations=stations, n_cameras=1 if cameras is None else cameras, terms=parse_terms(distortion),
+            planar=not target_3d,
             grid=parse_pair(grid, "--grid"), pitch=pitch, image_size=parse_pair(image_size, "--image-size"),
             pixel_sigma=sigma, outlier_fraction=outliers, robot=robot, tcp_sigma_mm=tcp_sigma_mm,
             tcp_sigma_deg=tcp_sigma_deg, skew=skew, seed=seed, eye_to_hand=eye_to_hand)

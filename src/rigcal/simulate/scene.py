@@ -117,6 +117,9 @@ class SceneTruth:
     T_tcp_object:
         Eye-to-hand: the target carried by the flange (maps target points into the TCP frame).
         ``None`` without a robot and for eye-in-hand.
+    board_warp:
+        The target's true warp, ``{"kind", "coefficients", "extent"}`` as a calibration's settings
+        give the estimate (:mod:`rigcal.calib.board_warp`), or ``None`` for a flat target.
 
     Equality (``==``) compares the loss-free dictionary form, i.e. every value exactly.
     """
@@ -132,6 +135,7 @@ class SceneTruth:
     outliers: list[tuple[int, int, int]]
     T_world_cam0: Array | None = None
     T_tcp_object: Array | None = None
+    board_warp: dict | None = None
 
     # ----- derived quantities -----
     @property
@@ -170,6 +174,10 @@ class SceneTruth:
             "outliers": [[int(s), int(c), int(p)] for s, c, p in self.outliers],
             "T_world_cam0": _list_or_none(self.T_world_cam0),
             "T_tcp_object": _list_or_none(self.T_tcp_object),
+            "board_warp": None if self.board_warp is None else {
+                "kind": str(self.board_warp["kind"]),
+                "coefficients": [float(c) for c in self.board_warp["coefficients"]],
+                "extent": [[float(x) for x in e] for e in self.board_warp["extent"]]},
         }
 
     @classmethod
@@ -193,6 +201,7 @@ class SceneTruth:
             outliers=[(int(s), int(c), int(p)) for s, c, p in d.get("outliers", [])],
             T_world_cam0=_mat_or_none(d.get("T_world_cam0")),
             T_tcp_object=_mat_or_none(d.get("T_tcp_object")),
+            board_warp=None if d.get("board_warp") is None else dict(d["board_warp"]),
         )
 
     def save_json(self, path: str | Path) -> Path:

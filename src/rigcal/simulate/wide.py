@@ -15,7 +15,7 @@ import dataclasses
 
 import numpy as np
 
-from rigcal.calib.board_warp import warped_points
+from rigcal.calib.board_warp import WARP_KINDS, warped_points
 from rigcal.camera import CameraModel
 from rigcal.dataset import Dataset, Station, View
 from rigcal.errors import InputError
@@ -93,5 +93,8 @@ def simulate_wide_scene(camera: CameraModel, n_stations: int = 30, grid: tuple[i
     stations = [Station(views=[v], T_world_tcp=None, name=f"shot{s}") for s, v in enumerate(views)]
     truth = SceneTruth(cameras=[cam], T_cam_cam0=[np.eye(4)], T_cam0_object=poses, T_tcp_cam0=None,
                        T_world_object=None, T_world_tcp_true=None, T_world_tcp_measured=None,
-                       pixel_sigma=float(pixel_sigma), outliers=[], T_world_cam0=None, T_tcp_object=None)
+                       pixel_sigma=float(pixel_sigma), outliers=[], T_world_cam0=None, T_tcp_object=None,
+                       board_warp=None if not len(warp) else {
+                           "kind": next(k for k, n in WARP_KINDS.items() if n == len(warp)), "coefficients": [float(c) for c in warp],
+                           "extent": [X[:, :2].min(0).tolist(), X[:, :2].max(0).tolist()]})
     return Dataset(stations=stations, camera_names=["cam0"]), truth
