@@ -260,9 +260,13 @@ def camera_globs(values: Sequence[str]) -> Mapping[str, str] | None:
         return parse_camera_option(values) or None
 
 
-def check_workers(workers: int | None) -> None:
+def check_workers(workers: int | None, scheduler: str | None = None) -> None:
+    """``--workers`` at least 1, and not beside ``--scheduler`` (a running cluster has its own workers)."""
     if workers is not None and workers < 1:
         raise fail(f"--workers must be at least 1, got {workers}")
+    if workers is not None and scheduler is not None:
+        raise fail("--workers and --scheduler exclude each other: --workers N starts N local workers, "
+                   "--scheduler ADDRESS uses a running cluster's")
 
 
 def print_detection(report) -> None:

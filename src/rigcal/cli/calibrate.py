@@ -147,7 +147,7 @@ def calibrate(
                             or dashboard):
         raise fail("--camera, --detections, --scheduler, --workers and --dashboard need --pattern "
                    "(PATHS are then images)")
-    check_workers(workers)
+    check_workers(workers, scheduler)
     globs = camera_globs(camera)
     with exit_on_error():
         if pattern is None:

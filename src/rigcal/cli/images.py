@@ -57,7 +57,7 @@ def detect(
     check_project(project)
     # .pts files may go beside the images; overlays (<stem>.png) could replace a .png image
     check_outputs([], images, overwrite, folders=[("--out", out, True), ("--overlays", overlays, False)])
-    check_workers(workers)
+    check_workers(workers, scheduler)
     globs = camera_globs(camera)
     with exit_on_error():
         report = detect_images(images, pattern, out, globs, scheduler, workers, overlays, not no_refine,
@@ -74,7 +74,7 @@ def _detect_targets(images, pattern, out, camera, scheduler, workers, overlays, 
     if overlays is not None or no_refine:
         raise fail("--overlays and --no-refine apply to calibration patterns, not to ball or spot")
     check_outputs([], images, overwrite, folders=[("--out", out, True)])
-    check_workers(workers)
+    check_workers(workers, scheduler)
     globs = camera_globs(camera)
     with exit_on_error():
         report = detect_targets(images, pattern, out, globs, scheduler, workers, overwrite)
@@ -116,7 +116,7 @@ def refine(
         raise fail(f"--window must be at least 1 pixel, got {window}")
     # the refined files keep their names: an input folder as --out would replace the inputs
     check_outputs([], list(pts_paths) + list(images), overwrite, folders=[("--out", out, False)])
-    check_workers(workers)
+    check_workers(workers, scheduler)
     globs = camera_globs(camera)
     with exit_on_error():
         report = refine_pts(pts_paths, images, out, pattern, kind, globs, window, scheduler, workers, overwrite,

@@ -13,7 +13,7 @@ import typer
 from rich import box
 from rich.table import Table
 
-from rigcal.cli._common import check_outputs, console, exit_on_error, fail, say, warn
+from rigcal.cli._common import check_outputs, check_workers, console, exit_on_error, fail, say, warn
 
 METHOD_HELP = "ml | linear | iterative | midpoint"
 
@@ -213,8 +213,7 @@ def track_command(
         raise fail("give --frames DIR or --detections DET.csv (one of them)")
     if not (fps > 0 and math.isfinite(fps)):
         raise fail(f"--fps must be > 0, got {fps!r}")
-    if workers is not None and workers < 1:
-        raise fail(f"--workers must be at least 1, got {workers}")
+    check_workers(workers, scheduler)
     if process_noise is not None and not (process_noise > 0 and math.isfinite(process_noise)):
         raise fail(f"--process-noise must be > 0, got {process_noise!r}")
     check_outputs([("--out", out)], [calib, frames, detections], overwrite)

@@ -36,7 +36,7 @@ def montecarlo_command(
         raise fail(f"--trials must be at least 2, got {trials}")
     if seed is not None and seed < 0:
         raise fail(f"--seed must be >= 0, got {seed}")
-    check_workers(workers)
+    check_workers(workers, scheduler)
     check_outputs([("--out", out), ("--report", report)], [scenario], overwrite)
     with exit_on_error():
         sc = read_scenario(scenario)

@@ -120,7 +120,7 @@ def detect_command(
     from rigcal.io.textfile import write_texts_atomic
     from rigcal.pipeline.tracking import detect_plan_spots
 
-    check_workers(workers)
+    check_workers(workers, scheduler)
     check_outputs([("--out", out)], [plan, images, design], overwrite)
     with exit_on_error():
         d = read_design(design)
