@@ -321,3 +321,10 @@ def test_a_simulated_scanner_is_calibrated_and_measures_its_sphere_bar(tmp_path)
     r = runner.invoke(app, ["projector", "calibrate", str(out / "cam.json"), str(out / "bad.csv"), "--out",
                             str(out / "x.json")])
     assert r.exit_code == 2 and "header must name the columns" in r.output
+
+
+def test_workers_and_a_scheduler_are_refused_together(tmp_path):
+    (tmp_path / "s.toml").write_text('pipelines = ["dlc-dlc"]\n')
+    r = CliRunner().invoke(app, ["montecarlo", str(tmp_path / "s.toml"), "--trials", "3", "--workers", "2",
+                                 "--scheduler", "tcp://127.0.0.1:1"])
+    assert r.exit_code == 2 and "--workers and --scheduler exclude each other" in r.output
