@@ -455,3 +455,19 @@ def test_grid_fit_finds_the_distortion_centre_and_straightens_the_grid():
         g = np.column_stack([v.object_points[:, :2], np.ones(v.n_points)]) @ H.T
         resid = (g[:, :2] / g[:, 2:] - ideal) * fit.camera.fx
         assert np.sqrt(np.mean(resid ** 2)) < 0.15
+
+
+@pytest.mark.parametrize("fov", [120.0, 180.0])
+def test_a_fisheye_is_undistorted_to_a_pinhole_frame_of_its_central_field(fov):
+    # its border reaches 60..90 degrees off axis, or lies outside the image circle: the frame holds
+    # the rays up to MAX_PINHOLE_ANGLE_DEG, and every output pixel of alpha = 0 has its source pixel
+    from rigcal.classical.undistortion import MAX_PINHOLE_ANGLE_DEG, new_camera_matrix, undistortion_maps
+    from rigcal.simulate.wide import fisheye_camera
+    cam = fisheye_camera((1280, 960), fov)
+    for alpha in (0.0, 1.0):
+        K = new_camera_matrix(cam, alpha)
+        assert np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0
+        # the frame's half width is at most tan(limit) off axis
+        assert (cam.width - 1) / (2 * K[0, 0]) <= np.tan(np.radians(MAX_PINHOLE_ANGLE_DEG)) * 1.001
+    mu, mv = undistortion_maps(cam, new_camera_matrix(cam, 0.0))
+    assert np.all((mu >= -0.5) & (mu <= cam.width - 0.5) & (mv >= -0.5) & (mv <= cam.height - 0.5))

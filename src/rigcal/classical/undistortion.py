@@ -5,7 +5,9 @@
 through the calibrated model (its forward distortion: exact, no iteration) to the source pixel, which
 is sampled bilinearly (cv2.remap).  ``alpha`` chooses ``K_new`` as OpenCV's getOptimalNewCameraMatrix
 does: 0 keeps only valid pixels (the largest centred rectangle inside the undistorted image of the
-frame), 1 keeps every source pixel (the bounding box of it), values between interpolate.
+frame), 1 keeps every source pixel (the bounding box of it), values between interpolate.  A wide
+lens (kb4, omni, splined) is framed with its border's rays taken at most
+:data:`MAX_PINHOLE_ANGLE_DEG` off the axis: a pinhole image cannot show a ray at 90 degrees.
 
 **Fitting a distortion model to a dot grid** (``rigcal fit-undistortion``), as Ojanen ("Automatic
 correction of lens distortion by using digital image processing", 1999) and Perez et al. do: the
@@ -35,6 +37,9 @@ Array = NDArray[np.float64]
 
 #: boundary samples per image side for the new camera matrix
 BORDER_SAMPLES = 64
+#: the widest ray (degrees off the axis) the undistorted (pinhole) image is framed to hold: a fisheye's
+#: border reaches 90 degrees and beyond, which no pinhole image shows
+MAX_PINHOLE_ANGLE_DEG = 70.0
 
 
 def _border(width: int, height: int) -> Array:
@@ -51,15 +56,41 @@ def new_camera_matrix(camera: CameraModel, alpha: float = 0.0, size: tuple[int, 
         raise InputError(f"alpha must be in [0, 1], got {alpha!r}", option="alpha")
     W, H = size or camera.image_size
     w, h = camera.image_size
-    b = camera.unproject(_border(w, h))[:, :2]
-    if not np.isfinite(b).all():
-        raise DegenerateDataError("the distortion model has no inverse at the image border: cannot undistort")
+    rays = np.asarray(camera.unproject(_border(w, h)), dtype=float)
+    if rays.shape[1] == 2:
+        rays = np.column_stack([rays, np.ones(len(rays))])
     n = BORDER_SAMPLES
+    found = np.isfinite(rays).all(axis=1)
+    if not found.all() and getattr(camera.lens, "wide", False):
+        # a wide lens's border pixels beyond the region its model inverts (outside a circular fisheye's
+        # image circle, past the observed field) see at least as far as the framing limit: their ray is
+        # taken there, in the pixel's direction from the principal point
+        uv = _border(w, h)[~found]
+        az = np.arctan2((uv[:, 1] - camera.cy) / camera.fy, (uv[:, 0] - camera.cx) / camera.fx)
+        lim = np.radians(MAX_PINHOLE_ANGLE_DEG)
+        rays[~found] = np.column_stack([np.sin(lim) * np.cos(az), np.sin(lim) * np.sin(az),
+                                        np.full(len(az), np.cos(lim))])
+        found[:] = True
+    # a lens whose border has no inverse in places (a fold): the frame is set by the rest of the border,
+    # each side at least half there
+    if any(found[k * n:(k + 1) * n].sum() < n // 2 for k in range(4)):
+        raise DegenerateDataError("the distortion model has no inverse at the image border: cannot undistort")
+    # a pinhole image cannot hold a fisheye's rays at 90 degrees and beyond: the border's rays are taken
+    # at most MAX_PINHOLE_ANGLE_DEG off the axis (their azimuth kept) to frame the undistorted image
+    rays = np.where(found[:, None], rays, [0.0, 0.0, 1.0])
+    rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    theta = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
+    limit = np.radians(MAX_PINHOLE_ANGLE_DEG)
+    r_xy = np.linalg.norm(rays[:, :2], axis=1)
+    b = np.where((theta > limit)[:, None], rays[:, :2] / np.maximum(r_xy, 1e-300)[:, None] * np.tan(limit),
+                 rays[:, :2] / np.where(theta > limit, 1.0, rays[:, 2])[:, None])
+    b = np.where(found[:, None], b, np.nan)
     top, bottom, left, right = b[:n], b[n:2 * n], b[2 * n:3 * n], b[3 * n:]
     # inner: the rectangle inside every border curve; outer: the bounding box of the border
-    x0_in, x1_in = left[:, 0].max(), right[:, 0].min()
-    y0_in, y1_in = top[:, 1].max(), bottom[:, 1].min()
-    x0_out, x1_out, y0_out, y1_out = b[:, 0].min(), b[:, 0].max(), b[:, 1].min(), b[:, 1].max()
+    x0_in, x1_in = np.nanmax(left[:, 0]), np.nanmin(right[:, 0])
+    y0_in, y1_in = np.nanmax(top[:, 1]), np.nanmin(bottom[:, 1])
+    x0_out, x1_out, y0_out, y1_out = (np.nanmin(b[:, 0]), np.nanmax(b[:, 0]), np.nanmin(b[:, 1]),
+                                      np.nanmax(b[:, 1]))
     if not (x1_in > x0_in and y1_in > y0_in):
         raise DegenerateDataError("the undistorted image has no valid inner rectangle (the model folds the image)")
     x0, x1 = (1 - alpha) * x0_in + alpha * x0_out, (1 - alpha) * x1_in + alpha * x1_out
