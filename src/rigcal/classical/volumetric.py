@@ -74,8 +74,14 @@ def volumetric_dataset(tables: Sequence[PointTable], names: Sequence[str] | None
         diff = np.abs(X - X_ref)
         if np.any(diff > SAME_POINT_TOL * max(span, 1e-300)):
             row = int(np.argmax(diff.max(axis=1)))
-            raise InputError(f"{where}: row {row + 1} has world point {t.X[row].tolist()} but the first CSV has "
-                             f"{ref.X[row].tolist()}: the CSVs must share the world frame and the row order")
+            unit = f" {target}" if target else ""
+            if np.allclose(t.X, ref.X, rtol=0, atol=SAME_POINT_TOL * max(float(np.ptp(ref.X, axis=0).max()), 1e-300)):
+                raise InputError(f"{where}: its world points are the first CSV's numbers, but in "
+                                 f"{t.units or target or 'no unit'} against {ref.units or target or 'no unit'} (a CSV "
+                                 "without a '# units:' line is taken in the unit given): give each CSV its units line")
+            raise InputError(f"{where}: row {row + 1} has world point {np.round(X[row], 6).tolist()}{unit} but the "
+                             f"first CSV has {np.round(X_ref[row], 6).tolist()}{unit}: the CSVs must share the world "
+                             "frame and the row order")
         size = (image_sizes[i] if image_sizes is not None and image_sizes[i] is not None else t.image_size)
         if size is None:
             raise InputError(f"{where}: no image size: give '# image size: W H' in the file, or the image size",
