@@ -290,3 +290,7 @@ def test_joint_stage3_sees_the_stations_through_the_joint_cameras():
     # (Stage 3's figure is the RMS of the stations' RMS, the solver's that of every point: near, not equal;
     # through Stage 1's cameras it was several times the solver's)
     assert res.stage3.reprojection_rms() == pytest.approx(res.solver["rms_px"], rel=0.03)
+    # a rig: camera 0 then has no free global parameter in the re-solve of the station poses
+    ds, tr = simulate_scene(n_stations=10, n_cameras=2, robot=True, seed=6, tcp_sigma_mm=0.3)
+    res = calibrate_handeye(calibrate_stage1(ds, OPTS), HandEyeOptions(method="reprojection", joint=True))
+    assert res.stage3.reprojection_rms() == pytest.approx(res.solver["rms_px"], rel=0.03)

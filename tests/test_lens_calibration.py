@@ -147,7 +147,7 @@ def test_a_model_option_names_one_model_or_one_per_camera(spec, default, per_cam
 
 @pytest.mark.parametrize("spec, words", [
     ("left=kb5", "'kb5' is not one rigcal knows"), ("left=kb4,left=omni", "camera 'left' is given twice"),
-    ("=kb4", "names no camera"), ("left=", "an empty entry"),
+    ("=kb4", "names no camera"), ("left=", "an empty entry"), ("left=kb4,callab,omni", "two models for the cameras"),
 ])
 def test_bad_model_options_are_refused_with_the_reason(spec, words):
     from rigcal.calib.stage1 import parse_model_spec
@@ -171,3 +171,11 @@ def test_each_camera_of_a_rig_takes_its_own_lens_model(tmp_path):
     assert [c.model for c in back.cameras] == ["kb4", "callab"]
     with pytest.raises(InputError, match="no such camera"):
         calibrate_stage1(ds, Stage1Options(model="middle=kb4"))
+
+
+def test_a_splined_rig_whose_camera_names_hold_commas_and_equals_signs_is_seeded():
+    from rigcal.dataset import Dataset
+    ds, _ = simulate_wide_scene(fisheye_camera(), n_stations=12, seed=2, pixel_sigma=SIGMA)
+    ds = Dataset(ds.stations, ["cam=1,a"])
+    cal = calibrate_stage1(ds, Stage1Options(model="splined:12x11:200", reject=False))
+    assert cal.cameras[0].model.startswith("splined") and cal.solver.converged

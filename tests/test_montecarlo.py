@@ -328,3 +328,13 @@ def test_workers_and_a_scheduler_are_refused_together(tmp_path):
     r = CliRunner().invoke(app, ["montecarlo", str(tmp_path / "s.toml"), "--trials", "3", "--workers", "2",
                                  "--scheduler", "tcp://127.0.0.1:1"])
     assert r.exit_code == 2 and "--workers and --scheduler exclude each other" in r.output
+
+
+def test_a_calibrations_own_options_are_rebuilt_as_they_were(rig_calibration):
+    from rigcal.montecarlo.own_calibration import options_of
+    from rigcal.result import Calibration
+    cal = Calibration.load_json(rig_calibration)
+    assert options_of(cal).terms == ("radial3", "radial5") and options_of(cal).reject is False
+    cal.settings.update(terms=[], model="left=callab", camera_models={"right": "kb4"})
+    o = options_of(cal)                                      # a pinhole stays a pinhole
+    assert o.terms == () and o.model_for("left") == "callab" and o.model_for("right") == "kb4"

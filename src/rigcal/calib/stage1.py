@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -59,14 +59,17 @@ def parse_model_spec(spec: str) -> tuple[str, dict[str, str]]:
     if "=" not in spec:
         lens_model(spec.strip())
         return spec.strip(), {}
-    default, per_camera = "callab", {}
+    default, per_camera, default_given = "callab", {}, False
     for entry in spec.split(","):
         name, eq, model = (x.strip() for x in entry.partition("="))
         if not (model if eq else name):
             raise InputError(f"camera model {spec!r}: an empty entry (NAME=MODEL, or MODEL for the other cameras)",
                              option="model")
         if not eq:
-            default = name
+            if default_given:
+                raise InputError(f"camera model {spec!r}: two models for the cameras not named ({default!r}, "
+                                 f"{name!r})", option="model")
+            default, default_given = name, True
         elif not name:
             raise InputError(f"camera model {spec!r}: {entry.strip()!r} names no camera", option="model")
         elif name in per_camera:
@@ -94,9 +97,14 @@ class Stage1Options:
     model: str = "callab"
     #: the board's flatness estimated jointly: "none", "paraboloid" (2 coefficients) or "cubic5"
     board_warp: str = "none"
+    #: per camera name, a lens model over ``model``'s (for names a spec string cannot hold: ',' or '=')
+    camera_models: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         default, self._per_camera = parse_model_spec(self.model)
+        for name, m in self.camera_models.items():
+            lens_model(m)
+            self._per_camera[str(name)] = m
         lens = lens_model(default)
         self._default_model = default
         self.terms = lens.check_terms(lens.default_terms if self.terms is None else self.terms)
@@ -277,7 +285,7 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
     names = list(dataset.camera_names)
     models = [options.model_for(n) for n in names]
     seeds = [lens_model(m).seed_model or m for m in models]
-    seed_options = dataclasses.replace(options, model=",".join(f"{n}={m}" for n, m in zip(names, seeds)),
+    seed_options = dataclasses.replace(options, model="callab", camera_models=dict(zip(names, seeds)),
                                        terms=None, intrinsics=None)
 
     def told(text: str) -> None:
@@ -523,7 +531,9 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         inlier=keep,
         dropped=dropped,
         solver=report,
-        settings={"model": options.model, "terms": list(terms), "estimate_skew": iopt.estimate_skew,
+        settings={"model": options.model, **({"camera_models": dict(options.camera_models)}
+                                              if options.camera_models else {}),
+                  "terms": list(terms), "estimate_skew": iopt.estimate_skew,
                   "fix_principal_point": iopt.fix_principal_point, "fix_aspect_ratio": iopt.fix_aspect_ratio,
                   "fixed": list(iopt.fixed), "reject": options.reject, "reject_k": options.reject_k,
                   "reject_rounds": rounds, "refused_points": refused,

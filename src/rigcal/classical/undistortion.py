@@ -59,31 +59,29 @@ def new_camera_matrix(camera: CameraModel, alpha: float = 0.0, size: tuple[int, 
     rays = np.asarray(camera.unproject(_border(w, h)), dtype=float)
     if rays.shape[1] == 2:
         rays = np.column_stack([rays, np.ones(len(rays))])
-    n = BORDER_SAMPLES
     found = np.isfinite(rays).all(axis=1)
-    if not found.all() and getattr(camera.lens, "wide", False):
-        # a wide lens's border pixels beyond the region its model inverts (outside a circular fisheye's
-        # image circle, past the observed field) see at least as far as the framing limit: their ray is
-        # taken there, in the pixel's direction from the principal point
-        uv = _border(w, h)[~found]
+    if not getattr(camera.lens, "wide", False):
+        if not found.all():
+            raise DegenerateDataError("the distortion model has no inverse at the image border: cannot undistort")
+        b = rays[:, :2] / rays[:, 2:3]
+    else:
+        # a pinhole image cannot hold a fisheye's rays at 90 degrees and beyond: the border's rays are
+        # taken at most ``limit`` off the axis (their azimuth kept) to frame the undistorted image, and no
+        # farther than the model reaches (a splined model's knots); a border pixel beyond the region the
+        # model inverts (outside a circular fisheye's image circle, past the observed field) is taken to
+        # see that far, in its direction from the principal point
+        fov = getattr(camera.lens, "fov_deg", None)
+        limit = np.radians(min(MAX_PINHOLE_ANGLE_DEG, 0.98 * fov / 2.0 if fov else MAX_PINHOLE_ANGLE_DEG))
+        uv = _border(w, h)
         az = np.arctan2((uv[:, 1] - camera.cy) / camera.fy, (uv[:, 0] - camera.cx) / camera.fx)
-        lim = np.radians(MAX_PINHOLE_ANGLE_DEG)
-        rays[~found] = np.column_stack([np.sin(lim) * np.cos(az), np.sin(lim) * np.sin(az),
-                                        np.full(len(az), np.cos(lim))])
+        rays = np.where(found[:, None], rays, np.column_stack([np.cos(az), np.sin(az), np.full(len(az), 1e-12)]))
+        rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        theta = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
+        r_xy = np.maximum(np.linalg.norm(rays[:, :2], axis=1), 1e-300)
+        b = np.where((theta > limit)[:, None], rays[:, :2] / r_xy[:, None] * np.tan(limit),
+                     rays[:, :2] / np.where(theta > limit, 1.0, rays[:, 2])[:, None])
         found[:] = True
-    # a lens whose border has no inverse in places (a fold): the frame is set by the rest of the border,
-    # each side at least half there
-    if any(found[k * n:(k + 1) * n].sum() < n // 2 for k in range(4)):
-        raise DegenerateDataError("the distortion model has no inverse at the image border: cannot undistort")
-    # a pinhole image cannot hold a fisheye's rays at 90 degrees and beyond: the border's rays are taken
-    # at most MAX_PINHOLE_ANGLE_DEG off the axis (their azimuth kept) to frame the undistorted image
-    rays = np.where(found[:, None], rays, [0.0, 0.0, 1.0])
-    rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
-    theta = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
-    limit = np.radians(MAX_PINHOLE_ANGLE_DEG)
-    r_xy = np.linalg.norm(rays[:, :2], axis=1)
-    b = np.where((theta > limit)[:, None], rays[:, :2] / np.maximum(r_xy, 1e-300)[:, None] * np.tan(limit),
-                 rays[:, :2] / np.where(theta > limit, 1.0, rays[:, 2])[:, None])
+    n = BORDER_SAMPLES
     b = np.where(found[:, None], b, np.nan)
     top, bottom, left, right = b[:n], b[n:2 * n], b[2 * n:3 * n], b[3 * n:]
     # inner: the rectangle inside every border curve; outer: the bounding box of the border

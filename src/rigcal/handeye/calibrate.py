@@ -257,8 +257,7 @@ def _with_joint_cameras(cal: Calibration, cameras: list, T_cam_cam0: list, stati
     T_cam0_object = list(cal.T_cam0_object)
     for k, s in enumerate(ids):
         T_cam0_object[s] = solved.T_cam0_object[k]
-    return dataclasses.replace(cal, cameras=list(cameras), T_cam_cam0=list(solved.T_cam_cam0),
-                               T_cam0_object=T_cam0_object)
+    return dataclasses.replace(cal, cameras=list(cameras), T_cam_cam0=rig, T_cam0_object=T_cam0_object)
 
 
 #: a right set-up with the right units has world->TCP errors far below these

@@ -51,7 +51,8 @@ def options_of(cal: Calibration) -> Stage1Options:
     """The Stage 1 options the calibration was made with (its ``settings``), without outlier rejection."""
     s = cal.settings
     warp = s.get("board_warp")
-    return Stage1Options(model=str(s.get("model", "callab")), terms=tuple(s.get("terms") or ()) or None,
+    return Stage1Options(model=str(s.get("model", "callab")), camera_models=dict(s.get("camera_models") or {}),
+                         terms=None if s.get("terms") is None else tuple(s["terms"]),   # [] is a pinhole
                          intrinsics=IntrinsicsOptions(estimate_skew=bool(s.get("estimate_skew", False)),
                                                       fix_principal_point=bool(s.get("fix_principal_point", False)),
                                                       fix_aspect_ratio=bool(s.get("fix_aspect_ratio", False)),

@@ -195,7 +195,7 @@ def _grouped_normal_terms(r: Array, Jg: GroupedJacobian, Jb: Array, n_blocks: in
     W = np.zeros((n_blocks, P, B))
     for g, cols in enumerate(Jg.columns):
         rows = Jg.rows[g]
-        if rows.size == 0:
+        if rows.size == 0 or len(cols) == 0:      # a group that sees no free global parameter
             continue
         Jv = Jg.values[g]                                      # (M_g, k, Q_g)
         J2 = Jv.reshape(-1, len(cols))
