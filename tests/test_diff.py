@@ -221,3 +221,23 @@ def test_cli_crossvalidate(cli, two_results):
     assert "camera left" in r.output and "camera right" in r.output and r.output.count("RMS difference") == 2
     r = cli("crossvalidate", pts, "--distortion", "radial9")
     assert r.exit_code == 2 and "radial9" in r.output
+
+
+def test_diff_and_report_take_the_image_size_a_model_file_lacks(tmp_path):
+    # OpenCV's stereo_calib sample writes no image size: the commands that read models take --image-size
+    from typer.testing import CliRunner
+
+    from rigcal.cli.app import app
+    text = ("%YAML:1.0\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+            "   data: [ {f}, 0., 320., 0., 500., 240., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n"
+            "   rows: 1\n   cols: 5\n   dt: d\n   data: [ -0.1, 0.01, 0., 0., 0. ]\n")
+    (tmp_path / "a.yml").write_text(text.format(f="500."))
+    (tmp_path / "b.yml").write_text(text.format(f="501."))
+    runner = CliRunner()
+    r = runner.invoke(app, ["diff", str(tmp_path / "a.yml"), str(tmp_path / "b.yml")])
+    assert r.exit_code == 2 and "--image-size WxH" in r.output, r.output
+    r = runner.invoke(app, ["diff", str(tmp_path / "a.yml"), str(tmp_path / "b.yml"), "--image-size", "640x480"])
+    assert r.exit_code == 0 and "RMS difference" in r.output, r.output
+    r = runner.invoke(app, ["report", str(tmp_path / "a.yml"), "--image-size", "640x480", "--out",
+                            str(tmp_path / "a.html")])
+    assert r.exit_code == 0 and (tmp_path / "a.html").exists(), r.output

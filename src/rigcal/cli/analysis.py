@@ -18,7 +18,17 @@ from rich import box
 from rich.table import Table
 
 from rigcal.cli import options as opt
-from rigcal.cli._common import EXIT_FAILED, check_outputs, console, exit_on_error, fail, parse_pair, warn
+from rigcal.cli._common import (
+    EXIT_FAILED,
+    check_outputs,
+    console,
+    exit_on_error,
+    fail,
+    message_for,
+    parse_pair,
+    warn,
+)
+from rigcal.errors import RigcalError
 
 __all__ = ["register", "load_model_set", "diff_table", "uncertainty_table", "uncertainty_tables"]
 
@@ -33,14 +43,25 @@ def load_model_set(path: Path):
     return load_models(path)
 
 
-def _models(path: Path):
+MODEL_IMAGE_SIZE = typer.Option(None, "--image-size", help="WxH, for a model file that has none (OpenCV's "
+                                                             "stereo_calib sample writes none).")
+MODEL_EXTRINSICS = typer.Option(None, "--extrinsics", help="The R, T file of an OpenCV stereo_calib sample "
+                                                           "(extrinsics.yml) whose intrinsics file has M1..D2.")
+
+
+def _models(path: Path, image_size: str | None = None, extrinsics: Path | None = None):
 
     if not Path(path).exists():
         raise fail(f"{path}: no such file")
     try:
-        return load_model_set(path)
+        if image_size is None and extrinsics is None:
+            return load_model_set(path)
+        from rigcal.io.importers import load_models
+        size = None if image_size is None else parse_pair(image_size, "--image-size")
+        return load_models(path, image_size=size, extrinsics=extrinsics)
     except (ValueError, KeyError, TypeError, OSError) as e:
-        raise fail(f"{path}: cannot read the models: {e}" if str(path) not in str(e) else str(e)) from None
+        text = message_for(e) if isinstance(e, RigcalError) else str(e)
+        raise fail(f"{path}: cannot read the models: {text}" if str(path) not in text else text) from None
 
 
 def _camera(models, name: Optional[str], what: str = "--camera") -> int:
@@ -131,11 +152,12 @@ def uncertainty_command(
     grid: str = typer.Option("8x6", "--grid", help="Pixels over the image, columns x rows."),
     frame: str = typer.Option("camera", "--frame", help=FRAME_HELP),
     worst: bool = typer.Option(False, "--worst", help="Show the worst-direction std instead of the RMS per axis."),
+    image_size: Optional[str] = MODEL_IMAGE_SIZE, extrinsics: Optional[Path] = MODEL_EXTRINSICS,
 ) -> None:
     """Projection uncertainty: the std (pixels) of the projection of fixed points over the image."""
     from rigcal.analysis.uncertainty import NoCovarianceError, projection_std_map
 
-    models = _models(result)
+    models = _models(result, image_size, extrinsics)
     c = _camera(models, camera)
     nu, nv = parse_pair(grid, "--grid", maximum=1000)
     d = _distance(distance)
@@ -167,12 +189,14 @@ def diff_command(
     grid: str = typer.Option("20x15", "--grid", help="Pixels over A's image, columns x rows."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG map of the difference here."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing plot file."),
+    image_size: Optional[str] = typer.Option(None, "--image-size", help="WxH, for a model file that has none "
+                                                                        "(OpenCV's stereo_calib sample writes none)."),
 ) -> None:
     """Difference of two models of one camera over the image (mrcal-style differencing)."""
     from rigcal.analysis.diff import diff_models
 
     check_outputs([("--plot", plot)], [a, b], overwrite)
-    ma, mb = _models(a), _models(b)
+    ma, mb = _models(a, image_size), _models(b, image_size)
     ca = _camera(ma, camera, "--camera")
     cb = None if camera_b is None else _camera(mb, camera_b, "--camera-b")
     nu, nv = parse_pair(grid, "--grid", maximum=1000)
