@@ -693,6 +693,8 @@ def test_cli_refuses_p3_and_approximates_on_request(cli, calibration_p3, tmp_pat
     r = cli("export", calibration_p3, "--format", "opencv", "--out", out)
     assert r.exit_code == 2 and "decentering4 (p3 = " in r.stderr and "has no OpenCV equivalent" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
+    # the command line names its flag, not the library's keyword
+    assert "--approximate refits" in r.stderr and "approximate=True" not in r.stderr
     r = cli("export", calibration_p3, "--format", "opencv", "--out", out, "--approximate")
     assert r.exit_code == 0, r.output
     assert "warning:" in r.stderr and "max error" in r.stderr and out.exists()

@@ -108,6 +108,12 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
 }
 
 
+#: per library parameter, the phrases of a library message that name it, and the flag to say instead
+LIBRARY_PHRASES: dict[str, tuple[tuple[str, str], ...]] = {
+    "approximate": (("approximate=True", "--approximate"),),
+}
+
+
 def flag_hint(error: BaseException) -> str | None:
     """The hint naming the flag of the parameter ``error`` is about (its ``option``), or None."""
     hint = FLAG_HINTS.get(getattr(error, "option", None) or "")
@@ -129,7 +135,11 @@ def message_for(error: BaseException) -> str:
     if isinstance(error, OutputExistsError):        # the flag instead of "pass overwrite=True"
         return with_hint(error.message, flag_hint(error))
     if isinstance(error, RigcalError):
-        return with_hint(str(error), flag_hint(error))
+        text = str(error)
+        # a library keyword the message names ("approximate=True refits ...") said as the flag
+        for phrase, flag in LIBRARY_PHRASES.get(getattr(error, "option", None) or "", ()):
+            text = text.replace(phrase, flag)
+        return with_hint(text, flag_hint(error))
     if isinstance(error, FileExistsError):          # a builtin one: "x exists; pass overwrite ..."
         return with_hint(str(error).split(";")[0], FLAG_HINTS["overwrite"])
     if isinstance(error, FileNotFoundError) and error.filename is not None and not error.args[1:]:
