@@ -44,6 +44,7 @@ from typing import Iterable, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rigcal.camera.inversion import newton_invert_2d
 from rigcal.errors import InputError
 from rigcal.geometry import check_shape
 
@@ -269,28 +270,12 @@ def undistort(xy_d: ArrayLike, coeffs: Mapping[str, float], max_iterations: int 
                  for a in range(0, flat.shape[0], UNDISTORT_CHUNK)]
         return (np.concatenate([p[0] for p in parts]).reshape(shape + (2,)),
                 np.concatenate([p[1] for p in parts]).reshape(shape))
-    tx, ty = xy_d[..., 0].ravel(), xy_d[..., 1].ravel()
-    x, y = tx.copy(), ty.copy()
-    # Newton on the points still above the tolerance only (most converge in 3 or 4 steps); the 2x2
-    # Jacobian of the distortion solved in closed form, on component arrays
-    active = np.arange(x.size)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for _ in range(max_iterations):
-            xa, ya = x[active], y[active]
-            fx, fy, j00, j01, j10, j11, _ = _distortion_components(xa, ya, coeffs, (), True)
-            ex, ey = fx - tx[active], fy - ty[active]
-            todo = ~(ex * ex + ey * ey < tol)
-            if not todo.any():
-                break
-            det = j00 * j11 - j01 * j10
-            x[active] = np.where(todo, xa - (j11 * ex - j01 * ey) / det, xa)
-            y[active] = np.where(todo, ya - (j00 * ey - j10 * ex) / det, ya)
-            active = active[todo]
-        fx, fy, j00, j01, j10, j11, _ = _distortion_components(x, y, coeffs, (), True)
-        conv = (fx - tx) ** 2 + (fy - ty) ** 2 < 1e6 * tol
-        conv &= np.isfinite(x) & np.isfinite(y)
-        conv &= j00 * j11 - j01 * j10 > 0           # on the invertible branch, before the fold
-        conv &= x * x + y * y < radial_fold_radius(coeffs) ** 2
+    # Newton on the points still above the tolerance only (most converge in 3 or 4 steps); NaN where it
+    # fails or lands on a fold, and beyond the radial fold (the far branch)
+    x, y = newton_invert_2d(lambda a, b: _distortion_components(a, b, coeffs, (), True)[:6],
+                            xy_d[..., 0].ravel(), xy_d[..., 1].ravel(), max_iterations, tol)
+    with np.errstate(invalid="ignore"):
+        conv = np.isfinite(x) & np.isfinite(y) & (x * x + y * y < radial_fold_radius(coeffs) ** 2)
     x[~conv] = np.nan
     y[~conv] = np.nan
     return np.stack([x, y], axis=-1).reshape(shape + (2,)), conv.reshape(shape)

@@ -24,7 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 from rigcal.camera.callab import _distortion_components
-from rigcal.camera.lens import Lens, chain_normalisation, newton_invert_2d, unit_rays
+from rigcal.camera.inversion import newton_invert_2d
+from rigcal.camera.lens import Lens, chain_normalisation, unit_rays
 
 _TANGENTIAL = ("p1", "p2", "s1", "s2", "s3", "s4")
 

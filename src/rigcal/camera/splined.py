@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rigcal.camera.lens import Array, Lens, newton_invert_2d
+from rigcal.camera.inversion import newton_invert_2d
+from rigcal.camera.lens import Array, Lens
 from rigcal.errors import InputError
 
 #: the default knot layout (columns, rows, field of view in degrees)

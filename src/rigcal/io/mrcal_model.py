@@ -231,17 +231,7 @@ def read_cameramodel_file(path: PathArg, text: str | None = None) -> tuple[Camer
     if intr.size != 4 + LENSMODELS[model]:
         raise FormatError(p, line_i, f"{model} has {4 + LENSMODELS[model]} intrinsics "
                                      f"(fx, fy, cx, cy + {LENSMODELS[model]}), found {intr.size}")
-    extr = None
-    for key in ("rt_cam_ref", "extrinsics"):
-        if key in d:
-            v = d[key]
-            e = as_floats(list(v) if isinstance(v, tuple) else v, p, _line_of(text, key), key)
-            if e.size != 6:
-                raise FormatError(p, _line_of(text, key), f"{key} has 6 values (rotation vector, translation), "
-                                                          f"found {e.size}")
-            if extr is not None and not np.allclose(e, extr, rtol=0, atol=1e-12):
-                raise FormatError(p, _line_of(text, key), "rt_cam_ref and extrinsics differ")
-            extr = e
+    extr = _extrinsics(p, text, d)
     line_s = _line_of(text, "imagersize")
     size = d["imagersize"]
     if not isinstance(size, (list, tuple)) or len(size) != 2:

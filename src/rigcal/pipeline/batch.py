@@ -291,6 +291,18 @@ def chunk_bounds(n_items: int, n_workers: int, per_worker: int = CHUNKS_PER_WORK
     return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
+def _take_chunk(fut: Any, results: list[Any], a: int, b: int) -> None:
+    """A finished chunk future's results into ``results[a:b]`` (a failure per item when it failed or was
+    cancelled), then the future released."""
+    if fut.status == "error":
+        results[a:b] = [TaskFailure(_one_line(fut.exception()))] * (b - a)
+    elif fut.status == "cancelled":
+        results[a:b] = [TaskFailure("the task was cancelled (its worker was lost)")] * (b - a)
+    else:
+        results[a:b] = fut.result()
+    fut.release()
+
+
 def _gather(client: Any, func: Callable[[Any], Any], items: Sequence[Any], n_workers: int, progress: bool,
             description: str, done: int = 0, per_worker: int = CHUNKS_PER_WORKER) -> list[Any]:
     """Submit the items in chunks, collect the results as they complete, return them in input order
@@ -305,13 +317,7 @@ def _gather(client: Any, func: Callable[[Any], Any], items: Sequence[Any], n_wor
         task = bar.add_task(description, total=done + len(items), completed=done)
         for fut in as_completed(futures, loop=client.loop):
             a, b = bounds[index[fut.key]]
-            if fut.status == "error":
-                results[a:b] = [TaskFailure(_one_line(fut.exception()))] * (b - a)
-            elif fut.status == "cancelled":
-                results[a:b] = [TaskFailure("the task was cancelled (its worker was lost)")] * (b - a)
-            else:
-                results[a:b] = fut.result()
-            fut.release()
+            _take_chunk(fut, results, a, b)
             bar.advance(task, b - a)
     return results
 
@@ -402,13 +408,7 @@ def _run_shared(func: Callable[[Any], Any], items: Sequence[Any], n_workers: int
                         break
             for fut in [f for f in in_flight if f.done()]:
                 a, b = bounds[in_flight.pop(fut)]
-                if fut.status == "error":
-                    results[a:b] = [TaskFailure(_one_line(fut.exception()))] * (b - a)
-                elif fut.status == "cancelled":
-                    results[a:b] = [TaskFailure("the task was cancelled (its worker was lost)")] * (b - a)
-                else:
-                    results[a:b] = fut.result()
-                fut.release()
+                _take_chunk(fut, results, a, b)
                 bar.advance(task, b - a)
 
         try:
