@@ -335,6 +335,9 @@ def test_a_calibrations_own_options_are_rebuilt_as_they_were(rig_calibration):
     from rigcal.result import Calibration
     cal = Calibration.load_json(rig_calibration)
     assert options_of(cal).terms == ("radial3", "radial5") and options_of(cal).reject is False
+    assert options_of(cal).camera_terms == {"left": ("radial3", "radial5"), "right": ("radial3", "radial5")}
+    # a result written before settings held camera_terms: the terms of the default model's cameras
+    cal.settings.pop("camera_terms")
     cal.settings.update(terms=[], model="left=callab", camera_models={"right": "kb4"})
     o = options_of(cal)                                      # a pinhole stays a pinhole
     assert o.terms == () and o.model_for("left") == "callab" and o.model_for("right") == "kb4"

@@ -357,6 +357,15 @@ class Calibration:
     timing: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
     handeye: HandEyeResult | None = None     # Stages 2 and 3, attached by rigcal.pipeline.jobs.run_handeye
+    #: per camera name, the check of the lens model against the data (rigcal.analysis.model_check), or None
+    model_check: dict[str, Any] | None = None
+
+    def model_adequate(self, c: int) -> bool | None:
+        """Whether camera ``c``'s model passed its model check (None: not checked)."""
+        if not self.model_check:
+            return None
+        entry = self.model_check.get(self.camera_names[c])
+        return None if not isinstance(entry, Mapping) else bool(entry.get("adequate", True))
 
     def __post_init__(self) -> None:
         self.provenance.setdefault("created", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
@@ -473,6 +482,7 @@ class Calibration:
             "settings": self.settings,
             "timing": self.timing,
             "handeye": None if self.handeye is None else self.handeye.to_dict(),
+            "model_check": self.model_check,
         }
 
     @classmethod
@@ -569,6 +579,7 @@ class Calibration:
             timing=dict(_he_mapping(d.get("timing") or {}, "timing")),
             provenance=dict(_he_mapping(d.get("provenance") or {}, "provenance")),
             handeye=None if d.get("handeye") is None else HandEyeResult.from_dict(d["handeye"]),
+            model_check=_model_check(d.get("model_check")),
         )
         for cam, name, T in zip(cal.cameras, cal.camera_names, cal.T_cam_cam0):
             check_camera(cam, f"camera {name}")
@@ -882,6 +893,17 @@ def _bulk(x: Any, shape: tuple[int, ...] | None, where: str, dtype: Any = float,
     if dtype is float and not allow_null and not np.all(np.isfinite(a)):
         raise InputError(f"{where}: holds a value that is not a finite number")
     return a
+
+
+def _model_check(x: Any) -> dict[str, Any] | None:
+    """A result's ``model_check`` (per camera name, an object with a boolean ``adequate``), or None."""
+    if x is None:
+        return None
+    m = _he_mapping(x, "model_check")
+    for name, entry in m.items():
+        e = _he_mapping(entry, f"model_check.{name}")
+        _he_bool(_he_need(e, "adequate", f"model_check.{name}"), f"model_check.{name}.adequate")
+    return dict(m)
 
 
 def _dropped(x: Any, where: str) -> "DroppedPoint":

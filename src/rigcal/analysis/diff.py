@@ -49,13 +49,13 @@ from rigcal.analysis.uncertainty import (
 )
 from rigcal.camera import CameraModel, pixel_grid
 from rigcal.errors import DegenerateDataError, InputError
-from rigcal.geometry import chain_left_rotation, matrix_from_rotvec, rotation_angle
+from rigcal.geometry import chain_left_rotation, check_shape, matrix_from_rotvec, rotation_angle
 from rigcal.result import Calibration, ModelSet
 from rigcal.solve.dense import dense_levenberg_marquardt
 
 Array = NDArray[np.float64]
 
-__all__ = ["DiffResult", "model_difference", "diff_models"]
+__all__ = ["DiffResult", "difference_at", "model_difference", "diff_models"]
 
 
 @dataclass
@@ -134,14 +134,15 @@ def _fit_rotation(b: CameraModel, p: Array, q: Array) -> tuple[Array, dict[str, 
                "iterations": report.iterations, "points": len(p)}
 
 
-def _projected_diff_cov(a: CameraModel, cov_a: Array, b: CameraModel, cov_b: Array, R: Array,
-                        p_fit: Array, p_eval: Array, fit_rotation: bool) -> Array:
-    """First-order covariance (K, 2, 2) of the difference vectors at ``p_eval`` (A's camera frame).
+def _difference_jacobians(a: CameraModel, b: CameraModel, R: Array, p_fit: Array, p_eval: Array,
+                          fit_rotation: bool) -> tuple[Array, Array]:
+    """``(L_A, L_B)`` (K, 2, P_A), (K, 2, P_B): the difference vectors at ``p_eval`` (A's camera frame) as
+    linear functions of the two models' parameter errors, ``d = L_A dtheta_A + L_B dtheta_B``.
 
     The difference is ``e + G w`` with ``e = J_B dtheta_B - J_A dtheta_A`` (A's change moves the
     unprojected point so that A's pixel stays put: ``J_p,A dp = -J_A dtheta_A``, and at the fit
     ``J_p,B R`` equals ``J_p,A`` to first order) and ``w`` the rotation increment the fit picks,
-    ``w = -(G^T G)^-1 G^T e_fit`` over the fit grid.
+    ``w = -(G^T G)^-1 G^T e_fit`` over the fit points.
     """
     def jac(points):
         _, _, Ja = a.dx_project(points)
@@ -159,7 +160,44 @@ def _projected_diff_cov(a: CameraModel, cov_a: Array, b: CameraModel, cov_b: Arr
         Wb = -H @ Jb_f.reshape(-1, Jb_f.shape[-1])              # dw / dtheta_B (3, Pb)
         La = La + G_e @ Wa
         Lb = Lb + G_e @ Wb
+    return La, Lb
+
+
+def _projected_diff_cov(a: CameraModel, cov_a: Array, b: CameraModel, cov_b: Array, R: Array,
+                        p_fit: Array, p_eval: Array, fit_rotation: bool) -> Array:
+    """First-order covariance (K, 2, 2) of the difference vectors at ``p_eval`` (A's camera frame), of
+    independent models (:func:`_difference_jacobians`)."""
+    La, Lb = _difference_jacobians(a, b, R, p_fit, p_eval, fit_rotation)
     return (np.einsum("kip,pq,kjq->kij", La, cov_a, La) + np.einsum("kip,pq,kjq->kij", Lb, cov_b, Lb))
+
+
+def difference_at(a: CameraModel, b: CameraModel, pixels: ArrayLike, cov_a: ArrayLike, cov_b: ArrayLike,
+                  fit_rotation: bool = True) -> tuple[Array, Array, Array]:
+    """The difference of two models of one camera at chosen pixels of A, with its full covariance.
+
+    ``pixels`` (K, 2) are unprojected by A (rays), the rotation ``R`` (A's frame into B's) is fitted
+    over them as :func:`model_difference` does over its grid, and the difference vectors
+    ``project_B(R p(q)) - q`` (K, 2) are returned with ``R`` and their joint first-order covariance
+    (2K, 2K) from the two models' covariances (independent calibrations; the rotation fit included).
+    Only pixels both models can handle take part: NaN rows elsewhere (and zero covariance)."""
+    q = check_shape(pixels, (2,), "pixels", "difference_at", leading=1)
+    ca, cb = check_covariance(a, cov_a), check_covariance(b, cov_b)
+    p = camera_frame_points(a, q, None)
+    ok = np.all(np.isfinite(p), axis=1)
+    ok[ok] &= np.all(np.isfinite(b.project(p[ok])), axis=1)
+    if ok.sum() < 3:
+        raise DegenerateDataError("fewer than 3 pixels can be unprojected by A and projected by B")
+    R = _fit_rotation(b, p[ok], q[ok])[0] if fit_rotation else np.eye(3)
+    vec = np.full_like(q, np.nan)
+    vec[ok] = b.project(p[ok] @ R.T) - q[ok]
+    L_a, L_b = _difference_jacobians(a, b, R, p[ok], p[ok], fit_rotation)
+    La, Lb = L_a.reshape(-1, L_a.shape[-1]), L_b.reshape(-1, L_b.shape[-1])
+    C_ok = La @ ca @ La.T + Lb @ cb @ Lb.T
+    K = len(q)
+    C = np.zeros((2 * K, 2 * K))
+    rows = np.flatnonzero(np.repeat(ok, 2))
+    C[np.ix_(rows, rows)] = 0.5 * (C_ok + C_ok.T)
+    return vec, R, C
 
 
 def model_difference(a: CameraModel, b: CameraModel, distance: float | None = None,

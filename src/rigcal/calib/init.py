@@ -48,6 +48,9 @@ class InitialGuess:
     #: a re-solve over a subset of a calibration's points must keep the calibration's)
     warp: Array | None = None
     warp_extent: tuple[Array, Array] | None = None
+    #: (M,) the observations a warm start takes as inliers (a calibration of the same observations with
+    #: other terms): the first solve uses them, the rejection rounds test every point again (None: all)
+    inlier: NDArray[np.bool_] | None = None
 
 
 def target_plane_frame(points: Array) -> tuple[Array, bool]:

@@ -19,12 +19,14 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.calib.board_warp import WARP_KINDS, board_extent, check_warp_kind, warp_basis
+from rigcal.calib.board_warp import board_extent, check_warp_kind
 from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.calib.init import InitialGuess, initialise
+from rigcal.calib.problem import BoardWarpSpec, all_residuals, build_problem, inlier_dataset, state_from
 from rigcal.calib.sanity import check_distinct_stations, drop_impossible_points
+from rigcal.calib.term_choice import choose_terms
 from rigcal.camera import CameraModel, lens_model
-from rigcal.dataset import Dataset, Observations, Station, View
+from rigcal.dataset import Dataset, Observations
 from rigcal.errors import ConvergenceError, InputError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
 from rigcal.solve import cauchy_weights, covariance_after_solve, levenberg_marquardt, robust_rms_norm
@@ -32,6 +34,10 @@ from rigcal.solve.lm import BlockLayout, NormalEquations
 from rigcal.solve.lm import _data_normal_equations as lm_data_normal_equations
 
 Array = NDArray[np.float64]
+
+# the problem's pieces (calib.problem) stay importable from here, where they lived before
+__all__ = ["BoardWarpSpec", "CalibrationError", "Stage1Options", "all_residuals", "build_problem", "calibrate_stage1",
+           "inlier_dataset", "parse_model_spec", "state_from"]
 
 
 MIN_STATION_POINTS = 4   # fewer points leave a station's 6-parameter pose (nearly) undetermined
@@ -81,14 +87,19 @@ def parse_model_spec(spec: str) -> tuple[str, dict[str, str]]:
     return default, per_camera
 
 
+#: ``Stage1Options(terms=AUTO)``: the distortion terms chosen from the data (:mod:`rigcal.calib.term_choice`)
+AUTO = "auto"
+
+
 @dataclass
 class Stage1Options:
     """What Stage 1 estimates and how: the lens ``model`` (:data:`rigcal.camera.MODEL_NAMES`; per camera
     ``"left=kb4,right=callab"``, :func:`parse_model_spec`) with its distortion ``terms`` (None: the
     model's default terms; given, they are those of the cameras of the default model, the others take
-    their model's default), the intrinsics options, outlier rejection."""
+    their model's default; ``"auto"``: chosen per camera from the data, :mod:`rigcal.calib.term_choice`),
+    ``camera_terms`` per camera name over those, the intrinsics options, outlier rejection."""
 
-    terms: tuple[str, ...] | None = None
+    terms: tuple[str, ...] | str | None = None
     intrinsics: IntrinsicsOptions | None = None
     reject: bool = True
     reject_k: float = 3.0
@@ -99,6 +110,8 @@ class Stage1Options:
     board_warp: str = "none"
     #: per camera name, a lens model over ``model``'s (for names a spec string cannot hold: ',' or '=')
     camera_models: dict[str, str] = field(default_factory=dict)
+    #: per camera name, its distortion terms over ``terms`` (what the automatic choice settles on)
+    camera_terms: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         default, self._per_camera = parse_model_spec(self.model)
@@ -107,7 +120,15 @@ class Stage1Options:
             self._per_camera[str(name)] = m
         lens = lens_model(default)
         self._default_model = default
-        self.terms = lens.check_terms(lens.default_terms if self.terms is None else self.terms)
+        if isinstance(self.terms, str):
+            if self.terms.strip().lower() != AUTO:
+                raise InputError(f"terms must be a list of distortion terms or 'auto', got {self.terms!r}",
+                                 option="terms")
+            self.terms = AUTO
+        else:
+            self.terms = lens.check_terms(lens.default_terms if self.terms is None else self.terms)
+        self.camera_terms = {str(n): tuple(lens_model(self.model_for(str(n))).check_terms(t))
+                             for n, t in self.camera_terms.items()}
         self.board_warp = check_warp_kind(self.board_warp)
         k = self.reject_k
         if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k < 1.0:
@@ -119,14 +140,22 @@ class Stage1Options:
                 raise InputError(f"{name} must be a whole number >= {1 if name == 'max_iterations' else 0}, "
                                  f"got {v!r}", option=name)
 
+    @property
+    def auto_terms(self) -> bool:
+        """True when the distortion terms are chosen from the data (``terms="auto"``)."""
+        return self.terms == AUTO
+
     def model_for(self, camera: str) -> str:
         """The lens model of the camera named ``camera``."""
         return self._per_camera.get(camera, self._default_model)
 
     def terms_for(self, camera: str) -> tuple[str, ...]:
-        """The distortion terms of the camera named ``camera`` (module docstring of the class)."""
+        """The distortion terms of the camera named ``camera`` (the class docstring; with ``"auto"`` the
+        model's default terms, where the choice starts)."""
+        if camera in self.camera_terms:
+            return tuple(self.camera_terms[camera])
         model = self.model_for(camera)
-        if model == self._default_model:
+        if model == self._default_model and not self.auto_terms:
             return tuple(self.terms)
         lens = lens_model(model)
         return tuple(lens.check_terms(lens.default_terms))
@@ -137,110 +166,6 @@ class Stage1Options:
         if unknown:
             raise InputError(f"camera model for {', '.join(map(repr, unknown))}: no such camera (the cameras are "
                              f"{', '.join(names)})", option="model")
-
-
-@dataclass(frozen=True)
-class BoardWarpSpec:
-    """A board warp to estimate (:mod:`rigcal.calib.board_warp`): its kind and the board's extent."""
-
-    kind: str
-    lo: Array
-    hi: Array
-
-    @property
-    def n(self) -> int:
-        return WARP_KINDS[self.kind]
-
-    def basis(self, object_points: Array) -> Array:
-        return warp_basis(object_points[:, :2], self.lo, self.hi, self.kind)
-
-
-def build_problem(obs: Observations, n_stations: int, cameras: list[CameraModel], station_ids: list[int],
-                  options: IntrinsicsOptions, keep: NDArray[np.bool_] | None = None,
-                  warp: BoardWarpSpec | None = None) -> tuple[RigProblem, NDArray[np.int64]]:
-    """The bundle-adjustment problem over the observations of ``station_ids`` (and ``keep`` mask), with
-    the board ``warp`` among its global parameters when given.
-
-    ``obs`` are all observations of the dataset (``Dataset.observations()``).  Returns the problem and
-    the indices (into ``obs``) of its observations.
-    """
-    block_of_station = -np.ones(n_stations, np.int64)
-    block_of_station[station_ids] = np.arange(len(station_ids))
-    blk = block_of_station[obs.station]
-    sel = blk >= 0
-    if keep is not None:
-        sel &= keep
-    idx = np.flatnonzero(sel)
-    idx = idx[np.argsort(blk[idx], kind="stable")]
-    free = [options.free_map(c) for c in cameras]
-    prob = RigProblem(cameras, free, blk[idx], obs.camera[idx], obs.object_points[idx], obs.image_points[idx],
-                      n_blocks=len(station_ids),
-                      warp_basis=None if warp is None or not warp.n else warp.basis(obs.object_points[idx]))
-    return prob, idx
-
-
-def state_from(cameras: list[CameraModel], T_cam_cam0: list[Array], T_cam0_object: list[Array],
-               warp: Array | None = None) -> RigState:
-    Tr = np.stack(T_cam_cam0)
-    Ts = np.stack(T_cam0_object)
-    return RigState([c.params for c in cameras], Tr[:, :3, :3].copy(), Tr[:, :3, 3].copy(),
-                    Ts[:, :3, :3].copy(), Ts[:, :3, 3].copy(), np.zeros(0) if warp is None else np.asarray(warp))
-
-
-def inlier_dataset(cal: Calibration, image_points: Array | None = None
-                   ) -> tuple[Dataset, list[int], NDArray[np.int64]]:
-    """A calibration's inlier observations of its solved stations as a :class:`Dataset`, for re-solves.
-
-    Returns ``(dataset, stations, rows)``: the dataset's stations in the calibration's order (a camera
-    that sees no inlier there gets an empty view), the calibration's index of each, and the observation
-    rows used, in the dataset's order (station, camera, point id).  ``image_points`` (len(rows), 2), in
-    that order, replace the observed pixels (e.g. simulated ones)."""
-    obs = cal.observations
-    solved = np.array([T is not None for T in cal.T_cam0_object])
-    ok = cal.inlier & solved[obs.station] & np.all(np.isfinite(cal.residuals), axis=1)
-    rows = np.flatnonzero(ok)
-    rows = rows[np.lexsort((obs.point_id[rows], obs.camera[rows], obs.station[rows]))]
-    if rows.size == 0:
-        raise InputError("the calibration has no inlier observations of a solved station")
-    uv = obs.image_points[rows] if image_points is None else np.asarray(image_points, dtype=float)
-    n_cam = len(cal.cameras)
-    key = obs.station[rows] * n_cam + obs.camera[rows]          # ascending: the rows are sorted so
-    bounds = np.flatnonzero(np.diff(key)) + 1
-    pieces = dict(zip(key[np.r_[0, bounds]].tolist(), np.split(np.arange(len(key)), bounds)))
-    stations = sorted(set(obs.station[rows].tolist()))
-    out = []
-    for s in stations:
-        views = []
-        for c, model in enumerate(cal.cameras):
-            i = pieces.get(s * n_cam + c, np.zeros(0, np.int64))
-            views.append(View(obs.object_points[rows[i]], uv[i], model.image_size, obs.point_id[rows[i]]))
-        out.append(Station(views, cal.T_world_tcp[s], cal.station_names[s]))
-    return Dataset(out, list(cal.camera_names)), stations, rows
-
-
-def all_residuals(obs: Observations, n_stations: int, cameras: list[CameraModel], state: RigState,
-                  station_ids: list[int], solved: tuple[NDArray[np.int64], Array] | None = None,
-                  warp: BoardWarpSpec | None = None) -> Array:
-    """Residuals (M, 2) of every observation; NaN for stations not in the solve.
-
-    ``solved = (idx, r)``: the residuals ``r`` the solver already has for the observations ``idx`` (its
-    problem's); only the other observations of the solved stations (the dropped points) are evaluated."""
-    r = np.full((len(obs), 2), np.nan)
-    todo = np.isin(obs.station, station_ids)
-    if solved is not None:
-        idx, r_solved = solved
-        r[idx] = r_solved
-        todo[idx] = False
-    if not todo.any():
-        return r
-    block = {s: b for b, s in enumerate(station_ids)}
-    with_points = set(np.unique(obs.station[todo]).tolist())
-    ids = [s for s in station_ids if s in with_points]
-    prob, idx = build_problem(obs, n_stations, cameras, ids, IntrinsicsOptions(), todo, warp)
-    sub = [block[s] for s in ids]
-    r[idx] = prob.residuals(RigState(state.theta, state.R_cam_cam0, state.t_cam_cam0,
-                                     state.R_cam0_object[sub], state.t_cam0_object[sub], state.warp))
-    return r
 
 
 def _updated_normal_equations(obs: Observations, n_stations: int, cameras: list[CameraModel],
@@ -381,14 +306,24 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     """Calibrate the intrinsics of every camera and the rig from a :class:`Dataset` (CalLab Stage 1).
 
     ``progress(text)``, when given, is told what the solver is doing after each step, e.g.
-    ``"rejection round 2: iteration 3, cost 4.41e+03, step 2.1e-05"`` (a progress line).
+    ``"rejection round 2: iteration 3, cost 4.41e+03, step 2.1e-05"`` (a progress line).  With
+    ``options.terms == "auto"`` the distortion terms of every camera are chosen from the data
+    (:func:`rigcal.calib.term_choice.choose_terms`; ``settings["terms_chosen_by"]`` says ``"auto"``).
 
     Returns a :class:`rigcal.result.Calibration` with parameters, covariances, residuals, dropped
     points and the solver's report.  Raises :class:`CalibrationError` (or InitialisationError, a
     ValueError) when the data cannot determine the parameters.
     """
-    t0 = time.perf_counter()
     options = options or Stage1Options()
+    if options.auto_terms:
+        return choose_terms(dataset, options, _calibrate_with_terms, initial, progress)
+    return _calibrate_with_terms(dataset, options, initial, progress)
+
+
+def _calibrate_with_terms(dataset: Dataset, options: Stage1Options, initial: InitialGuess | None = None,
+                          progress: Callable[[str], None] | None = None) -> Calibration:
+    """:func:`calibrate_stage1` with every camera's terms given (``options.terms_for``)."""
+    t0 = time.perf_counter()
     terms = options.terms
     check_distinct_stations(dataset)
     names = list(dataset.camera_names)
@@ -453,6 +388,11 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     last_solve: list = [None]                 # (observation indices, residuals) of the last solve
 
     keep = in_solve.copy()
+    # a warm start from a calibration of these observations: its inliers are the first solve's points
+    # (the rejection rounds test every point again), so no robust pre-solve is needed
+    warm_inliers = init.inlier is not None and len(init.inlier) == len(obs)
+    if warm_inliers:
+        keep &= np.asarray(init.inlier, bool)
     # with rejection, the first solve only has to be good enough for the test (PRE_TEST_COST_TOL)
     state, report, ne, prob, station_ids = solve(keep, cost_tol=PRE_TEST_COST_TOL if options.reject else 1e-12)
     converged_fully = not options.reject
@@ -460,11 +400,12 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     if options.reject:
         r_all = all_residuals(obs, dataset.n_stations, cameras, state, station_ids, last_solve[0], warp)
         norms = np.linalg.norm(r_all, axis=1)
-        rms = robust_rms_norm(norms[np.isfinite(norms)])
+        rms = robust_rms_norm(norms[np.isfinite(norms) & keep])
         rounds = 1                               # this test of the LS solution is the first round
         largest = np.nanmax(norms, initial=0.0)
-        gross = largest > options.reject_k * rms
-        if largest > max(GROSS_FACTOR, options.reject_k) * rms:
+        # a warm start's points were another model's inliers: the test runs at least once
+        gross = largest > options.reject_k * rms or warm_inliers
+        if largest > max(GROSS_FACTOR, options.reject_k) * rms and not warm_inliers:
             # gross errors present: a few Cauchy-weighted iterations take the fit off them before
             # the hard test (the pre-solve only needs to be close; the final solve is plain LS)
             phase[0] = "robust pre-solve"
@@ -479,7 +420,7 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
             thr = options.reject_k * robust_rms_norm(norms[solved & keep])
             # every point is tested again, the dropped ones too; unsolved stations keep their points
             new_keep = in_solve & (~solved | (norms <= thr))
-            if rounds > 1 and np.array_equal(new_keep, keep):
+            if (rounds > 1 or warm_inliers) and np.array_equal(new_keep, keep):
                 break
             warm = _updated_normal_equations(obs, dataset.n_stations, cameras, iopt, state, station_ids, ne,
                                              keep, new_keep, r_all, warp)
@@ -533,7 +474,9 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
         solver=report,
         settings={"model": options.model, **({"camera_models": dict(options.camera_models)}
                                               if options.camera_models else {}),
-                  "terms": list(terms), "estimate_skew": iopt.estimate_skew,
+                  "terms": list(terms),
+                  "camera_terms": {n: list(c.terms) for n, c in zip(dataset.camera_names, final_cams)},
+                  "terms_chosen_by": "user", "estimate_skew": iopt.estimate_skew,
                   "fix_principal_point": iopt.fix_principal_point, "fix_aspect_ratio": iopt.fix_aspect_ratio,
                   "fixed": list(iopt.fixed), "reject": options.reject, "reject_k": options.reject_k,
                   "reject_rounds": rounds, "refused_points": refused,

@@ -43,6 +43,7 @@ class KB4Lens(Lens):
     terms_table = {"theta3": ("k1",), "theta5": ("k2",), "theta7": ("k3",), "theta9": ("k4",)}
     params_order = ("k1", "k2", "k3", "k4")
     default_terms = ("theta3", "theta5", "theta7", "theta9")
+    term_prerequisites = {"theta5": "theta3", "theta7": "theta5", "theta9": "theta7"}
     wide = True
 
     @staticmethod

@@ -59,6 +59,12 @@ class Lens:
     default_terms: tuple[str, ...] = ()
     #: terms the model cannot do without (omni's mirror parameter xi)
     required_terms: tuple[str, ...] = ()
+    #: term -> the lower-order term it extends: the automatic choice of terms
+    #: (:mod:`rigcal.calib.term_choice`) tries it only once that one is in, and drops that one only after it
+    term_prerequisites: dict[str, str] = {}
+    #: the automatic choice's tiers, most common corrections first (empty: one tier of every term); a term
+    #: of a later tier is added only when cross-validation confirms it (:mod:`rigcal.calib.term_choice`)
+    term_tiers: tuple[tuple[str, ...], ...] = ()
     #: True when the lens sees 90 degrees and more off axis (initialised by unprojection, not Zhang)
     wide: bool = False
     #: a simpler model whose Stage 1 fit starts this one's (None: the model starts from its own
@@ -69,6 +75,13 @@ class Lens:
     def config(self) -> dict:
         """The model's fixed layout (the splined model's knots); empty for the others."""
         return {}
+
+    def tier_of(self, term: str) -> int:
+        """The automatic choice's tier of ``term`` (0 the first; :attr:`term_tiers`)."""
+        for i, tier in enumerate(self.term_tiers):
+            if term in tier:
+                return i
+        return 0
 
     def check_terms(self, terms: Iterable[str]) -> tuple[str, ...]:
         """``terms`` validated and in canonical order (duplicates removed); the required ones added."""
@@ -129,6 +142,12 @@ class CallabLens(Lens):
     terms_table = DISTORTION_TERMS
     params_order = DISTORTION_PARAMS
     default_terms = DEFAULT_TERMS
+    term_prerequisites = {"radial5": "radial3", "radial7": "radial5", "decentering4": "decentering2",
+                          "thinprism4": "thinprism2"}
+    # Brown-Conrady's terms (OpenCV's and Bouguet's five coefficients) first; CalLab's finer corrections
+    # after: decentering2 and thinprism2 together hold a sensor tilt, which the principal point and the
+    # poses absorb to second order (docs/model-check.md), so they are told apart only by small effects
+    term_tiers = (("radial3", "radial5", "radial7", "decentering2"), ("decentering4", "thinprism2", "thinprism4"))
 
     def check_terms(self, terms: Iterable[str]) -> tuple[str, ...]:
         return check_terms(terms)                 # with the CalLab rule: decentering4 needs decentering2

@@ -43,6 +43,7 @@ class OmniLens(Lens):
     params_order = ("xi", "k1", "k2", "p1", "p2")
     default_terms = ("mirror", "radial3", "radial5", "decentering2")
     required_terms = ("mirror",)
+    term_prerequisites = {"radial5": "radial3"}
     wide = True
 
     def base_coefficients(self) -> dict[str, float]:

@@ -41,6 +41,10 @@ class RationalLens(Lens):
     params_order = ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2", "s1", "s2", "s3", "s4")
     #: OpenCV's CALIB_RATIONAL_MODEL: 8 coefficients
     default_terms = ("radial3", "radial5", "radial7", "rational2", "rational4", "rational6", "decentering2")
+    term_prerequisites = {"radial5": "radial3", "radial7": "radial5", "rational4": "rational2",
+                          "rational6": "rational4", "thinprism4": "thinprism2"}
+    term_tiers = (("radial3", "radial5", "radial7", "rational2", "rational4", "rational6", "decentering2"),
+                  ("thinprism2", "thinprism4"))
 
     def _components(self, x, y, coeffs, params, jacobians):
         """``(x_d, y_d, j00, j01, j10, j11, J_c)`` of normalised ``(x, y)``: the rational radial part here,

@@ -97,7 +97,7 @@ def _check_handeye_options(method, eye_to_hand, solver, scale, joint, pose_units
 def calibrate(
     paths: List[Path] = typer.Argument(..., help="CalLab .pts files or folders of them; with --pattern: "
                                                  "images or folders of images."),
-    distortion: Optional[str] = opt.STAGE1_DISTORTION, model: str = opt.MODEL, board_warp: str = opt.BOARD_WARP,
+    distortion: Optional[str] = opt.CALIBRATE_DISTORTION, model: str = opt.MODEL, board_warp: str = opt.BOARD_WARP,
     skew: bool = opt.SKEW,
     no_reject: bool = opt.NO_REJECT,
     reject_k: float = opt.REJECT_K, fix_principal_point: bool = opt.FIX_PRINCIPAL_POINT,
@@ -157,15 +157,22 @@ def calibrate(
         else:
             cal, _ = calibrate_images(paths, pattern, options, globs, detections, scheduler, workers,
                                       overwrite=overwrite, on_detection=print_detection, dashboard=dashboard)
-    from rigcal.pipeline.jobs import check_fits
+    from rigcal.pipeline.jobs import check_fits, check_model_fit
     for line in check_fits(cal):
         warn(line)
+    if cal.settings.get("terms_chosen_by") == "auto":
+        say("distortion terms chosen from the data (--distortion auto): " + "; ".join(
+            f"{name} {','.join(cam.terms) or 'none'}" for name, cam in zip(cal.camera_names, cal.cameras)))
+    with exit_on_error(), console.status("checking the lens model..."):
+        model_warnings = check_model_fit(cal)
     if inverse_model:
         from rigcal.pipeline.jobs import fit_inverse_models
         with exit_on_error():
             for line in fit_inverse_models(cal):
                 warn(line)
     console.print(calibration_summary(cal))
+    for line in model_warnings:
+        warn(line)
     if inverse_model:
         reached = cal.settings["inverse_model"]["max_error_px"]
         say("inverse model: " + ", ".join(f"{name} {err:.2g} px" for name, err in reached.items())

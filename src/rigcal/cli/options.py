@@ -13,8 +13,17 @@ STAGE1_DISTORTION = typer.Option(None, "--distortion",
                                  help="Comma list of the model's terms (callab: radial3, radial5, radial7, "
                                       "decentering2, decentering4, thinprism2, thinprism4; rational adds "
                                       "rational2, rational4, rational6; kb4: theta3..theta9; omni: mirror, "
-                                      "radial3, radial5, decentering2); none for a pinhole.  Default: the "
-                                      "model's (callab: radial3,radial5).")
+                                      "radial3, radial5, decentering2); none for a pinhole; auto: chosen from "
+                                      "the data.  Default: the model's (callab: radial3,radial5).")
+#: calibrate: the terms are chosen from the data unless given
+CALIBRATE_DISTORTION = typer.Option("auto", "--distortion",
+                                    help="auto (the default): each camera's terms chosen from the data (score "
+                                         "test, BIC penalty, cross-validation of the finer terms; "
+                                         "docs/model-check.md); or a comma list of the model's terms (callab: "
+                                         "radial3, radial5, radial7, decentering2, decentering4, thinprism2, "
+                                         "thinprism4; rational adds rational2, rational4, rational6; kb4: "
+                                         "theta3..theta9; omni: mirror, radial3, radial5, decentering2); none "
+                                         "for a pinhole.")
 MODEL = typer.Option("callab", "--model", help="Lens model of every camera: callab (pinhole + CalLab distortion), "
                                                "rational (OpenCV's), kb4 (fisheye), omni (unified), splined:NXxNY:FOV; "
                                                "or per camera, e.g. left=kb4,right=callab (--distortion: the "

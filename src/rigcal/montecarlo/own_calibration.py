@@ -53,6 +53,7 @@ def options_of(cal: Calibration) -> Stage1Options:
     warp = s.get("board_warp")
     return Stage1Options(model=str(s.get("model", "callab")), camera_models=dict(s.get("camera_models") or {}),
                          terms=None if s.get("terms") is None else tuple(s["terms"]),   # [] is a pinhole
+                         camera_terms={str(n): tuple(t) for n, t in (s.get("camera_terms") or {}).items()},
                          intrinsics=IntrinsicsOptions(estimate_skew=bool(s.get("estimate_skew", False)),
                                                       fix_principal_point=bool(s.get("fix_principal_point", False)),
                                                       fix_aspect_ratio=bool(s.get("fix_aspect_ratio", False)),

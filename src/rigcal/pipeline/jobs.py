@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from rigcal import geometry as geo
 from rigcal.analysis.fit_check import check_invertible
+from rigcal.analysis.model_check import check_model
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, parse_model_spec
 from rigcal.camera import lens_model
@@ -40,17 +41,20 @@ if TYPE_CHECKING:
     from rigcal.pipeline.detection import DetectReport
 
 __all__ = ["read_dataset", "calibrate_pts", "calibrate_images", "run_handeye", "robot_poses_for", "OutputPaths",
-           "write_outputs", "stage1_options", "parse_terms", "compare_with_truth"]
+           "write_outputs", "stage1_options", "parse_terms", "compare_with_truth", "check_model_fit"]
 
 Array = NDArray[np.float64]
 PathArg = str | os.PathLike
 
 
-def parse_terms(text: str | None, model: str = "callab") -> tuple[str, ...] | None:
+def parse_terms(text: str | None, model: str = "callab") -> tuple[str, ...] | str | None:
     """``"radial3,radial5"`` -> ``("radial3", "radial5")``, validated as terms of the lens ``model``
-    (``""``/``none``/``pinhole``: none; None stays None, the model's default)."""
+    (``""``/``none``/``pinhole``: none; ``auto``: chosen from the data; None stays None, the model's
+    default)."""
     if text is None:
         return None
+    if text.strip().lower() == "auto":
+        return "auto"
     if text.strip().lower() in ("none", "pinhole"):
         return lens_model(model).check_terms(())
     terms = [t for t in text.replace(" ", "").split(",") if t]
@@ -278,6 +282,14 @@ def fit_inverse_models(cal: Calibration, tol_px: float | None = None) -> list[st
     return [f"camera {name}: the inverse model reaches {err:.2g} px over the image, not "
             f"{INVERSE_MODEL_LIMIT_PX:g} px (back-projection by it is approximate)"
             for name, err in reached.items() if not err <= INVERSE_MODEL_LIMIT_PX]
+
+
+def check_model_fit(cal: Calibration, crossvalidation: bool = True) -> list[str]:
+    """Run the model check (:func:`rigcal.analysis.model_check.check_model`) on ``cal``, store it in
+    ``cal.model_check`` and return its warnings (one line per camera whose model is not adequate)."""
+    check = check_model(cal, crossvalidation=crossvalidation)
+    cal.model_check = check.to_dict()
+    return check.warnings()
 
 
 def check_fits(cal: Calibration) -> list[str]:

@@ -40,9 +40,11 @@ def _collapsed(cam):
 def camera_table(cal: Calibration) -> Table:
     t = Table(title="Intrinsics (value ± standard deviation)", title_justify="left")
     t.add_column("parameter")
-    for name in cal.camera_names:
+    for c, name in enumerate(cal.camera_names):
         t.add_column(name, justify="right")
-        t.add_column("±", justify="right", style="dim")
+        # a model that failed its check: its sigma hold only if the model were right (rigcal.analysis.model_check)
+        t.add_column("± (model check failed)" if cal.model_adequate(c) is False else "±", justify="right",
+                     style="dim")
     names: list[str] = []
     for cam in cal.cameras:
         names += [n for n in cam.param_names if n not in names and not _collapsed(cam)(n)]
@@ -173,8 +175,33 @@ def refused_text(cal: Calibration) -> Text | None:
     return Text("\n".join(f"WARNING: {ln}" for ln in lines), style="bold yellow")
 
 
+def model_check_text(cal: Calibration) -> Text | None:
+    """One line per camera on its model check (rigcal.analysis.model_check), or None when unchecked."""
+    if not cal.model_check:
+        return None
+    lines = []
+    for name in cal.camera_names:
+        e = cal.model_check.get(name)
+        if not isinstance(e, dict):
+            continue
+        rs, cv = e.get("residual_structure") or {}, e.get("cross_validation") or {}
+        bits = [f"{len(e.get('missing') or [])} of {len(e.get('omitted_terms') or [])} omitted terms missing"]
+        if rs.get("p") is not None:
+            bits.append(f"residual structure {rs['statistic']:.2g}x the noise over the {rs.get('worst', 'image')} "
+                        f"(p {rs['p']:.2g})")
+        if cv.get("p") is not None:
+            bits.append(f"cross-validation {cv['rms_px']:.2g} px against {cv['predicted_px']:.2g} predicted "
+                        f"(p {cv['p']:.2g})")
+        verdict = "adequate" if e.get("adequate") else "NOT adequate: the σ are not to be trusted"
+        lines.append(f"Model check {name}: {verdict} ({'; '.join(bits)})")
+    if not lines:
+        return None
+    bad = any(not (cal.model_check.get(n) or {}).get("adequate", True) for n in cal.camera_names)
+    return Text("\n".join(lines), style="bold yellow" if bad else "green")
+
+
 def calibration_summary(cal: Calibration) -> RenderableType:
     """Everything above as one group, ready for ``rich.console.Console.print``."""
     parts: Iterable = [refused_text(cal), stations_text(cal), camera_table(cal), rig_table(cal), warp_text(cal),
-                       dropped_table(cal), termination_text(cal), gross_residual_text(cal)]
+                       dropped_table(cal), termination_text(cal), gross_residual_text(cal), model_check_text(cal)]
     return Group(*[p for p in parts if p is not None])

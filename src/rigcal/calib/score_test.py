@@ -1,0 +1,168 @@
+"""What a distortion term the fit left out would change: the score (Lagrange-multiplier) test at a solution.
+
+Stage 1 minimises ``f(z) = 0.5 |r(z)|^2`` over the free parameters ``z`` of its model.  Add the
+coefficients ``c`` of a term the model lacks, at ``c = 0``: the residuals are unchanged, the gradient
+with respect to the old parameters is zero (the solution), and with respect to ``c`` it is
+``g_c = J_c^T r``.  With the Gauss-Newton matrix ``A = J^T J`` of the enlarged model and the stations'
+poses eliminated (the Schur complement ``S`` over the global parameters, as the solver does), one
+Gauss-Newton step from the solution is
+
+    d = -S^-1 e,          e = (0, ..., 0, g_c)      (the reduced gradient)
+
+and the cost it removes, to second order, is ``0.5 e^T S^-1 e``.  The score statistic is that gain in
+units of the noise,
+
+    chi2 = e^T S^-1 e / sigma^2 = g_c^T (S^-1)_cc g_c / sigma^2,
+
+chi-square with ``k`` (the term's coefficient count) degrees of freedom when the term's true
+coefficients are zero (Rao 1948; Engle, "Wald, likelihood ratio, and Lagrange multiplier tests in
+econometrics", Handbook of Econometrics II, 1984, section 3); ``sigma^2`` is the fit's residual
+variance.  The step ``d`` also says how far the other parameters would move: the shift of fx, fy,
+cx, cy, reported in pixels and in the fit's own standard deviations.  No refit is needed: one
+linearisation of the enlarged model at the solution gives every candidate term's test, as the
+Schur complement restricted to the old parameters and one term is that term's own (the other
+candidates held at zero).
+
+The test uses the fit's inliers; a station pose is one 6-parameter block, as in the solve.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from rigcal.solve.chi2 import chi2_sf
+
+from rigcal.calib.problem import inlier_problem
+from rigcal.camera import CameraModel
+from rigcal.result import Calibration
+from rigcal.solve.lm import BlockLayout, NormalEquations
+from rigcal.solve.lm import _data_normal_equations as lm_data_normal_equations
+
+Array = NDArray[np.float64]
+
+__all__ = ["PINHOLE_SHIFTS", "TermScore", "omitted_terms", "reduced_system", "score_omitted_terms"]
+
+#: the intrinsics whose shift a score test reports
+PINHOLE_SHIFTS = ("fx", "fy", "cx", "cy")
+
+
+@dataclass
+class TermScore:
+    """The score test of one omitted term of one camera (module docstring).
+
+    ``shift`` is the Gauss-Newton step's change of fx, fy, cx, cy (pixels), ``shift_sigma`` the same
+    in the fit's standard deviations; ``coefficients`` the step's values of the term's coefficients."""
+
+    camera: str
+    term: str
+    params: tuple[str, ...]
+    chi2: float
+    dof: int
+    p: float
+    shift: dict[str, float] = field(default_factory=dict)
+    shift_sigma: dict[str, float] = field(default_factory=dict)
+    coefficients: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def largest_shift(self) -> tuple[str, float, float]:
+        """``(parameter, shift px, shift sigma)`` of the intrinsic the term moves most in sigma."""
+        name = max(self.shift_sigma, key=lambda k: abs(self.shift_sigma[k])) if self.shift_sigma else "fx"
+        return name, self.shift.get(name, 0.0), self.shift_sigma.get(name, 0.0)
+
+    def to_dict(self) -> dict:
+        return {"camera": self.camera, "term": self.term, "params": list(self.params), "chi2": float(self.chi2),
+                "dof": int(self.dof), "p": float(self.p), "shift": dict(self.shift),
+                "shift_sigma": dict(self.shift_sigma), "coefficients": dict(self.coefficients)}
+
+
+def omitted_terms(camera: CameraModel) -> list[str]:
+    """The terms of the camera's lens family it does not use and could add on its own (a term that
+    extends another, CalLab's decentering4 of decentering2, only once that one is in)."""
+    lens = camera.lens
+    out = []
+    for t in lens.terms_table:
+        if t in camera.terms:
+            continue
+        try:
+            lens.check_terms(tuple(camera.terms) + (t,))
+        except Exception:                      # noqa: BLE001 - a term that needs another first
+            continue
+        out.append(t)
+    return out
+
+
+def reduced_system(ne: NormalEquations) -> tuple[Array, Array]:
+    """``(S, e)``: the Schur complement of the stations in the normal matrix and the reduced gradient
+    ``e = e_g - W V^-1 e_b``, so that a Gauss-Newton step over the global parameters solves ``S d = -e``."""
+    Vinv = np.linalg.inv(ne.V)
+    WVinv = ne.W @ Vinv
+    S = ne.U - np.tensordot(WVinv, ne.W, axes=([0, 2], [0, 2]))
+    e = ne.e_g - np.einsum("bij,bj->i", WVinv, ne.e_b)
+    return 0.5 * (S + S.T), e
+
+
+def _augmented(camera: CameraModel, terms: list[str]) -> CameraModel:
+    """``camera`` with ``terms`` added, their coefficients zero."""
+    all_terms = camera.lens.check_terms(tuple(camera.terms) + tuple(terms))
+    coeffs = {p: camera.distortion.get(p, 0.0) for p in camera.lens.params_of_terms(all_terms)}
+    return dataclasses.replace(camera, terms=all_terms, distortion=coeffs, inverse=None)
+
+
+def score_omitted_terms(cal: Calibration, candidates: dict[int, list[str]] | None = None) -> list[TermScore]:
+    """The score test (module docstring) of every omitted term of every camera, or of ``candidates``
+    (camera index -> terms), at the calibration's solution.  One linearisation of the model with all
+    candidate terms added; each term is tested on its own (the other candidates held at zero)."""
+    if candidates is None:
+        candidates = {c: omitted_terms(cam) for c, cam in enumerate(cal.cameras)}
+    candidates = {c: list(t) for c, t in candidates.items() if t}
+    if not candidates:
+        return []
+    cams = [(_augmented(cam, candidates[c]) if c in candidates else cam) for c, cam in enumerate(cal.cameras)]
+    prob, state, _, _ = inlier_problem(cal, cams)
+    ne, _, _ = lm_data_normal_equations(prob, state, BlockLayout.of(prob.block, prob.n_blocks), None)
+    S, e = reduced_system(ne)
+    names = prob.global_names()
+    sigma2 = float(cal.covariance.sigma2)
+    # each camera's free parameter columns: which of its free parameters are new coefficients
+    out: list[TermScore] = []
+    for c, terms in candidates.items():
+        cam, Mf, off = cams[c], prob.free_maps[c], int(prob.intrinsic_offsets[c])
+        pn = cam.param_names
+        col_of_param = {}
+        for j in range(Mf.shape[1]):
+            nz = np.flatnonzero(Mf[:, j])
+            if len(nz):
+                col_of_param.setdefault(pn[int(nz[0])], off + j)
+        new_params = {p for t in terms for p in cam.lens.terms_table[t]}
+        old = [i for i, n in enumerate(names)
+               if not (n.startswith(f"{cam.name}.") and n.split(".", 1)[1] in new_params)]
+        old_std = dict(zip(cal.cameras[c].param_names, np.sqrt(np.clip(np.diag(cal.camera_covariance(c)), 0, None))))
+        for t in terms:
+            tp = [p for p in cam.lens.terms_table[t] if p in col_of_param]
+            if not tp:
+                continue
+            tcols = [col_of_param[p] for p in tp]
+            idx = old + tcols
+            Ss, es = S[np.ix_(idx, idx)], e[idx]
+            try:
+                d = -np.linalg.solve(Ss, es)
+            except np.linalg.LinAlgError:
+                continue
+            stat = float(-es @ d) / sigma2 if sigma2 > 0 else float("inf")
+            stat = max(stat, 0.0)
+            shift, shift_sigma = {}, {}
+            pos = {col: k for k, col in enumerate(idx)}
+            for p in PINHOLE_SHIFTS:
+                # the parameter's change: its row of the free map times the step of its free columns
+                row = pn.index(p)
+                cols = [off + j for j in np.flatnonzero(Mf[row])]
+                dv = float(sum(Mf[row, j - off] * d[pos[j]] for j in cols if j in pos))
+                shift[p] = dv
+                sd = old_std.get(p, 0.0)
+                shift_sigma[p] = dv / sd if sd > 0 else 0.0
+            out.append(TermScore(cam.name, t, tuple(tp), stat, len(tp), chi2_sf(stat, len(tp)),
+                                 shift, shift_sigma, {p: float(d[pos[col_of_param[p]]]) for p in tp}))
+    return out
