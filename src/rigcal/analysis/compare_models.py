@@ -1,16 +1,19 @@
 """Several lens models fitted to the same data, side by side, and the simplest adequate one recommended.
 
-Per model (each with its default distortion terms, the Stage 1 options otherwise the same): the number
-of free intrinsics, the residual RMS and pixel sigma, the fit check (:mod:`rigcal.analysis.fit_check`),
-the projection uncertainty (RMS per axis at the nine test points, points at infinity), and the
-cross-validation difference (:mod:`rigcal.analysis.crossvalidate`: the even and the odd stations fitted
-apart, differenced after the implied rotation) with the std that difference should have.
+Per model (each with its terms chosen from the data, ``terms="auto"``: :mod:`rigcal.calib.term_choice`;
+the Stage 1 options otherwise the same): the number of free intrinsics, the residual RMS and pixel
+sigma, the fit check (:mod:`rigcal.analysis.fit_check`: no fold or non-invertible pixel where the
+observations are) and the model check (:mod:`rigcal.analysis.model_check`: omitted terms, residual
+structure, the cross-validation difference against what the noise predicts).  Every figure is evaluated
+where the data and the model are valid: the projection uncertainty (RMS per axis, points at infinity)
+and the cross-validation difference at the centres of the image cells the observations cover (inside a
+fisheye's image circle, inside the region the board reached), never at fixed image corners.
 
-A model *fits* when its pixel sigma is within ``SIGMA_MARGIN`` of the smallest of all (a model that
-cannot represent the lens leaves structured residuals, which raise its sigma) and its fit check finds no
-fold or non-invertible pixel where the observations are.  The recommendation is the fitting model with
-the fewest free intrinsics; cross-validation is reported beside it (a ratio of the difference to its
-predicted std well above 1 says the data do not pin the model down).
+The recommendation is the model with the fewest free intrinsics among those that converged, are
+one-to-one over the observed image and pass their model check (ties, which the data cannot decide:
+the order of the list, conventional models first).  Each
+row says which test decided (``decided``); when no model passes, none is recommended and the reason
+names what failed.
 """
 
 from __future__ import annotations
@@ -21,22 +24,21 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from rigcal.analysis.crossvalidate import crossvalidate
 from rigcal.analysis.fit_check import check_invertible
+from rigcal.analysis.model_check import LEVEL, check_model, format_p, observed_cells
 from rigcal.analysis.uncertainty import projection_std
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.camera import lens_model, split_model_spec
 from rigcal.dataset import Dataset
 from rigcal.errors import InputError, RigcalError
 
-#: a model's pixel sigma may exceed the smallest by this fraction and still fit
-SIGMA_MARGIN = 0.05
 DEFAULT_MODELS = ("callab", "rational", "kb4", "omni")
 
 
 @dataclass
 class ModelFit:
-    """One model's figures (module docstring); ``error`` says why it could not be fitted."""
+    """One model's figures (module docstring); ``error`` says why it could not be fitted, ``decided``
+    which test decided its place (``"adequate"`` or what failed)."""
 
     model: str
     terms: list[str] = field(default_factory=list)
@@ -45,9 +47,14 @@ class ModelFit:
     sigma_px: float = float("nan")
     converged: bool = False
     fit_ok: bool = False
+    adequate: bool = False
     projection_std_px: float = float("nan")
     crossvalidation_rms_px: float = float("nan")
     crossvalidation_predicted_px: float = float("nan")
+    crossvalidation_p: float = float("nan")
+    residual_structure_p: float = float("nan")
+    missing_terms: list[str] = field(default_factory=list)
+    decided: str = ""
     error: str = ""
 
     @property
@@ -69,16 +76,36 @@ class ModelComparison:
 
     def to_dict(self) -> dict:
         return {"models": [f.to_dict() for f in self.fits], "recommended": self.recommended, "reason": self.reason,
-                "sigma_margin": SIGMA_MARGIN}
+                "level": LEVEL}
+
+
+def _decided(fit: ModelFit, check) -> str:
+    """What decides a fitted model's place: ``"adequate"`` or the first test it failed."""
+    if not fit.converged:
+        return "did not converge"
+    if not fit.fit_ok:
+        return "folds or cannot be inverted where the observations are"
+    if check.adequate:
+        return "adequate"
+    bits = []
+    if check.missing:
+        bits.append(f"misses {', '.join(check.missing[:2])}")
+    rs, cv, lim = check.residual_structure, check.cross_validation, check.level / check.n_tests
+    if rs.get("p") is not None and rs["p"] < lim:
+        bits.append(f"residuals structured ({format_p(rs['p'])})")
+    if cv.get("p") is not None and cv["p"] < lim:
+        bits.append(f"cross-validation {cv['rms_px']:.2g} px vs {cv['predicted_px']:.2g} ({format_p(cv['p'])})")
+    return "; ".join(bits) or "model check failed"
 
 
 def _fit_one(dataset: Dataset, model: str, base: Stage1Options, camera: int, crossvalidation: bool) -> ModelFit:
-    options = dataclasses.replace(base, model=model, terms=None)
+    options = dataclasses.replace(base, model=model, terms="auto", camera_terms={})
     fit = ModelFit(model=model)
     try:
         cal = calibrate_stage1(dataset, options)
     except (RigcalError, ValueError, np.linalg.LinAlgError) as e:
         fit.error = str(e)
+        fit.decided = "could not be fitted"
         return fit
     cam = cal.cameras[camera]
     fit.terms = list(cam.terms)
@@ -90,18 +117,27 @@ def _fit_one(dataset: Dataset, model: str, base: Stage1Options, camera: int, cro
     obs = cal.observations
     fit.fit_ok = check_invertible(cam, obs.image_points[(obs.camera == camera) & cal.inlier]).ok
     try:
-        # at the nine test points the model can unproject (a wide model's corners may be beyond it)
-        fit.projection_std_px = float(np.sqrt(np.nanmean(projection_std(cal, camera=camera) ** 2)))
+        check = check_model(cal, crossvalidation=crossvalidation).cameras[camera]
+    except (RigcalError, ValueError, np.linalg.LinAlgError) as e:
+        fit.error = f"model check: {e}"
+        fit.decided = "model check failed to run"
+        return fit
+    fit.adequate = bool(check.adequate)
+    fit.missing_terms = list(check.missing)
+    fit.residual_structure_p = float(check.residual_structure.get("p") or np.nan)
+    cv = check.cross_validation
+    if cv.get("p") is not None:
+        fit.crossvalidation_rms_px = float(cv["rms_px"])
+        fit.crossvalidation_predicted_px = float(cv["predicted_px"])
+        fit.crossvalidation_p = float(cv["p"])
+    try:
+        # where the observations are (the model may not reach the image's corners: a fisheye's circle)
+        q = observed_cells(cal, camera)
+        std = projection_std(cal, q, camera=camera)
+        fit.projection_std_px = float(np.sqrt(np.nanmean(std ** 2)))
     except (RigcalError, ValueError, np.linalg.LinAlgError):
         pass
-    if crossvalidation:
-        try:
-            _, _, d = crossvalidate(dataset, options, camera)
-            fit.crossvalidation_rms_px = float(d.rms)
-            if d.sigma_predicted is not None:
-                fit.crossvalidation_predicted_px = float(np.sqrt(np.mean(np.asarray(d.sigma_predicted) ** 2)))
-        except (RigcalError, ValueError, np.linalg.LinAlgError) as e:
-            fit.error = f"cross-validation: {e}"
+    fit.decided = _decided(fit, check)
     return fit
 
 
@@ -109,7 +145,7 @@ def compare_models(dataset: Dataset, models: Sequence[str] = DEFAULT_MODELS, opt
                    camera: int = 0, crossvalidation: bool = True,
                    progress: Callable[[str], None] | None = None) -> ModelComparison:
     """Fit every model of ``models`` (names or specs such as ``splined:12x11:200``) to ``dataset`` with
-    ``options`` (their terms replaced by each model's default) and compare them (module docstring)."""
+    ``options`` (the terms of each chosen from the data) and compare them (module docstring)."""
     if not models:
         raise InputError("name at least one model to compare", option="models")
     for m in models:
@@ -121,16 +157,17 @@ def compare_models(dataset: Dataset, models: Sequence[str] = DEFAULT_MODELS, opt
         if progress is not None:
             progress(f"fitting {m}")
         fits.append(_fit_one(dataset, m, base, camera, crossvalidation))
-    usable = [f for f in fits if np.isfinite(f.sigma_px) and f.converged]
+    usable = [f for f in fits if np.isfinite(f.sigma_px)]
     if not usable:
         return ModelComparison(fits, None, "no model could be fitted")
-    best = min(f.sigma_px for f in usable)
-    adequate = [f for f in usable if f.sigma_px <= (1 + SIGMA_MARGIN) * best and f.fit_ok]
+    adequate = [f for f in usable if f.converged and f.fit_ok and f.adequate]
     if not adequate:
-        return ModelComparison(fits, None, "every model with the smallest residuals folds or cannot be inverted "
-                                           "where the observations are")
-    pick = min(adequate, key=lambda f: (f.n_intrinsics, f.sigma_px))
-    reason = (f"the fewest free intrinsics ({pick.n_intrinsics}) among the models whose pixel sigma is within "
-              f"{100 * SIGMA_MARGIN:g} % of the smallest ({best:.4g} px) and that are one-to-one over the "
-              f"observed image")
+        why = "; ".join(f"{f.model}: {f.decided}" for f in usable)
+        return ModelComparison(fits, None, f"no model passes its model check ({why}): the data do not pin any of "
+                                           "them down (see docs/model-check.md)")
+    # equal counts: the data cannot tell the models apart; the list's order decides (the conventional first)
+    pick = min(adequate, key=lambda f: (f.n_intrinsics, fits.index(f)))
+    reason = (f"the fewest free intrinsics ({pick.n_intrinsics}) among the models that pass their model check "
+              f"(no missing term, no residual structure, cross-validation within the noise) and are one-to-one "
+              f"over the observed image")
     return ModelComparison(fits, pick.model, reason)

@@ -55,6 +55,8 @@ MIN_BIN_POINTS = 5
 #: the cross-validation difference is evaluated at the centres of the cells of this grid that hold
 #: observations
 CV_GRID = (8, 6)
+#: eigenvalues of the difference's covariance below this fraction of the largest are left out of its test
+CV_EIGEN_FLOOR = 1e-4
 
 
 def format_p(p: float) -> str:
@@ -199,7 +201,7 @@ def residual_structure(cal: Calibration, c: int) -> dict[str, Any]:
     return out
 
 
-def _observed_cells(cal: Calibration, c: int) -> Array:
+def observed_cells(cal: Calibration, c: int) -> Array:
     """The mean observed pixel of every :data:`CV_GRID` cell of camera ``c``'s image that holds at least
     3 inliers: where the cross-validation difference is evaluated."""
     obs = cal.observations
@@ -223,7 +225,7 @@ def cross_validation(cal: Calibration, halves=None) -> list[dict[str, Any]]:
         return [{"p": None, "reason": str(e)} for _ in cal.cameras]
     out = []
     for c in range(len(cal.cameras)):
-        q = _observed_cells(cal, c)
+        q = observed_cells(cal, c)
         try:
             if len(q) < 3:
                 raise RigcalError(f"{len(q)} observed image cells: too few to difference")
@@ -236,7 +238,9 @@ def cross_validation(cal: Calibration, halves=None) -> list[dict[str, Any]]:
         rows = np.flatnonzero(np.repeat(ok, 2))
         Cs = C[np.ix_(rows, rows)]
         w, V = np.linalg.eigh(Cs)
-        keep = w > 1e-9 * max(float(w.max(initial=0.0)), 1e-300)
+        # directions whose predicted std is below 1 % of the largest carry no information the test can
+        # trust (the first-order covariance's round-off and nonlinearity dominate there)
+        keep = w > CV_EIGEN_FLOOR * max(float(w.max(initial=0.0)), 1e-300)
         z = (V[:, keep].T @ d) / np.sqrt(w[keep])
         stat, dof = float(z @ z), int(keep.sum())
         rms = float(np.sqrt(np.mean(np.sum(vec[ok] ** 2, axis=1) / 2.0)))
@@ -274,4 +278,4 @@ def check_model(cal: Calibration, level: float = LEVEL, crossvalidation: bool = 
     return ModelCheck(out)
 
 
-__all__ += ["cross_validation", "MIN_CV_STATIONS"]
+__all__ += ["cross_validation", "MIN_CV_STATIONS", "observed_cells"]

@@ -22,6 +22,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal import geometry as geo
+from rigcal.calib.focal_sweep import PARALLEL_DEG, planes_parallel, start_cost, sweep_focal
+from rigcal.calib.planar_views import padded as _padded
+from rigcal.calib.planar_views import poses_from_homographies
 from rigcal.calib.wide_init import initialise_wide
 from rigcal.camera import CameraModel, lens_model
 from rigcal.dataset import Dataset
@@ -71,19 +74,6 @@ def target_plane_frame(points: Array) -> tuple[Array, bool]:
     return geo.transform_from_Rt(R, -R @ c), bool(planar)
 
 
-def _padded(views_xy: list[Array], views_uv: list[Array]) -> tuple[Array, Array, Array]:
-    n = max(len(x) for x in views_xy)
-    V = len(views_xy)
-    src = np.zeros((V, n, views_xy[0].shape[1]))
-    dst = np.zeros((V, n, 2))
-    mask = np.zeros((V, n), bool)
-    for i, (x, u) in enumerate(zip(views_xy, views_uv)):
-        src[i, :len(x)] = x
-        dst[i, :len(u)] = u
-        mask[i, :len(x)] = True
-    return src, dst, mask
-
-
 def _v(H: Array, i: int, j: int) -> Array:
     """Zhang's v_ij vector with h_i^T B h_j = v_ij^T b, b = (B11, B12, B22, B13, B23, B33)."""
     hi, hj = H[..., :, i], H[..., :, j]
@@ -117,8 +107,11 @@ def zhang_intrinsics(H: Array, image_size: tuple[int, int], zero_skew: bool = Tr
     if K is None:
         K = _focal_only(Hn)
     if K is None:
-        raise InitialisationError("the views do not determine the focal length (all target planes parallel "
-                                  "to the image?)")
+        if planes_parallel(H, image_size):
+            raise InitialisationError("the views do not determine the focal length: all target planes are "
+                                      f"parallel (their normals within {PARALLEL_DEG:g} degrees); tilt the target")
+        raise InitialisationError("the closed form gives no focal length (strong distortion bends the "
+                                  "homographies)")
     return np.linalg.inv(N) @ K
 
 
@@ -154,22 +147,47 @@ def _focal_only(Hn: Array) -> Array | None:
     return np.diag([1 / np.sqrt(sol[0]), 1 / np.sqrt(sol[1]), 1.0])
 
 
-def poses_from_homographies(K: Array, H: Array) -> Array:
-    """``T_cam_plane`` (n, 4, 4) from homographies ``H ~ K [r1 r2 t]`` (Zhang 1998, section 3.1).
+#: Zhang's start is kept when its views' reprojection RMS (pinhole, no distortion; else after a few LM
+#: iterations with k1, k2) is below this many pixels or this fraction of the image's half-diagonal, whichever
+#: is larger; beyond, the focal-length search (:mod:`rigcal.calib.focal_sweep`) starts the camera, with
+#: Zhang's K among its candidates
+ZHANG_RMS_PX = 3.0
+ZHANG_RMS_FRACTION = 0.004
 
-    The rotation is the nearest orthonormal matrix to ``[r1 r2 r1 x r2]``; the sign is chosen so that
-    the target lies in front of the camera (t_z > 0).
-    """
-    M = np.linalg.inv(K) @ H
-    lam = 2.0 / (np.linalg.norm(M[:, :, 0], axis=1) + np.linalg.norm(M[:, :, 1], axis=1))
-    M = M * lam[:, None, None]
-    M = M * np.sign(M[:, 2:3, 2:3] + 1e-300)
-    r1, r2, t = M[:, :, 0], M[:, :, 1], M[:, :, 2]
-    Q = np.stack([r1, r2, np.cross(r1, r2)], axis=2)
-    U, _, Vt = np.linalg.svd(Q)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U[:, :, 2] *= d[:, None]
-    return geo.transform_from_Rt(U @ Vt, t)
+
+def _pinhole_rms(K: Array, T: Array, xy: list[Array], uv: list[Array]) -> float:
+    """RMS (pixels) of the views' points through the pinhole ``K`` at poses ``T`` (n, 4, 4)."""
+    err = []
+    for Ti, x, u in zip(T, xy, uv):
+        p = x @ Ti[:3, :2].T + Ti[:3, 3]
+        q = p @ K.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            err.append(q[:, :2] / q[:, 2:3] - u)
+    e = np.concatenate(err)
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))) if np.all(np.isfinite(e)) else float("inf")
+
+
+def _planar_start(H: Array, template: CameraModel, xy: list[Array], uv: list[Array], estimate_skew: bool):
+    """``(K, T_cam_plane)`` of Zhang's closed form when it gives a plausible start, else
+    ``(None, (camera, T_cam_plane))`` of the focal-length search (:mod:`rigcal.calib.focal_sweep`): for
+    strong lenses, whose distortion bends the homographies (no K, or one whose poses reproject badly);
+    truly parallel target planes raise :class:`InitialisationError`."""
+    size = template.image_size
+    try:
+        K = zhang_intrinsics(H, size, zero_skew=not estimate_skew)
+    except InitialisationError:
+        if planes_parallel(H, size):
+            raise
+        K = None
+    if K is not None and K[0, 0] > 0 and K[1, 1] > 0:
+        T = poses_from_homographies(K, H)
+        limit = max(ZHANG_RMS_PX, ZHANG_RMS_FRACTION * 0.5 * float(np.hypot(*size)))
+        # Zhang's start is kept when its views reproject well through a pinhole, or once a few LM
+        # iterations with k1, k2 have taken it there (a strong lens bends the homographies but not the start)
+        if _pinhole_rms(K, T, xy, uv) <= limit or start_cost(template, K, H, xy, uv)[1] <= limit:
+            return K, T
+    cam, T = sweep_focal(template, xy, uv, extra=None if K is None else [K])
+    return None, (cam, T)
 
 
 def dlt_projection(X: Array, uv: Array, mask: Array) -> Array:
@@ -292,8 +310,16 @@ def initialise(dataset: Dataset, terms: tuple[str, ...] | None | Sequence[tuple[
             uv = [dataset.stations[s].views[c].image_points for s in idx]
             src, dst, mask = _padded(xy, uv)
             H = geo.homography_dlt(src, dst, mask)
-            K = zhang_intrinsics(H, size, zero_skew=not estimate_skew)
-            T_cam_plane = poses_from_homographies(K, H)
+            template = CameraModel(size[0], size[1], 1.0, 1.0, (size[0] - 1) / 2, (size[1] - 1) / 2, 0.0, terms,
+                                   dict(coeffs), dataset.camera_names[c], model=model)
+            K, T_cam_plane = _planar_start(H, template, xy, uv, estimate_skew)
+            if K is None:            # the focal-length search's camera, with its radial coefficients
+                cameras.append(T_cam_plane[0])
+                T_cam_plane = T_cam_plane[1]
+                for k, s in enumerate(idx):
+                    poses[s] = T_cam_plane[k] @ T_plane_object
+                T_cam_object.append(poses)
+                continue
             for k, s in enumerate(idx):
                 poses[s] = T_cam_plane[k] @ T_plane_object
         else:

@@ -151,13 +151,15 @@ class Stage1Options:
 
     def terms_for(self, camera: str) -> tuple[str, ...]:
         """The distortion terms of the camera named ``camera`` (the class docstring; with ``"auto"`` the
-        model's default terms, where the choice starts)."""
+        terms the choice starts from, ``Lens.auto_start_terms``)."""
         if camera in self.camera_terms:
             return tuple(self.camera_terms[camera])
         model = self.model_for(camera)
-        if model == self._default_model and not self.auto_terms:
-            return tuple(self.terms)
         lens = lens_model(model)
+        if self.auto_terms:
+            return tuple(lens.auto_start_terms)
+        if model == self._default_model:
+            return tuple(self.terms)
         return tuple(lens.check_terms(lens.default_terms))
 
     def check_cameras(self, names: list[str]) -> None:
@@ -210,8 +212,16 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
     names = list(dataset.camera_names)
     models = [options.model_for(n) for n in names]
     seeds = [lens_model(m).seed_model or m for m in models]
+    seed_terms = {}
+    for n, m, sm in zip(names, models, seeds):
+        seed_lens = lens_model(sm)
+        wanted = [t for t in options.terms_for(n) if t in seed_lens.terms_table]
+        if sm == m:                                   # not seeded: fitted in its own terms
+            seed_terms[n] = tuple(options.terms_for(n))
+        elif wanted and sm == "callab":               # the target's polynomial terms, in the seed
+            seed_terms[n] = tuple(seed_lens.check_terms([t for t in wanted if t != "decentering4"]))
     seed_options = dataclasses.replace(options, model="callab", camera_models=dict(zip(names, seeds)),
-                                       terms=None, intrinsics=None)
+                                       terms=None, intrinsics=None, camera_terms=seed_terms)
 
     def told(text: str) -> None:
         if progress is not None:
@@ -242,7 +252,8 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
             outside = int(np.sum(~covers(np.nan_to_num(sx, nan=np.inf), np.nan_to_num(sy, nan=np.inf))))
             if outside:
                 raise _beyond_the_knots(cam.name, target, outside, len(P), sx, sy)
-        coeffs = target.coefficients_fitted_to(P[:, 0], P[:, 1], P[:, 2], xd, yd)
+        coeffs = target.coefficients_fitted_to(P[:, 0], P[:, 1], P[:, 2], xd, yd,
+                                               params=target.params_of_terms(terms))
         coeffs = {p: coeffs.get(p, 0.0) for p in target.params_of_terms(terms)}
         cameras.append(CameraModel(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, 0.0, terms,
                                    coeffs, cam.name, model=model))

@@ -226,10 +226,15 @@ def _stepwise(dataset: Dataset, cal: Calibration, terms: dict[str, tuple[str, ..
     """The forward and backward steps (module docstring) from ``cal``, on its inliers; returns the last
     calibration and its terms.  ``steps``, ``refused`` and ``tried`` are updated in place."""
     names = list(cal.camera_names)
+    solved = {_key(terms): cal}              # the calibrations of the sets of this pass
 
     def resolve(new: dict[str, tuple[str, ...]]) -> Calibration:
+        if _key(new) in solved:
+            return solved[_key(new)]
         cams = [_with_terms(cam, new[n]) for cam, n in zip(cal.cameras, names)]
-        return solve(dataset, opts(new, False), warm_guess(cal, cams, inlier=cal.inlier), told)
+        out = solve(dataset, opts(new, False), warm_guess(cal, cams, inlier=cal.inlier), told)
+        solved[_key(new)] = out
+        return out
 
     for _ in range(MAX_STEPS):
         K = [family_size(cam) for cam in cal.cameras]
@@ -268,6 +273,10 @@ def _stepwise(dataset: Dataset, cal: Calibration, terms: dict[str, tuple[str, ..
             if _key(new) == _key(terms):
                 continue                          # every pick refused: the others are tested next
             if _key(new) in tried:
+                # dropped before by its Wald test, asked for again by its score test (the two differ where
+                # the model is far from linear): the larger set is kept, and the choice ends
+                if _key(new) in solved:
+                    cal, terms = solved[_key(new)], new
                 break
             tried.add(_key(new))
             told("adding " + ", ".join(f"{names[c]} {s.term}" for c, s in picks.items() if c not in refuse))

@@ -44,6 +44,7 @@ class KB4Lens(Lens):
     params_order = ("k1", "k2", "k3", "k4")
     default_terms = ("theta3", "theta5", "theta7", "theta9")
     term_prerequisites = {"theta5": "theta3", "theta7": "theta5", "theta9": "theta7"}
+    auto_start = ("theta3", "theta5")
     wide = True
 
     @staticmethod

@@ -65,6 +65,14 @@ class Lens:
     #: the automatic choice's tiers, most common corrections first (empty: one tier of every term); a term
     #: of a later tier is added only when cross-validation confirms it (:mod:`rigcal.calib.term_choice`)
     term_tiers: tuple[tuple[str, ...], ...] = ()
+    #: the terms the automatic choice starts from (None: :attr:`default_terms`); a model whose default
+    #: holds nearly aliased terms (the rational model's numerator and denominator) starts smaller
+    auto_start: tuple[str, ...] | None = None
+
+    @property
+    def auto_start_terms(self) -> tuple[str, ...]:
+        """The automatic choice's first terms (:attr:`auto_start`, else the default terms)."""
+        return self.check_terms(self.default_terms if self.auto_start is None else self.auto_start)
     #: True when the lens sees 90 degrees and more off axis (initialised by unprojection, not Zhang)
     wide: bool = False
     #: a simpler model whose Stage 1 fit starts this one's (None: the model starts from its own

@@ -93,7 +93,7 @@ class CameraModel:
     cx: float
     cy: float
     skew: float = 0.0
-    terms: tuple[str, ...] | None = DEFAULT_TERMS
+    terms: tuple[str, ...] | None = None
     distortion: dict[str, float] = field(default_factory=dict)
     name: str = "cam0"
     #: the fitted inverse model (:meth:`fit_inverse_model`), or None
@@ -109,7 +109,7 @@ class CameraModel:
             self.model, self.lens_config = name, {**spec_config, **self.lens_config}
         lens = lens_model(self.model, self.lens_config)
         self.lens_config = dict(lens.config)
-        if self.terms is None or (self.terms == DEFAULT_TERMS and self.model != "callab"):
+        if self.terms is None:
             self.terms = lens.default_terms
         self.terms = lens.check_terms(self.terms)
         on = lens.params_of_terms(self.terms)

@@ -44,6 +44,7 @@ class OmniLens(Lens):
     default_terms = ("mirror", "radial3", "radial5", "decentering2")
     required_terms = ("mirror",)
     term_prerequisites = {"radial5": "radial3"}
+    auto_start = ("mirror", "radial3")
     wide = True
 
     def base_coefficients(self) -> dict[str, float]:

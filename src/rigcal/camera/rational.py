@@ -45,6 +45,29 @@ class RationalLens(Lens):
                           "rational6": "rational4", "thinprism4": "thinprism2"}
     term_tiers = (("radial3", "radial5", "radial7", "rational2", "rational4", "rational6", "decentering2"),
                   ("thinprism2", "thinprism4"))
+    auto_start = ("radial3", "rational2")
+    #: started from a CalLab fit: the rational model with no denominator is CalLab's polynomial, and from
+    #: zero distortion its numerator and denominator (alike to first order) can run off together
+    seed_model = "callab"
+
+    def coefficients_fitted_to(self, X, Y, Z, xd, yd, params: tuple[str, ...] | None = None) -> dict[str, float]:
+        """The coefficients (of ``params``, default all) whose model maps the camera-frame points
+        ``(X, Y, Z)`` closest to the normalised image points ``(xd, yd)``, the denominator held at 1: with
+        k4 = k5 = k6 = 0 the model is linear in the others (least squares on its Jacobian there)."""
+        X, Y, Z = (np.asarray(a, float).ravel() for a in (X, Y, Z))
+        xd, yd = np.asarray(xd, float).ravel(), np.asarray(yd, float).ravel()
+        fit = tuple(p for p in (params or self.params_order) if p not in ("k4", "k5", "k6"))
+        out = {p: 0.0 for p in self.params_order}
+        ok = np.isfinite(X) & np.isfinite(Y) & (Z > 0) & np.isfinite(xd) & np.isfinite(yd)
+        if not fit or ok.sum() < len(fit):
+            return out
+        x0, y0, _, Jc = self.project(X[ok], Y[ok], Z[ok], {}, fit, True)
+        A = np.concatenate([np.stack([np.broadcast_to(j[0], x0.shape) for j in Jc], axis=1),
+                            np.stack([np.broadcast_to(j[1], y0.shape) for j in Jc], axis=1)])
+        b = np.concatenate([xd[ok] - x0, yd[ok] - y0])
+        c, *_ = np.linalg.lstsq(A, b, rcond=None)
+        out.update({p: float(v) for p, v in zip(fit, c) if np.isfinite(v)})
+        return out
 
     def _components(self, x, y, coeffs, params, jacobians):
         """``(x_d, y_d, j00, j01, j10, j11, J_c)`` of normalised ``(x, y)``: the rational radial part here,

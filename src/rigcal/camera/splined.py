@@ -233,11 +233,12 @@ class SplinedLens(Lens):
     #: too far from a real fisheye for the bundle adjustment, which then stops in a local minimum
     seed_model = "kb4"
 
-    def coefficients_fitted_to(self, X, Y, Z, xd, yd, ridge: float = 1e-9) -> dict[str, float]:
+    def coefficients_fitted_to(self, X, Y, Z, xd, yd, params: tuple[str, ...] | None = None,
+                               ridge: float = 1e-9) -> dict[str, float]:
         """The control values whose model maps the camera-frame points ``(X, Y, Z)`` closest to the
         normalised image points ``(xd, yd)`` (linear least squares: the spline is linear in them; ``ridge``
         times the largest diagonal keeps the control points no point reaches at zero).  Points beyond the
-        knots are left out."""
+        knots are left out; ``params`` is ignored (every control value is fitted)."""
         X, Y, Z = (np.asarray(a, float).ravel() for a in (X, Y, Z))
         xd, yd = np.asarray(xd, float).ravel(), np.asarray(yd, float).ravel()
         s = np.sqrt(X * X + Y * Y + Z * Z) + Z

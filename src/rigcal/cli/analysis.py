@@ -260,17 +260,18 @@ def crossvalidate_command(
 def compare_models_command(
     paths: List[Path] = typer.Argument(..., help="CalLab .pts files or folders of them."),
     models: str = typer.Option("callab,rational,kb4,omni", "--models",
-                               help="Comma list of lens models to fit (each with its default terms), e.g. "
+                               help="Comma list of lens models to fit (each with its terms chosen from the "
+                                    "data), e.g. "
                                     "callab,kb4,splined:12x11:200."),
     camera: str = typer.Option("0", "--camera", help="The camera compared (name or index)."),
     no_crossvalidation: bool = typer.Option(False, "--no-crossvalidation",
-                                            help="Skip the even/odd cross-validation (3x faster)."),
+                                            help="Skip the even/odd cross-validation of the model check."),
     no_reject: bool = opt.NO_REJECT, reject_k: float = opt.REJECT_K, max_iterations: int = opt.MAX_ITERATIONS,
     out: Optional[Path] = typer.Option(None, "--out", help="Write the comparison here (JSON)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
 ) -> None:
-    """Fit several lens models to the same data: residuals, fit check, projection uncertainty,
-    cross-validation; recommends the simplest adequate model."""
+    """Fit several lens models to the same data: residuals, fit check, model check (omitted terms, residual
+    structure, cross-validation), projection uncertainty; recommends the simplest model that passes."""
     from rigcal.analysis.compare_models import compare_models
     from rigcal.calib.stage1 import Stage1Options
     from rigcal.io.pts import find_pts_files, read_pts_folder
@@ -289,20 +290,22 @@ def compare_models_command(
         with console.status("fitting...") as status:
             result = compare_models(dataset, names, options, c, not no_crossvalidation,
                                     progress=lambda text: status.update(text))
-    table = Table(title=f"Lens models of camera {dataset.camera_names[c]}", box=box.SIMPLE_HEAD)
-    for col in ("model", "free intrinsics", "RMS [px]", "sigma [px]", "one-to-one", "proj. std [px]",
-                "cross-val. [px]", "expected [px]", "note"):
-        table.add_column(col, justify="left" if col in ("model", "note", "one-to-one") else "right")
+    table = Table(title=f"Lens models of camera {dataset.camera_names[c]} (terms chosen from the data; figures "
+                        "where the observations are)", box=box.SIMPLE_HEAD)
+    for col in ("model", "terms", "free intrinsics", "RMS [px]", "sigma [px]", "one-to-one", "proj. std [px]",
+                "cross-val. [px]", "expected [px]", "decided by"):
+        table.add_column(col, justify="left" if col in ("model", "terms", "decided by", "one-to-one") else "right")
 
     def num(x, fmt=".4f"):
         return "—" if x is None or not np.isfinite(x) else format(x, fmt)
 
     for f in result.fits:
-        table.add_row(f.model, str(f.n_intrinsics) if not f.error or f.n_intrinsics else "—", num(f.rms_px),
+        table.add_row(f.model, ",".join(f.terms) or ("none" if not f.error else "—"),
+                      str(f.n_intrinsics) if not f.error or f.n_intrinsics else "—", num(f.rms_px),
                       num(f.sigma_px), "yes" if f.fit_ok else ("—" if not np.isfinite(f.sigma_px) else "NO"),
                       num(f.projection_std_px, ".3g"), num(f.crossvalidation_rms_px, ".3g"),
                       num(f.crossvalidation_predicted_px, ".3g"),
-                      f.error or ("" if f.converged else "did not converge"))
+                      f.error or f.decided)
     console.print(table)
     if result.recommended is None:
         warn(f"no model recommended: {result.reason}")
