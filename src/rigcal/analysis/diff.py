@@ -172,14 +172,16 @@ def _projected_diff_cov(a: CameraModel, cov_a: Array, b: CameraModel, cov_b: Arr
 
 
 def difference_at(a: CameraModel, b: CameraModel, pixels: ArrayLike, cov_a: ArrayLike, cov_b: ArrayLike,
-                  fit_rotation: bool = True) -> tuple[Array, Array, Array]:
+                  fit_rotation: bool = True, factor: bool = False) -> tuple[Array, Array, Array]:
     """The difference of two models of one camera at chosen pixels of A, with its full covariance.
 
     ``pixels`` (K, 2) are unprojected by A (rays), the rotation ``R`` (A's frame into B's) is fitted
     over them as :func:`model_difference` does over its grid, and the difference vectors
     ``project_B(R p(q)) - q`` (K, 2) are returned with ``R`` and their joint first-order covariance
     (2K, 2K) from the two models' covariances (independent calibrations; the rotation fit included).
-    Only pixels both models can handle take part: NaN rows elsewhere (and zero covariance)."""
+    Only pixels both models can handle take part: NaN rows elsewhere (and zero covariance).  With
+    ``factor`` the third value is ``G`` (2K, P_A + P_B) with ``C = G G^T`` instead (a test of the
+    difference then needs only the thin SVD of G, not an eigen decomposition of C)."""
     q = check_shape(pixels, (2,), "pixels", "difference_at", leading=1)
     ca, cb = check_covariance(a, cov_a), check_covariance(b, cov_b)
     p = camera_frame_points(a, q, None)
@@ -192,8 +194,16 @@ def difference_at(a: CameraModel, b: CameraModel, pixels: ArrayLike, cov_a: Arra
     vec[ok] = b.project(p[ok] @ R.T) - q[ok]
     L_a, L_b = _difference_jacobians(a, b, R, p[ok], p[ok], fit_rotation)
     La, Lb = L_a.reshape(-1, L_a.shape[-1]), L_b.reshape(-1, L_b.shape[-1])
-    C_ok = La @ ca @ La.T + Lb @ cb @ Lb.T
     K = len(q)
+    if factor:
+        # C = G G^T with G = [L_A C_A^(1/2), L_B C_B^(1/2)] (symmetric square roots; a covariance is PSD)
+        def root(C):
+            w, V = np.linalg.eigh(0.5 * (C + C.T))
+            return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+        G = np.zeros((2 * K, La.shape[1] + Lb.shape[1]))
+        G[np.repeat(ok, 2)] = np.concatenate([La @ root(ca), Lb @ root(cb)], axis=1)
+        return vec, R, G
+    C_ok = La @ ca @ La.T + Lb @ cb @ Lb.T
     C = np.zeros((2 * K, 2 * K))
     rows = np.flatnonzero(np.repeat(ok, 2))
     C[np.ix_(rows, rows)] = 0.5 * (C_ok + C_ok.T)

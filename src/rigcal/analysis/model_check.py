@@ -17,7 +17,8 @@ independent and Gaussian.  Three tests per camera ask whether the data say other
    the ``T / dof`` of the more significant.  Each image bin's mean residual is kept for the report's
    residual-vector map.
 3. **Cross-validation** (when the data allow: :data:`rigcal.calib.halves.MIN_CV_STATIONS` stations):
-   the even and the odd stations solved apart (:mod:`rigcal.calib.halves`) and differenced as ``rigcal
+   the even and the odd stations solved apart (:mod:`rigcal.calib.halves`: one Gauss-Newton step each
+   from the solution) and differenced as ``rigcal
    diff`` does (:func:`rigcal.analysis.diff.difference_at`: rays of A, the implied rotation fitted) at
    the centres of the image cells the observations cover; ``chi2 = d^T C^+ d`` with the difference's
    predicted covariance ``C`` (both halves' covariances through the rotation fit), dof its rank.
@@ -38,9 +39,15 @@ from numpy.typing import NDArray
 from rigcal.solve.chi2 import chi2_sf
 
 from rigcal.analysis.diff import difference_at
-from rigcal.calib.halves import MIN_CV_STATIONS, solve_halves
-from rigcal.calib.score_test import TermScore, score_omitted_terms
-from rigcal.calib.term_choice import LEVEL, camera_residual_count, is_missing
+from rigcal.calib.halves import MIN_CV_STATIONS, half_fits, linearised_halves, solve_halves
+from rigcal.calib.score_test import (
+    TermScore,
+    augmented_cameras,
+    omitted_terms,
+    reduced_system_of,
+    score_omitted_terms,
+)
+from rigcal.calib.term_choice import ALIAS_SIGMA_RATIO, LEVEL, camera_residual_count, is_missing
 from rigcal.errors import RigcalError
 from rigcal.result import Calibration
 
@@ -77,8 +84,10 @@ class CameraCheck:
     residual_structure: dict[str, Any]
     cross_validation: dict[str, Any]
     terms_chosen_by: str = "user"
-    #: the terms an automatic choice refused because cross-validation did not confirm them
+    #: the terms an automatic choice refused (cross-validation did not confirm them, or aliased)
     refused: list[str] = field(default_factory=list)
+    #: term -> its tier in the lens family (``Lens.term_tiers``)
+    tiers: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"adequate": bool(self.adequate), "level": self.level, "n_tests": self.n_tests,
@@ -97,7 +106,12 @@ class CameraCheck:
             name, shift, sig = s.largest_shift
             what = (f"{s.term} (chi2 {s.chi2:.0f}, {format_p(s.p)}): {name} would move by {abs(shift):.2g} px "
                     f"({abs(sig):.0f} σ)")
-            if s.term in self.refused:
+            par, widen = s.largest_sigma_ratio
+            tier = self.tiers.get(s.term, 0)
+            if widen > ALIAS_SIGMA_RATIO and tier > 0:
+                reasons.append(f"the data ask for {what}, a term nearly aliased with {par} (its σ would grow "
+                               f"{widen:.2g} times): {par} is pinned down only by the model's choice")
+            elif s.term in self.refused:
                 reasons.append(f"the data ask for {what}, but cross-validation does not confirm it")
             else:
                 others = [t for t in self.missing[1:3]]
@@ -106,13 +120,16 @@ class CameraCheck:
         rs = self.residual_structure
         if rs.get("p") is not None and rs["p"] < self.level / self.n_tests:
             where = rs.get("worst", "image")
-            reasons.append(f"the residuals are structured over the {where} ({rs['statistic']:.2g} times the noise, "
-                           f"{format_p(rs['p'])})")
+            reasons.append(f"the residuals are structured over the {where} (the bins' mean residuals "
+                           f"{math.sqrt(rs['statistic']):.2g} times what the noise allows, {format_p(rs['p'])})")
         cv = self.cross_validation
         if cv.get("p") is not None and cv["p"] < self.level / self.n_tests:
             reasons.append(f"the halves of the data give models {cv['rms_px']:.2g} px apart against "
                            f"{cv['predicted_px']:.2g} px predicted ({format_p(cv['p'])})")
-        tail = "" if self.missing and self.missing[0] not in self.refused else \
+        first = next((x for x in self.omitted_terms if self.missing and x.term == self.missing[0]), None)
+        plain = first is not None and first.term not in self.refused and (
+            first.largest_sigma_ratio[1] <= ALIAS_SIGMA_RATIO or self.tiers.get(first.term, 0) == 0)
+        tail = "" if plain else \
             "; the σ are not to be trusted (a target that is not flat, detection errors or a lens the family " \
             "cannot describe)"
         return f"{self.camera}: " + "; ".join(reasons) + tail
@@ -218,7 +235,8 @@ def observed_cells(cal: Calibration, c: int) -> Array:
 
 def cross_validation(cal: Calibration, halves=None) -> list[dict[str, Any]]:
     """Test 3 of the module docstring for every camera: ``{"rms_px", "predicted_px", "ratio", "chi2",
-    "dof", "p", "points", "halves"}``, or ``{"p": None, "reason"}`` where the data cannot be split."""
+    "dof", "p", "points", "halves"}``, or ``{"p": None, "reason"}`` where the data cannot be split.
+    ``halves``: the two :class:`rigcal.calib.halves.HalfFit` when the caller has them."""
     try:
         a, b = solve_halves(cal) if halves is None else halves
     except RigcalError as e:
@@ -229,22 +247,24 @@ def cross_validation(cal: Calibration, halves=None) -> list[dict[str, Any]]:
         try:
             if len(q) < 3:
                 raise RigcalError(f"{len(q)} observed image cells: too few to difference")
-            vec, R, C = difference_at(a.cameras[c], b.cameras[c], q, a.covariances[c], b.covariances[c])
+            vec, R, G = difference_at(a.cameras[c], b.cameras[c], q, a.covariances[c], b.covariances[c],
+                                      factor=True)
         except (RigcalError, np.linalg.LinAlgError) as e:
             out.append({"p": None, "reason": str(e)})
             continue
         ok = np.all(np.isfinite(vec), axis=1)
         d = vec[ok].ravel()
-        rows = np.flatnonzero(np.repeat(ok, 2))
-        Cs = C[np.ix_(rows, rows)]
-        w, V = np.linalg.eigh(Cs)
+        Gs = G[np.repeat(ok, 2)]
+        # C = G G^T = U s^2 U^T (thin SVD of G): the test over C's range
+        U, sv, _ = np.linalg.svd(Gs, full_matrices=False)
+        w = sv * sv
         # directions whose predicted std is below 1 % of the largest carry no information the test can
         # trust (the first-order covariance's round-off and nonlinearity dominate there)
         keep = w > CV_EIGEN_FLOOR * max(float(w.max(initial=0.0)), 1e-300)
-        z = (V[:, keep].T @ d) / np.sqrt(w[keep])
+        z = (U[:, keep].T @ d) / sv[keep]
         stat, dof = float(z @ z), int(keep.sum())
         rms = float(np.sqrt(np.mean(np.sum(vec[ok] ** 2, axis=1) / 2.0)))
-        pred = float(np.sqrt(np.trace(Cs) / len(d)))
+        pred = float(np.sqrt(np.sum(w) / len(d)))
         out.append({"rms_px": rms, "predicted_px": pred, "ratio": rms / pred if pred > 0 else None,
                     "chi2": stat, "dof": dof, "p": chi2_sf(stat, dof) if dof else 1.0,
                     "points": int(ok.sum()), "halves": [len(a.stations), len(b.stations)],
@@ -254,10 +274,25 @@ def cross_validation(cal: Calibration, halves=None) -> list[dict[str, Any]]:
 
 def check_model(cal: Calibration, level: float = LEVEL, crossvalidation: bool = True) -> ModelCheck:
     """The model check of every camera of ``cal`` (module docstring); ``crossvalidation=False`` leaves
-    test 3 out (it re-solves the two halves)."""
-    scores = score_omitted_terms(cal)
-    cv = cross_validation(cal) if crossvalidation else \
-        [{"p": None, "reason": "not asked for"} for _ in cal.cameras]
+    test 3 out.  One linearisation of the inliers, with every omitted term added at zero and split into the
+    two halves of the stations, serves the score tests and the cross-validation
+    (:mod:`rigcal.calib.halves`)."""
+    candidates = {c: omitted_terms(cam) for c, cam in enumerate(cal.cameras)}
+    cams = augmented_cameras(cal, candidates)
+    held = {c: {p for t in terms for p in cam.lens.terms_table[t]} for c, (cam, terms) in
+            enumerate(zip(cal.cameras, candidates.values())) if terms}
+    system, halves, why = None, None, "not asked for"
+    if crossvalidation:
+        try:
+            a, b, sa, sb = linearised_halves(cal, cams)
+            system = a + b
+            halves = half_fits(cal, a, b, (sa, sb), held)
+        except RigcalError as e:
+            why = str(e)
+    if system is None:
+        system = reduced_system_of(cal, cams)
+    scores = score_omitted_terms(cal, candidates, system) if any(candidates.values()) else []
+    cv = cross_validation(cal, halves) if halves is not None else [{"p": None, "reason": why} for _ in cal.cameras]
     chosen_by = str(cal.settings.get("terms_chosen_by", "user"))
     refused = {}
     for st in (cal.settings.get("term_choice") or {}).get("steps", []):
@@ -274,7 +309,8 @@ def check_model(cal: Calibration, level: float = LEVEL, crossvalidation: bool = 
         bad_rs = rs.get("p") is not None and rs["p"] < level / m
         bad_cv = cv[c].get("p") is not None and cv[c]["p"] < level / m
         out.append(CameraCheck(cam.name, not (missing or bad_rs or bad_cv), level, m, mine,
-                               [s.term for s in missing], rs, cv[c], chosen_by, refused.get(cam.name, [])))
+                               [s.term for s in missing], rs, cv[c], chosen_by, refused.get(cam.name, []),
+                               {t: cam.lens.tier_of(t) for t in cam.lens.terms_table}))
     return ModelCheck(out)
 
 

@@ -50,7 +50,7 @@ N_FOCAL = 25
 #: alternation rounds per candidate
 ROUNDS = 6
 #: the best candidates of the alternation refined by LM, on at most MAX_VIEWS views, ITERATIONS each
-REFINED = 3
+REFINED = 6
 MAX_VIEWS = 12
 ITERATIONS = 10
 #: target planes whose normals all lie within this angle are parallel (the focal length undetermined)
@@ -70,9 +70,10 @@ def planes_parallel(H: Array, image_size: tuple[int, int]) -> bool:
 
 
 def _alternate(cam: CameraModel, xy: list[Array], uv_all: Array, src: Array, mask: Array,
-               rounds: int = ROUNDS) -> tuple[float, CameraModel, Array]:
-    """Poses and k1 of a candidate camera by alternation (module docstring, step 2).  Returns the pixel
-    RMS at the end (inf when the candidate breaks down), the camera with its k1 and the poses."""
+               rounds: int = ROUNDS, refit: bool = True) -> tuple[float, CameraModel, Array]:
+    """Poses and k1, k2 of a candidate camera by alternation (module docstring, step 2); without ``refit``
+    the camera is kept and only the poses follow.  Returns the pixel RMS at the end (inf when the candidate
+    breaks down), the camera and the poses."""
     K = cam.K
     d_obs = cam.normalised_from_pixels(uv_all)
     splits = np.cumsum([len(q) for q in xy])[:-1]
@@ -81,8 +82,11 @@ def _alternate(cam: CameraModel, xy: list[Array], uv_all: Array, src: Array, mas
         ray = cam.unproject(uv_all)
         with np.errstate(divide="ignore", invalid="ignore"):
             und = ray[:, :2] / ray[:, 2:3]
-        if not np.all(np.isfinite(und)):
-            return float("inf"), cam, T
+        bad = ~np.all(np.isfinite(und), axis=1)
+        if bad.any():
+            if refit:
+                return float("inf"), cam, T
+            und[bad] = d_obs[bad]        # the poses only: a pixel beyond the model's inverse as it is
         ideal = und @ K[:2, :2].T + K[:2, 2]
         _, dst, _ = padded(xy, np.split(ideal, splits))
         T = poses_from_homographies(K, geo.homography_dlt(src, dst, mask))
@@ -90,6 +94,8 @@ def _alternate(cam: CameraModel, xy: list[Array], uv_all: Array, src: Array, mas
         z = p[..., 2][mask]
         if not np.all(np.isfinite(p[mask])) or np.any(z <= 0):
             return float("inf"), cam, T
+        if not refit:
+            break
         x = p[..., :2][mask] / z[:, None]
         r2 = np.sum(x * x, axis=1)[:, None]
         names = [n for n in ("k1", "k2") if n in cam.distortion]
@@ -192,8 +198,10 @@ def sweep_focal(template: CameraModel, xy: list[Array], uv: list[Array], extra: 
         cost, cam = _refined(fit, xy, uv, T, sub)
         if best is None or cost < best[0]:
             best = (cost, cam, T)
-    cost, found_cam, T = best
-    found = found_cam
+    cost, found, T = best
+    if np.isfinite(cost):
+        # every view's pose from its homography of the pixels undistorted by the refined camera
+        _, _, T = _alternate(found, xy, uv_all, src, mask, rounds=1, refit=False)
     coeffs = {p: found.distortion.get(p, 0.0) for p in template.distortion}
     cam = dataclasses.replace(template, fx=found.fx, fy=found.fy, cx=found.cx, cy=found.cy, skew=0.0,
                               distortion=coeffs, inverse=None)

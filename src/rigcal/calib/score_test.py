@@ -18,7 +18,9 @@ chi-square with ``k`` (the term's coefficient count) degrees of freedom when the
 coefficients are zero (Rao 1948; Engle, "Wald, likelihood ratio, and Lagrange multiplier tests in
 econometrics", Handbook of Econometrics II, 1984, section 3); ``sigma^2`` is the fit's residual
 variance.  The step ``d`` also says how far the other parameters would move: the shift of fx, fy,
-cx, cy, reported in pixels and in the fit's own standard deviations.  No refit is needed: one
+cx, cy, reported in pixels and in the fit's own standard deviations, and the covariance of the
+enlarged model how much wider their standard deviations would be (``sigma_ratio``, at the same noise: a
+term nearly aliased with the pinhole widens them a lot).  No refit is needed: one
 linearisation of the enlarged model at the solution gives every candidate term's test, as the
 Schur complement restricted to the old parameters and one term is that term's own (the other
 candidates held at zero).
@@ -29,7 +31,9 @@ The test uses the fit's inliers; a station pose is one 6-parameter block, as in 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,7 +47,8 @@ from rigcal.solve.lm import _data_normal_equations as lm_data_normal_equations
 
 Array = NDArray[np.float64]
 
-__all__ = ["PINHOLE_SHIFTS", "TermScore", "omitted_terms", "reduced_system", "score_omitted_terms"]
+__all__ = ["PINHOLE_SHIFTS", "ReducedSystem", "TermScore", "augmented_cameras", "omitted_terms", "reduced_system",
+           "reduced_system_of", "score_omitted_terms"]
 
 #: the intrinsics whose shift a score test reports
 PINHOLE_SHIFTS = ("fx", "fy", "cx", "cy")
@@ -65,6 +70,17 @@ class TermScore:
     shift: dict[str, float] = field(default_factory=dict)
     shift_sigma: dict[str, float] = field(default_factory=dict)
     coefficients: dict[str, float] = field(default_factory=dict)
+    #: how much the term would widen the std of fx, fy, cx, cy: ``sqrt((S_with^-1)_pp / (S_without^-1)_pp)``
+    #: at the same noise (a term nearly aliased with the pinhole: large)
+    sigma_ratio: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def largest_sigma_ratio(self) -> tuple[str, float]:
+        """``(parameter, ratio)`` of the intrinsic whose std the term widens most."""
+        if not self.sigma_ratio:
+            return "fx", 1.0
+        name = max(self.sigma_ratio, key=lambda k: self.sigma_ratio[k])
+        return name, self.sigma_ratio[name]
 
     @property
     def largest_shift(self) -> tuple[str, float, float]:
@@ -75,7 +91,8 @@ class TermScore:
     def to_dict(self) -> dict:
         return {"camera": self.camera, "term": self.term, "params": list(self.params), "chi2": float(self.chi2),
                 "dof": int(self.dof), "p": float(self.p), "shift": dict(self.shift),
-                "shift_sigma": dict(self.shift_sigma), "coefficients": dict(self.coefficients)}
+                "shift_sigma": dict(self.shift_sigma), "coefficients": dict(self.coefficients),
+                "sigma_ratio": dict(self.sigma_ratio)}
 
 
 def omitted_terms(camera: CameraModel) -> list[str]:
@@ -104,6 +121,15 @@ def reduced_system(ne: NormalEquations) -> tuple[Array, Array]:
     return 0.5 * (S + S.T), e
 
 
+def _inverse_or_none(A: Array) -> Array | None:
+    """``A^-1`` of a symmetric positive definite matrix in the Jacobi scaling, or None when singular."""
+    d = np.sqrt(np.maximum(np.diag(A), 1e-300))
+    try:
+        return np.linalg.inv(A / np.outer(d, d)) / np.outer(d, d)
+    except np.linalg.LinAlgError:
+        return None
+
+
 def _augmented(camera: CameraModel, terms: list[str]) -> CameraModel:
     """``camera`` with ``terms`` added, their coefficients zero."""
     all_terms = camera.lens.check_terms(tuple(camera.terms) + tuple(terms))
@@ -111,19 +137,51 @@ def _augmented(camera: CameraModel, terms: list[str]) -> CameraModel:
     return dataclasses.replace(camera, terms=all_terms, distortion=coeffs, inverse=None)
 
 
-def score_omitted_terms(cal: Calibration, candidates: dict[int, list[str]] | None = None) -> list[TermScore]:
+@dataclass
+class ReducedSystem:
+    """The normal equations of a calibration's inliers linearised at its solution, the station poses
+    eliminated: ``S`` (Pg, Pg), the reduced gradient ``e`` (Pg,), the problem (its global names, free maps
+    and offsets) and the cameras it was built with (the calibration's, or with terms added at zero)."""
+
+    S: Array
+    e: Array
+    problem: Any
+    cameras: list[CameraModel]
+
+    def __add__(self, other: "ReducedSystem") -> "ReducedSystem":
+        """The system of the union of two disjoint sets of stations (the same cameras and layout)."""
+        return ReducedSystem(self.S + other.S, self.e + other.e, self.problem, self.cameras)
+
+
+def augmented_cameras(cal: Calibration, candidates: dict[int, list[str]]) -> list[CameraModel]:
+    """The calibration's cameras with the ``candidates`` terms (camera index -> terms) added at zero."""
+    return [(_augmented(cam, candidates[c]) if candidates.get(c) else cam) for c, cam in enumerate(cal.cameras)]
+
+
+def reduced_system_of(cal: Calibration, cameras: list[CameraModel] | None = None,
+                      keep: NDArray[np.bool_] | None = None) -> ReducedSystem:
+    """One linearisation of the calibration's inliers (or of ``keep``, a subset of them) at its solution,
+    with ``cameras`` (default its own), reduced to the global parameters (:func:`reduced_system`)."""
+    prob, state, _, _ = inlier_problem(cal, cameras, keep=keep)
+    ne, _, _ = lm_data_normal_equations(prob, state, BlockLayout.of(prob.block, prob.n_blocks), None)
+    S, e = reduced_system(ne)
+    return ReducedSystem(S, e, prob, list(prob.cameras))
+
+
+def score_omitted_terms(cal: Calibration, candidates: dict[int, list[str]] | None = None,
+                        system: ReducedSystem | None = None) -> list[TermScore]:
     """The score test (module docstring) of every omitted term of every camera, or of ``candidates``
     (camera index -> terms), at the calibration's solution.  One linearisation of the model with all
-    candidate terms added; each term is tested on its own (the other candidates held at zero)."""
+    candidate terms added (``system``, when the caller has it: :func:`reduced_system_of` with
+    :func:`augmented_cameras`); each term is tested on its own (the other candidates held at zero)."""
     if candidates is None:
         candidates = {c: omitted_terms(cam) for c, cam in enumerate(cal.cameras)}
     candidates = {c: list(t) for c, t in candidates.items() if t}
     if not candidates:
         return []
-    cams = [(_augmented(cam, candidates[c]) if c in candidates else cam) for c, cam in enumerate(cal.cameras)]
-    prob, state, _, _ = inlier_problem(cal, cams)
-    ne, _, _ = lm_data_normal_equations(prob, state, BlockLayout.of(prob.block, prob.n_blocks), None)
-    S, e = reduced_system(ne)
+    if system is None:
+        system = reduced_system_of(cal, augmented_cameras(cal, candidates))
+    S, e, prob, cams = system.S, system.e, system.problem, system.cameras
     names = prob.global_names()
     sigma2 = float(cal.covariance.sigma2)
     # each camera's free parameter columns: which of its free parameters are new coefficients
@@ -140,6 +198,8 @@ def score_omitted_terms(cal: Calibration, candidates: dict[int, list[str]] | Non
         old = [i for i, n in enumerate(names)
                if not (n.startswith(f"{cam.name}.") and n.split(".", 1)[1] in new_params)]
         old_std = dict(zip(cal.cameras[c].param_names, np.sqrt(np.clip(np.diag(cal.camera_covariance(c)), 0, None))))
+        C_old = _inverse_or_none(S[np.ix_(old, old)])
+        old_pos = {col: k for k, col in enumerate(old)}
         for t in terms:
             tp = [p for p in cam.lens.terms_table[t] if p in col_of_param]
             if not tp:
@@ -153,16 +213,24 @@ def score_omitted_terms(cal: Calibration, candidates: dict[int, list[str]] | Non
                 continue
             stat = float(-es @ d) / sigma2 if sigma2 > 0 else float("inf")
             stat = max(stat, 0.0)
-            shift, shift_sigma = {}, {}
+            shift, shift_sigma, ratio = {}, {}, {}
             pos = {col: k for k, col in enumerate(idx)}
+            C_new = _inverse_or_none(Ss)
             for p in PINHOLE_SHIFTS:
                 # the parameter's change: its row of the free map times the step of its free columns
                 row = pn.index(p)
-                cols = [off + j for j in np.flatnonzero(Mf[row])]
-                dv = float(sum(Mf[row, j - off] * d[pos[j]] for j in cols if j in pos))
+                cols = [j for j in (off + k for k in np.flatnonzero(Mf[row])) if j in pos]
+                w = np.array([Mf[row, j - off] for j in cols])
+                k_new = [pos[j] for j in cols]
+                dv = float(w @ d[k_new]) if cols else 0.0
                 shift[p] = dv
                 sd = old_std.get(p, 0.0)
                 shift_sigma[p] = dv / sd if sd > 0 else 0.0
+                if cols and C_old is not None and C_new is not None:
+                    k_old = [old_pos[j] for j in cols]
+                    v_old = float(w @ C_old[np.ix_(k_old, k_old)] @ w)
+                    v_new = float(w @ C_new[np.ix_(k_new, k_new)] @ w)
+                    ratio[p] = math.sqrt(v_new / v_old) if v_old > 0 and v_new >= 0 else 1.0
             out.append(TermScore(cam.name, t, tuple(tp), stat, len(tp), chi2_sf(stat, len(tp)),
-                                 shift, shift_sigma, {p: float(d[pos[col_of_param[p]]]) for p in tp}))
+                                 shift, shift_sigma, {p: float(d[pos[col_of_param[p]]]) for p in tp}, ratio))
     return out

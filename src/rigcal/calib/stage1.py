@@ -219,7 +219,11 @@ def _seeded_guess(dataset: Dataset, options: Stage1Options,
         if sm == m:                                   # not seeded: fitted in its own terms
             seed_terms[n] = tuple(options.terms_for(n))
         elif wanted and sm == "callab":               # the target's polynomial terms, in the seed
-            seed_terms[n] = tuple(seed_lens.check_terms([t for t in wanted if t != "decentering4"]))
+            wanted = [t for t in wanted if t != "decentering4"]
+            if any(t.startswith("rational") for t in options.terms_for(n)):
+                # a denominator: the seed's polynomial up to r^7 comes closer to it
+                wanted += ["radial3", "radial5", "radial7"]
+            seed_terms[n] = tuple(seed_lens.check_terms(wanted))
     seed_options = dataclasses.replace(options, model="callab", camera_models=dict(zip(names, seeds)),
                                        terms=None, intrinsics=None, camera_terms=seed_terms)
 

@@ -2,8 +2,9 @@
 
 A stepwise selection over the terms of each camera's lens family (docs/model-check.md has the maths):
 
-* **Start**: every camera with its model's default terms (CalLab: radial3, radial5), solved with the
-  user's other options.
+* **Start**: every camera with its model's first terms (``Lens.auto_start_terms``; CalLab: radial3,
+  radial5), solved with the user's other options and an outlier rejection of gross errors only
+  (:data:`GROSS_K` robust RMS): the points a model that lacks a term fits badly are the evidence for it.
 * **Forward**: at the solution, the score test (:mod:`rigcal.calib.score_test`) of every term the camera
   can add (a term that extends another, radial7 of radial5, only once that one is in).  A term is
   *missing* when both
@@ -19,7 +20,9 @@ A stepwise selection over the terms of each camera's lens family (docs/model-che
   again from the solution (the new coefficients at zero, the old inliers as the first solve's points,
   every point tested again by the rejection).
 * **Confirmation of the finer terms**: a term of a later tier (CalLab's decentering4, thinprism2,
-  thinprism4; the rational model's thin prism) is kept only when cross-validation confirms it: the
+  thinprism4; the rational model's thin prism) is refused when it would widen the std of fx, fy, cx or cy
+  more than :data:`ALIAS_SIGMA_RATIO` times (nearly aliased with the pinhole; the score test's covariance
+  says so without a refit), and is kept only when cross-validation confirms it: the
   calibration with it, solved again on the even and on the odd stations of its inliers, gives intrinsics
   that agree within their noise (``chi2`` of the difference of the two halves' free intrinsics with the
   sum of their covariances, ``p >= alpha``).  These terms correct small effects and are nearly aliased
@@ -65,6 +68,14 @@ __all__ = ["LEVEL", "MAX_STEPS", "choose_terms", "is_missing", "family_size", "e
 LEVEL = 0.05
 #: at most this many Stage 1 solves after the first
 MAX_STEPS = 12
+#: while the terms are chosen, outlier rejection drops only points beyond this many robust RMS, in at most
+#: GROSS_ROUNDS rounds (gross errors); the chosen terms are then solved with the user's rejection
+GROSS_K = 6.0
+GROSS_ROUNDS = 3
+#: a finer term that would widen the std of fx, fy, cx or cy more than this many times is refused: the data
+#: tell it from the pinhole only through small higher-order effects (decentering2 with thinprism2 holds a
+#: sensor tilt, which the principal point absorbs to second order)
+ALIAS_SIGMA_RATIO = 2.0
 
 Solve = Callable[..., Calibration]
 
@@ -184,8 +195,9 @@ def choose_terms(dataset: Dataset, options: Any, solve: Solve, initial: InitialG
 
     ``options`` are the :class:`rigcal.calib.stage1.Stage1Options` (``terms="auto"``; ``camera_terms``
     gives a camera's start), ``solve(dataset, options, initial, progress)`` the fixed-terms Stage 1.
-    The steps solve on the first calibration's inliers (no rejection); the chosen terms are then solved
-    with the user's rejection, and when that changes the inliers the choice runs once more from there.
+    The steps solve on the first calibration's inliers (gross errors out, no further rejection); the chosen
+    terms are then solved with the user's rejection, and when that moves more than 1 % of the inliers the
+    choice runs once more from there.
     Returns the final calibration with ``settings["terms_chosen_by"] = "auto"`` and
     ``settings["term_choice"]`` (the level, the family sizes, every step)."""
     names = list(dataset.camera_names)
@@ -198,14 +210,17 @@ def choose_terms(dataset: Dataset, options: Any, solve: Solve, initial: InitialG
     def opts(t: dict[str, tuple[str, ...]], reject: bool):
         return dataclasses.replace(options, terms=None, camera_terms=dict(t), reject=reject and options.reject)
 
-    cal = solve(dataset, opts(terms, True), initial, told)
+    # the choice works on the points without gross errors only: a model that lacks a term leaves
+    # structured residuals at its image borders, which the user's rejection would drop as outliers
+    gross = dataclasses.replace(options, terms=None, camera_terms=dict(terms), reject_k=max(options.reject_k, GROSS_K),
+                                max_reject_rounds=min(options.max_reject_rounds, GROSS_ROUNDS))
+    cal = solve(dataset, gross if options.reject else opts(terms, False), initial, told)
     steps: list[dict[str, Any]] = []
     refused: dict[str, set[str]] = {n: set() for n in names}
     tried = {_key(terms)}
     for _ in range(2):                                   # a second pass when the final rejection moved
-        start_terms = dict(terms)
         cal, terms = _stepwise(dataset, cal, terms, opts, solve, steps, refused, tried, told)
-        if _key(terms) == _key(start_terms):
+        if not options.reject:
             break
         told("final solve with outlier rejection")
         final = solve(dataset, opts(terms, True), warm_guess(cal, inlier=cal.inlier), told)
@@ -250,8 +265,13 @@ def _stepwise(dataset: Dataset, cal: Calibration, terms: dict[str, tuple[str, ..
                                key=lambda s: penalised_gain(s.chi2, s.dof, n_res[c]))
         if picks:
             refuse = {}
-            for c, s in picks.items():            # the finer terms: cross-validation first
+            for c, s in picks.items():            # the finer terms: identifiable, then cross-validated
                 if cal.cameras[c].lens.tier_of(s.term) > 0:
+                    par, widen = s.largest_sigma_ratio
+                    if widen > ALIAS_SIGMA_RATIO:
+                        refuse[c] = {"confirmed": False, "aliased": {par: widen},
+                                     "reason": f"nearly aliased with {par}: its std would grow {widen:.3g} times"}
+                        continue
                     told(f"cross-validating {names[c]} {s.term}")
                     cams = list(cal.cameras)
                     cams[c] = _with_terms(cams[c], terms[names[c]] + (s.term,))

@@ -150,8 +150,7 @@ class CallabLens(Lens):
     terms_table = DISTORTION_TERMS
     params_order = DISTORTION_PARAMS
     default_terms = DEFAULT_TERMS
-    term_prerequisites = {"radial5": "radial3", "radial7": "radial5", "decentering4": "decentering2",
-                          "thinprism4": "thinprism2"}
+    term_prerequisites = {"radial5": "radial3", "radial7": "radial5", "decentering4": "decentering2"}
     # Brown-Conrady's terms (OpenCV's and Bouguet's five coefficients) first; CalLab's finer corrections
     # after: decentering2 and thinprism2 together hold a sensor tilt, which the principal point and the
     # poses absorb to second order (docs/model-check.md), so they are told apart only by small effects

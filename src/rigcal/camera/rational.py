@@ -42,7 +42,7 @@ class RationalLens(Lens):
     #: OpenCV's CALIB_RATIONAL_MODEL: 8 coefficients
     default_terms = ("radial3", "radial5", "radial7", "rational2", "rational4", "rational6", "decentering2")
     term_prerequisites = {"radial5": "radial3", "radial7": "radial5", "rational4": "rational2",
-                          "rational6": "rational4", "thinprism4": "thinprism2"}
+                          "rational6": "rational4"}
     term_tiers = (("radial3", "radial5", "radial7", "rational2", "rational4", "rational6", "decentering2"),
                   ("thinprism2", "thinprism4"))
     auto_start = ("radial3", "rational2")
@@ -52,15 +52,36 @@ class RationalLens(Lens):
 
     def coefficients_fitted_to(self, X, Y, Z, xd, yd, params: tuple[str, ...] | None = None) -> dict[str, float]:
         """The coefficients (of ``params``, default all) whose model maps the camera-frame points
-        ``(X, Y, Z)`` closest to the normalised image points ``(xd, yd)``, the denominator held at 1: with
-        k4 = k5 = k6 = 0 the model is linear in the others (least squares on its Jacobian there)."""
+        ``(X, Y, Z)`` closest to the normalised image points ``(xd, yd)``: the model multiplied out,
+        ``x_d (1 + k4 s + k5 s^2 + k6 s^3) = x (1 + k1 s + k2 s^2 + k3 s^3) + t(x, y)`` (``s = |x|^2``, ``t``
+        the decentering and thin-prism displacement, whose product with the denominator is left out), is
+        linear in them: least squares."""
         X, Y, Z = (np.asarray(a, float).ravel() for a in (X, Y, Z))
         xd, yd = np.asarray(xd, float).ravel(), np.asarray(yd, float).ravel()
-        fit = tuple(p for p in (params or self.params_order) if p not in ("k4", "k5", "k6"))
+        fit = tuple(p for p in (params or self.params_order) if p in self.params_order)
         out = {p: 0.0 for p in self.params_order}
         ok = np.isfinite(X) & np.isfinite(Y) & (Z > 0) & np.isfinite(xd) & np.isfinite(yd)
         if not fit or ok.sum() < len(fit):
             return out
+        x, y, xd, yd = X[ok] / Z[ok], Y[ok] / Z[ok], xd[ok], yd[ok]
+        s = x * x + y * y
+        tang = tuple(p for p in fit if p in _TANGENTIAL)
+        _, _, _, _, _, _, Jt = _distortion_components(x, y, {}, tang, True)
+        cols = []
+        for p in fit:
+            if p in ("k1", "k2", "k3"):
+                i = int(p[1])
+                cols.append((x * s ** i, y * s ** i))
+            elif p in ("k4", "k5", "k6"):
+                i = int(p[1]) - 3
+                cols.append((-xd * s ** i, -yd * s ** i))
+            else:
+                cols.append(tuple(np.broadcast_to(j, x.shape) for j in Jt[tang.index(p)]))
+        A = np.concatenate([np.stack([c[0] for c in cols], axis=1), np.stack([c[1] for c in cols], axis=1)])
+        b = np.concatenate([xd - x, yd - y])
+        c, *_ = np.linalg.lstsq(A, b, rcond=None)
+        out.update({p: float(v) for p, v in zip(fit, c) if np.isfinite(v)})
+        return out
         x0, y0, _, Jc = self.project(X[ok], Y[ok], Z[ok], {}, fit, True)
         A = np.concatenate([np.stack([np.broadcast_to(j[0], x0.shape) for j in Jc], axis=1),
                             np.stack([np.broadcast_to(j[1], y0.shape) for j in Jc], axis=1)])

@@ -175,6 +175,30 @@ def uncertainty_command(
     if ok.size:
         console.print(f"min {ok.min():.4g} px, median {np.median(ok):.4g} px, max {ok.max():.4g} px",
                       highlight=False)
+    _print_model_check(models, c)
+
+
+def _print_model_check(models, c: int) -> None:
+    """Beside a projection std: the calibration's cross-validation difference against what the noise
+    predicts, and a warning when its model check failed (docs/model-check.md)."""
+    cal = getattr(models, "calibration", None)
+    entry = (cal.model_check or {}).get(models.camera_names[c]) if cal is not None else None
+    if not isinstance(entry, dict):
+        console.print("(no model check in this file: the std hold if the lens model fits the data; "
+                      "`rigcal calibrate` checks it)", style="dim", highlight=False, soft_wrap=True)
+        return
+    cv = entry.get("cross_validation") or {}
+    if cv.get("p") is not None:
+        console.print(f"cross-validation (even vs odd stations, where the observations are): the halves differ "
+                      f"by {cv['rms_px']:.3g} px RMS per axis against {cv['predicted_px']:.3g} px predicted by the "
+                      f"noise (p {cv['p']:.2g})", highlight=False, soft_wrap=True)
+    else:
+        console.print(f"cross-validation: not run ({cv.get('reason', 'no data')})", style="dim", highlight=False,
+                      soft_wrap=True)
+    if not entry.get("adequate", True):
+        warn(f"camera {models.camera_names[c]}: its model check failed (missing: "
+             f"{', '.join(entry.get('missing') or []) or 'none'}): these std hold only if the model were right, "
+             "and the data say it is not; they are not to be trusted")
 
 
 def diff_command(

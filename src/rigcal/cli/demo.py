@@ -31,6 +31,7 @@ from rigcal.data.references import (
 from rigcal.dataset import Dataset, Station
 from rigcal.pipeline.detection import detect_images
 from rigcal.pipeline.jobs import (
+    check_model_fit,
     OutputPaths,
     calibrate_pts,
     compare_with_truth,
@@ -109,12 +110,18 @@ def run_demo(out_dir: Path, console: Console | None = None, workers: int | None 
     options = stage1_options(OPENCV_MODEL)
     left_data = single_camera(report.dataset, 0)
     left = calibrate_stage1(left_data, options)
+    left_warnings = check_model_fit(left)
     console.rule("Left camera (OpenCV's 5-coefficient model: radial3, radial5, radial7, decentering2)")
     console.print(calibration_summary(left))
+    for line in left_warnings:
+        console.print(f"warning: {line}")
     console.print(left_comparison_table(left))
     stereo = calibrate_pts(report.pts_files, options)
+    stereo_warnings = check_model_fit(stereo)
     console.rule("Stereo rig")
     console.print(calibration_summary(stereo))
+    for line in stereo_warnings:
+        console.print(f"warning: {line}")
     console.print(baseline_table(stereo))
     written = write_outputs(left, OutputPaths(out_dir / "left.json"), overwrite=True)
     written += write_outputs(stereo, OutputPaths(out_dir / "stereo.json", out_dir / "stereo.par", out_dir / "stereo.m"),

@@ -109,6 +109,31 @@ def residual_quiver(cal: Calibration, c: int) -> tuple[bytes, dict[str, float]]:
                          "dropped": float(dropped.sum()), "step": float(step)}
 
 
+def binned_residual_map(cal: Calibration, c: int, bins: list[dict], sigma: float) -> tuple[bytes, dict[str, float]]:
+    """The model check's residual-vector map (rigcal.analysis.model_check): each image bin's mean residual
+    at the bin's centre, magnified; the colour is its size against what the noise allows there,
+    ``|mean| / (sigma / sqrt(n))``.  Returns the PNG and ``{"magnification", "key", "bins"}``."""
+    cam = cal.cameras[c]
+    u = np.array([b["u"] for b in bins], float)
+    v = np.array([b["v"] for b in bins], float)
+    m = np.array([[b["mean_u"], b["mean_v"]] for b in bins], float).reshape(-1, 2)
+    n = np.array([b["n"] for b in bins], float)
+    z = np.linalg.norm(m, axis=1) / (sigma / np.sqrt(np.maximum(n, 1.0))) if sigma > 0 else np.zeros(len(n))
+    typical = float(np.max(np.linalg.norm(m, axis=1), initial=0.0))
+    diag = math.hypot(cam.width, cam.height)
+    mag = nice_number(0.08 * diag / typical) if typical > 0 else 1.0
+    key = nice_number(typical) if typical > 0 else 1.0
+    fig, ax = _fig()
+    q = ax.quiver(u, v, m[:, 0] * mag, m[:, 1] * mag, z, angles="xy", scale_units="xy", scale=1.0, cmap="magma_r",
+                  width=0.006, clim=(0.0, max(4.0, float(np.max(z, initial=0.0)))))
+    if len(u):
+        fig.colorbar(q, ax=ax, shrink=0.7, label="|mean| / (sigma / sqrt(n))")
+        ax.quiverkey(q, 0.80, 1.03, key * mag, f"{key:.2g} px", labelpos="E", coordinates="axes")
+    _image_axes(ax, cam)
+    ax.set_title(f"{cal.camera_names[c]}: mean residual per bin x{mag:g}", loc="left", fontsize=10)
+    return to_png(fig), {"magnification": mag, "key": key, "bins": float(len(u))}
+
+
 def residual_histogram(cal: Calibration, c: int) -> tuple[bytes, dict[str, float]]:
     """|r| of the inliers against the Rayleigh density of sigma = sqrt(sigma2), and |r|^2 / sigma^2 against
     the chi-square density with 2 degrees of freedom (log scale, to show the tail)."""

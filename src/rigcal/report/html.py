@@ -8,6 +8,8 @@ sections, in order (each a ``<section id=...>`` with an ``<h2>``; docs/report.md
 id          content
 ========== ===================================================================================
 summary     intrinsics ± std per camera, RMS, points, rig extrinsics, the solver's termination
+modelcheck  per camera: the omitted terms' score tests, the residual structure with its map, the
+            cross-validation difference, the verdict (:mod:`rigcal.analysis.model_check`)
 residuals   residual vectors over the image (magnified, the factor stated), dropped points marked
 histogram   residual norms against the Rayleigh density (and |r|^2/sigma^2 against chi-square, 2 dof)
 stations    per-station RMS, worst first
@@ -53,6 +55,7 @@ __all__ = ["write_report", "render_report", "SECTIONS", "Report"]
 #: (id, title) of every section, in report order
 SECTIONS: tuple[tuple[str, str], ...] = (
     ("summary", "Summary"),
+    ("modelcheck", "Model check: do the data support the lens model?"),
     ("residuals", "Residual vectors over the image"),
     ("histogram", "Residual histogram"),
     ("stations", "Worst stations"),
@@ -199,7 +202,9 @@ def section_summary(rep: Report) -> str:
     for cam in m.cameras:
         names += [n for n in cam.param_names if n not in names]
     stds = [_camera_std(rep, c) for c in range(len(m.cameras))]
-    header = ["parameter"] + sum(([n, "± std"] for n in m.camera_names), [])
+    bad = [cal is not None and cal.model_adequate(c) is False for c in range(len(m.cameras))]
+    header = ["parameter"] + sum(([n, "± std (model check failed: not to be trusted)" if b else "± std"]
+                                  for n, b in zip(m.camera_names, bad)), [])
     rows = []
     for n in names:
         row = [esc(n)]
@@ -223,6 +228,10 @@ def section_summary(rep: Report) -> str:
     parts.append("<h3>Intrinsics</h3>" + table(header, rows, "num"))
     if any(s is None for s in stds):
         parts.append("<p class=\"note\">—: the model carries no covariance for this camera.</p>")
+    if any(bad):
+        parts.append(warning("The model check failed for " + ", ".join(n for n, b in zip(m.camera_names, bad) if b)
+                             + ": the standard deviations hold only if the lens model were right (see "
+                             "the model check below)."))
     # rig extrinsics
     if len(m.cameras) > 1:
         rows = []
@@ -249,6 +258,64 @@ def section_summary(rep: Report) -> str:
                      + table(["coefficient", "value", "± std"], rows, "num"))
     parts.append('<p class="note">Settings, versions, provenance and timing: <a href="#settings">at the end</a>.'
                  "</p>")
+    return "".join(parts)
+
+
+def section_modelcheck(rep: Report) -> str:
+    cal = rep.need_cal("model check")
+    if not cal.model_check:
+        raise _Omit("the calibration carries no model check (made before rigcal checked its models); "
+                    "`rigcal calibrate` adds it")
+    parts = ["<p>Every Stage 1 checks its lens model against the data (docs/model-check.md): the score test of "
+             "each distortion term the fit leaves out (what adding it would gain, in chi-square units, and how far "
+             "it would move fx, fy, cx, cy in the fit's own sigma), the residuals binned over the image and over "
+             "the target against what the noise allows, and the difference of the models the even and the odd "
+             "stations give against what the noise predicts.  Tests at the level alpha / m (Bonferroni over the "
+             "camera's m tests).</p>"]
+    sigma = math.sqrt(cal.covariance.sigma2)
+    for c, name in enumerate(cal.camera_names):
+        e = cal.model_check.get(name)
+        if not isinstance(e, dict):
+            continue
+        verdict = (f'<p class="ok">{esc(name)}: the model is adequate for these data.</p>' if e.get("adequate")
+                   else warning(f"{name}: the model is NOT adequate for these data: its standard deviations (above "
+                                "and in the uncertainty section) hold only if the model were right, and are not "
+                                "to be trusted."))
+        parts.append(f"<h3>{esc(name)}</h3>" + verdict)
+        rows = []
+        for t in e.get("omitted_terms") or []:
+            sh = t.get("shift_sigma") or {}
+            rows.append([esc(t["term"]), f"{t['chi2']:.4g}", str(t["dof"]), f"{t['p']:.2g}",
+                         *[f"{sh.get(k, 0.0):+.2g}" for k in ("fx", "fy", "cx", "cy")],
+                         "<strong>missing</strong>" if t.get("missing") else ""])
+        if rows:
+            parts.append(table(["omitted term", "chi2", "dof", "p", "fx [σ]", "fy [σ]", "cx [σ]", "cy [σ]", ""],
+                               rows, "num"))
+        rs = e.get("residual_structure") or {}
+        if rs.get("p") is not None:
+            img_, tgt = rs.get("image", {}), rs.get("target", {})
+            parts.append(f"<p>Residual structure: over the image chi2 {img_.get('statistic', 0):.4g} on "
+                         f"{img_.get('dof')} dof (p {img_.get('p', 1):.2g}); over the target (bins by "
+                         f"{esc(tgt.get('bins_by', ''))}) chi2 {tgt.get('statistic', 0):.4g} on {tgt.get('dof')} dof "
+                         f"(p {tgt.get('p', 1):.2g}); combined p {rs['p']:.2g}.</p>")
+            if img_.get("bins"):
+                png, info = figures.binned_residual_map(cal, c, img_["bins"], sigma)
+                parts.append(img(png, f"binned residuals of {name}",
+                                 f"{esc(name)}: mean residual of each of {int(info['bins'])} image bins, drawn "
+                                 f"<strong>{info['magnification']:g} times</strong> its length; colour: its size "
+                                 "against the noise's sigma / sqrt(n).  Noise alone gives short arrows of random "
+                                 "direction, mostly below 2."))
+        cv = e.get("cross_validation") or {}
+        if cv.get("p") is not None:
+            parts.append(f"<p>Cross-validation ({cv['halves'][0]} and {cv['halves'][1]} stations, differenced at "
+                         f"{cv['points']} observed image cells after the implied rotation): "
+                         f"{cv['rms_px']:.3g} px RMS per axis against {cv['predicted_px']:.3g} px predicted by the "
+                         f"noise; chi2 {cv['chi2']:.4g} on {cv['dof']} dof, p {cv['p']:.2g}.</p>")
+        else:
+            parts.append(f'<p class="note">Cross-validation not run: {esc(cv.get("reason", ""))}</p>')
+        if e.get("refused"):
+            parts.append(f'<p class="note">The automatic choice of terms refused {esc(", ".join(e["refused"]))}: '
+                         "cross-validation did not confirm them.</p>")
     return "".join(parts)
 
 
@@ -392,6 +459,15 @@ def section_uncertainty(rep: Report) -> str:
     if not items:
         raise _Omit("no camera has a parameter covariance: " + "; ".join(notes))
     extra = "".join(f'<p class="note">{esc(n)}</p>' for n in notes)
+    cal = rep.cal
+    for c, name in enumerate(m.camera_names):
+        e = (cal.model_check or {}).get(name) if cal is not None else None
+        cv = (e or {}).get("cross_validation") or {}
+        if cv.get("p") is not None:
+            line = (f"{name}: cross-validation difference {cv['rms_px']:.3g} px RMS per axis against "
+                    f"{cv['predicted_px']:.3g} px predicted by the noise (p {cv['p']:.2g}).")
+            extra += (f'<p class="note">{esc(line)}</p>' if e.get("adequate") else
+                      warning(line + " The model check failed: these std are not to be trusted."))
     return ("<p>How far the pixel of a fixed point at the given depth may move because the intrinsics are only "
             "known to their covariance (first order, std per axis: sqrt(trace(C)/2)). Large values towards the "
             "borders are normal where the coverage is thin.</p>" + grid(items) + extra)
@@ -516,7 +592,8 @@ def section_settings(rep: Report) -> str:
 
 
 BUILDERS: dict[str, Callable[[Report], str]] = {
-    "summary": section_summary, "residuals": section_residuals, "histogram": section_histogram,
+    "summary": section_summary, "modelcheck": section_modelcheck, "residuals": section_residuals,
+    "histogram": section_histogram,
     "stations": section_stations, "outliers": section_outliers, "coverage": section_coverage,
     "distortion": section_distortion, "uncertainty": section_uncertainty, "rig": section_rig,
     "handeye": section_handeye, "settings": section_settings,

@@ -187,8 +187,8 @@ def model_check_text(cal: Calibration) -> Text | None:
         rs, cv = e.get("residual_structure") or {}, e.get("cross_validation") or {}
         bits = [f"{len(e.get('missing') or [])} of {len(e.get('omitted_terms') or [])} omitted terms missing"]
         if rs.get("p") is not None:
-            bits.append(f"residual structure {rs['statistic']:.2g}x the noise over the {rs.get('worst', 'image')} "
-                        f"(p {rs['p']:.2g})")
+            bits.append(f"residual structure over the {rs.get('worst', 'image')}: bin means "
+                        f"{rs['statistic'] ** 0.5:.2g}x the noise's (p {rs['p']:.2g})")
         if cv.get("p") is not None:
             bits.append(f"cross-validation {cv['rms_px']:.2g} px against {cv['predicted_px']:.2g} predicted "
                         f"(p {cv['p']:.2g})")
