@@ -14,9 +14,10 @@ Here the focal length is searched, with the first radial coefficient alongside:
    (fx = fy, the principal point at the image centre), and Zhang's K when it gave one;
 2. per candidate, :data:`ROUNDS` rounds of alternation: undistort the pixels with the current k1
    (zero at first), the views' homographies and poses under the candidate's K (Zhang's section 3.1),
-   then k1, k2 by linear least squares from the poses' ideal points ``x`` to the observed distorted ones,
-   ``x_d - x = (k1 |x|^2 + k2 |x|^4) x`` (a candidate whose fit folds where the views are drops out);
-3. the :data:`REFINED` candidates whose poses and k1, k2 reproject with the smallest RMS are refined by a
+   then k1, k2, k3 by linear least squares from the poses' ideal points ``x`` to the observed distorted
+   ones, ``x_d - x = (k1 |x|^2 + k2 |x|^4 + k3 |x|^6) x`` (a candidate whose fit folds where the views are
+   drops out; three coefficients follow a strong lens, a rational one too, closely enough for its poses);
+3. the :data:`REFINED` candidates whose poses and coefficients reproject with the smallest RMS are refined by a
    few Levenberg-Marquardt iterations on at most :data:`MAX_VIEWS` views, and the one with the smallest
    cost starts the calibration.
 
@@ -59,14 +60,20 @@ PARALLEL_DEG = 2.0
 
 def planes_parallel(H: Array, image_size: tuple[int, int]) -> bool:
     """True when the views' target planes (homographies ``H`` (n, 3, 3) of plane points to pixels) are
-    parallel to each other within :data:`PARALLEL_DEG`: their normals under a pinhole with the principal
-    point at the centre (any focal length: parallel planes stay parallel) all agree."""
+    parallel to each other within :data:`PARALLEL_DEG`.
+
+    A plane's vanishing line in the image is ``l = H^-T e3`` (the image of the plane's line at infinity); in
+    the camera frame its normal is ``n ~ K^T l``.  Parallel planes share the vanishing line, so ``K0^T l``
+    for any ``K0`` (here the principal point at the centre, f the half-diagonal) is the same direction for
+    all of them, however wrong ``K0``: the test needs no calibration."""
     w, h = image_size
     f = 0.5 * float(np.hypot(w, h))
-    K = np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
-    n = poses_from_homographies(K, H)[:, :3, 2]
-    c = np.clip(n @ n[0], -1.0, 1.0)
-    return bool(np.degrees(np.arccos(np.min(np.abs(c)))) < PARALLEL_DEG)
+    K0 = np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
+    lines = np.linalg.solve(np.swapaxes(H, 1, 2), np.broadcast_to([0.0, 0.0, 1.0], (len(H), 3))[..., None])[..., 0]
+    n = lines @ K0
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    c = np.clip(np.abs(n @ n[0]), -1.0, 1.0)
+    return bool(np.degrees(np.arccos(np.min(c))) < PARALLEL_DEG)
 
 
 def _alternate(cam: CameraModel, xy: list[Array], uv_all: Array, src: Array, mask: Array,
@@ -98,7 +105,7 @@ def _alternate(cam: CameraModel, xy: list[Array], uv_all: Array, src: Array, mas
             break
         x = p[..., :2][mask] / z[:, None]
         r2 = np.sum(x * x, axis=1)[:, None]
-        names = [n for n in ("k1", "k2") if n in cam.distortion]
+        names = [n for n in ("k1", "k2", "k3") if n in cam.distortion]
         A = np.stack([(x * r2 ** (i + 1)).ravel() for i in range(len(names))], axis=1)
         k, *_ = np.linalg.lstsq(A, (d_obs - x).ravel(), rcond=None)
         trial = dataclasses.replace(cam, distortion={**cam.distortion, **dict(zip(names, k.tolist()))}, inverse=None)
@@ -114,9 +121,9 @@ def _alternate(cam: CameraModel, xy: list[Array], uv_all: Array, src: Array, mas
 def _monotone(cam: CameraModel, r2_max: float) -> bool:
     """The radial map ``r (1 + k1 r^2 + k2 r^4)`` keeps growing up to ``r^2 = r2_max`` (no fold where the
     views are)."""
-    k1, k2 = cam.distortion.get("k1", 0.0), cam.distortion.get("k2", 0.0)
+    k1, k2, k3 = (cam.distortion.get(k, 0.0) for k in ("k1", "k2", "k3"))
     s = np.linspace(0.0, r2_max, 64)
-    return bool(np.all(1.0 + 3.0 * k1 * s + 5.0 * k2 * s * s > 0.0))
+    return bool(np.all(1.0 + 3.0 * k1 * s + 5.0 * k2 * s * s + 7.0 * k3 * s ** 3 > 0.0))
 
 
 def _refined(cam: CameraModel, xy: list[Array], uv: list[Array], T: Array, sub: Array
@@ -175,7 +182,7 @@ def sweep_focal(template: CameraModel, xy: list[Array], uv: list[Array], extra: 
     and ``T_cam_plane`` (n, 4, 4) of every view under it."""
     w, h = template.width, template.height
     half_diag = 0.5 * float(np.hypot(w, h))
-    probe = _probe(template, ("radial3", "radial5"))
+    probe = _probe(template, ("radial3", "radial5", "radial7"))
     src, _, mask = padded(xy, uv)
     uv_all = np.concatenate(uv)
     starts = [np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])

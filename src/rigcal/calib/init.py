@@ -173,11 +173,14 @@ def _planar_start(H: Array, template: CameraModel, xy: list[Array], uv: list[Arr
     strong lenses, whose distortion bends the homographies (no K, or one whose poses reproject badly);
     truly parallel target planes raise :class:`InitialisationError`."""
     size = template.image_size
+    if planes_parallel(H, size):
+        # no focal length follows from parallel planes, whatever the closed form makes of the noise
+        raise InitialisationError(f"camera {template.name}: the views do not determine the focal length: all "
+                                  f"target planes are parallel (their normals within {PARALLEL_DEG:g} degrees); "
+                                  "tilt the target")
     try:
         K = zhang_intrinsics(H, size, zero_skew=not estimate_skew)
     except InitialisationError:
-        if planes_parallel(H, size):
-            raise
         K = None
     if K is not None and K[0, 0] > 0 and K[1, 1] > 0:
         T = poses_from_homographies(K, H)
@@ -318,7 +321,7 @@ def initialise(dataset: Dataset, terms: tuple[str, ...] | None | Sequence[tuple[
                 T_cam_plane = T_cam_plane[1]
                 for k, s in enumerate(idx):
                     poses[s] = T_cam_plane[k] @ T_plane_object
-                T_cam_object.append(poses)
+                T_cam_object.append(_imageable(poses, cameras[-1], dataset, c))
                 continue
             for k, s in enumerate(idx):
                 poses[s] = T_cam_plane[k] @ T_plane_object
@@ -339,7 +342,7 @@ def initialise(dataset: Dataset, terms: tuple[str, ...] | None | Sequence[tuple[
         cameras.append(CameraModel(width=size[0], height=size[1], fx=K[0, 0], fy=K[1, 1], cx=K[0, 2],
                                    cy=K[1, 2], skew=skew, terms=terms, distortion=dict(coeffs), name=name,
                                    model=model))
-        T_cam_object.append(poses)
+        T_cam_object.append(_imageable(poses, cameras[-1], dataset, c))
     T_cam_cam0 = rig_extrinsics(T_cam_object, dataset.camera_names)
     T_cam0_object: list[Array | None] = []
     for s in range(n_st):
@@ -350,6 +353,23 @@ def initialise(dataset: Dataset, terms: tuple[str, ...] | None | Sequence[tuple[
                 break
         T_cam0_object.append(est)
     return InitialGuess(cameras, T_cam_cam0, T_cam0_object, T_cam_object)
+
+
+def _imageable(poses: list[Array | None], camera: CameraModel, dataset: Dataset, c: int) -> list[Array | None]:
+    """``poses`` with None for a view the start cannot image (a point behind the camera, a pixel the start
+    camera cannot project): its station then starts from another camera's view or is left unsolved,
+    rather than making the first cost infinite."""
+    out = list(poses)
+    for s, T in enumerate(poses):
+        if T is None:
+            continue
+        X = dataset.stations[s].views[c].object_points
+        p = X @ T[:3, :3].T + T[:3, 3]
+        if np.any(p[:, 2] <= 0) or not np.all(np.isfinite(camera.project(p))):
+            out[s] = None
+    if not any(T is not None for T in out) and any(T is not None for T in poses):
+        return list(poses)              # nothing would be left: the solve says what is wrong
+    return out
 
 
 def rig_extrinsics(T_cam_object: list[list[Array | None]], names: list[str]) -> list[Array]:
