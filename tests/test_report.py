@@ -17,13 +17,13 @@ from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
 from rigcal.cli.demo import CAMERA_GLOBS, OPENCV_MODEL, PATTERN
 from rigcal.data import opencv_left_right_path
 from rigcal.handeye.calibrate import HandEyeOptions, calibrate_handeye
-from rigcal.pipeline.jobs import calibrate_images, stage1_options
+from rigcal.pipeline.jobs import calibrate_images, check_model_fit, stage1_options
 from rigcal.report.html import SECTIONS, Report, render_report, section_summary, section_uncertainty, write_report
 from rigcal.result import ModelSet
 from rigcal.simulate import simulate_scene
 
 ALL_IDS = [sid for sid, _ in SECTIONS]
-DATA_IDS = ["residuals", "histogram", "stations", "outliers", "coverage"]
+DATA_IDS = ["modelcheck", "residuals", "histogram", "stations", "outliers", "coverage"]
 MODEL_IDS = ["summary", "distortion", "uncertainty", "settings"]
 
 
@@ -33,6 +33,7 @@ def demo_cal():
     cal, _ = calibrate_images([opencv_left_right_path()], PATTERN, stage1_options(OPENCV_MODEL), CAMERA_GLOBS,
                               workers=1, progress=False)
     assert cal.solver.converged and cal.dropped
+    check_model_fit(cal)
     return cal
 
 
@@ -65,7 +66,7 @@ def test_demo_report_is_self_contained_small_and_complete(demo_report):
     assert omitted_ids(text) == ["handeye"]
     # every image is a PNG that decodes
     images = re.findall(r'src="data:image/png;base64,([^"]+)"', text)
-    assert len(images) == 2 * 5 + 2          # 5 per-camera figures, the station bars, the 3-D view
+    assert len(images) == 2 * 6 + 2          # 6 per-camera figures, the station bars, the 3-D view
     for b64 in images:
         im = cv2.imdecode(np.frombuffer(base64.b64decode(b64), np.uint8), cv2.IMREAD_COLOR)
         assert im is not None and im.shape[0] > 100 and im.shape[1] > 100 and im.std() > 5
@@ -76,7 +77,9 @@ def test_demo_report_is_self_contained_small_and_complete(demo_report):
     # the stations are named by the images' keys (left07.jpg, right07.jpg: 07), never renumbered
     named = re.findall(r"<tr><td>(\d\d)</td>", text)
     assert len(named) >= 10 and set(named) <= {f"{i:02d}" for i in range(1, 15)} and "shot7" not in text
-    assert "Warning" not in text
+    # the only warnings are the model check's (these images' residuals are structured over the board)
+    warnings = re.findall(r'<p class="warning"><strong>Warning:</strong>(.*?)</p>', text)
+    assert all("model check" in w.lower() or "not adequate" in w.lower() for w in warnings), warnings
 
 
 @pytest.mark.slow

@@ -3,15 +3,15 @@
 Zhang's closed form (:func:`rigcal.calib.init.zhang_intrinsics`) treats each view's homography as the
 image of a plane through a pinhole.  A strong lens bends the image of a small board seen near the
 image's corners (20 % radial displacement there, say), and the homographies' constraints on
-``B = K^-T K^-1`` then contradict each other: ``B`` comes out indefinite and no K follows (or one whose
-poses reproject badly), although the views are far from parallel.  OpenCV starts such a lens from
+``B = K^-T K^-1`` then contradict each other: ``B`` comes out indefinite and no K follows, although the
+views are far from parallel.  OpenCV starts such a lens from
 ``initCameraMatrix2D`` (the principal point at the centre, the focal length from ``|1/f^2|`` in least
 squares) and lets the distortion converge.
 
 Here the focal length is searched, with the first radial coefficient alongside:
 
 1. candidates: :data:`N_FOCAL` focal lengths log-spaced over :data:`F_RANGE` half-diagonals of the image
-   (fx = fy, the principal point at the image centre), and Zhang's K when it gave one;
+   (fx = fy, the principal point at the image centre), and any given K (``extra``);
 2. per candidate, :data:`ROUNDS` rounds of alternation: undistort the pixels with the current k1
    (zero at first), the views' homographies and poses under the candidate's K (Zhang's section 3.1),
    then k1, k2, k3 by linear least squares from the poses' ideal points ``x`` to the observed distorted
@@ -38,12 +38,12 @@ from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.calib.planar_views import padded, poses_from_homographies
 from rigcal.camera import CameraModel
 from rigcal.errors import ConvergenceError
-from rigcal.solve import levenberg_marquardt
+from rigcal.solve import levenberg_marquardt, robust_rms_norm
 
 Array = NDArray[np.float64]
 
 __all__ = ["F_RANGE", "ITERATIONS", "MAX_VIEWS", "N_FOCAL", "PARALLEL_DEG", "REFINED", "ROUNDS", "planes_parallel",
-           "start_cost", "sweep_focal"]
+           "sweep_focal"]
 
 #: the searched focal lengths, in half-diagonals of the image (fields of view of about 160 to 10 degrees)
 F_RANGE = (0.2, 12.0)
@@ -52,8 +52,8 @@ N_FOCAL = 25
 ROUNDS = 6
 #: the best candidates of the alternation refined by LM, on at most MAX_VIEWS views, ITERATIONS each
 REFINED = 6
-MAX_VIEWS = 12
-ITERATIONS = 10
+MAX_VIEWS = 20
+ITERATIONS = 15
 #: target planes whose normals all lie within this angle are parallel (the focal length undetermined)
 PARALLEL_DEG = 2.0
 
@@ -114,7 +114,7 @@ def _alternate(cam: CameraModel, xy: list[Array], uv_all: Array, src: Array, mas
         cam = trial
     P = np.einsum("vij,vnj->vni", T[:, :3, :2], src)[mask] + np.repeat(T[:, :3, 3], mask.sum(axis=1), axis=0)
     e = cam.project(P) - uv_all
-    rms = float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+    rms = robust_rms_norm(np.linalg.norm(e, axis=1))
     return (rms if np.isfinite(rms) else float("inf")), cam, T
 
 
@@ -126,10 +126,11 @@ def _monotone(cam: CameraModel, r2_max: float) -> bool:
     return bool(np.all(1.0 + 3.0 * k1 * s + 5.0 * k2 * s * s + 7.0 * k3 * s ** 3 > 0.0))
 
 
-def _refined(cam: CameraModel, xy: list[Array], uv: list[Array], T: Array, sub: Array
-             ) -> tuple[float, CameraModel]:
-    """A few LM iterations (:data:`ITERATIONS`) of fx, fy, cx, cy, k1, k2 and the poses of the views
-    ``sub`` from ``cam`` and ``T``: the final cost (inf when the solve breaks down) and the camera."""
+def _refined(cam: CameraModel, xy: list[Array], uv: list[Array], T: Array, sub: Array,
+             iterations: int = ITERATIONS) -> tuple[float, CameraModel, float]:
+    """A few LM iterations (:data:`ITERATIONS`) of fx, fy, cx, cy, the radial coefficients and the poses of
+    the views ``sub`` from ``cam`` and ``T``: the final cost (inf when the solve breaks down), the camera and
+    the robust RMS of the residual norms (from their median: a few gross points do not count)."""
     X = np.concatenate([np.c_[xy[i], np.zeros(len(xy[i]))] for i in sub])
     U = np.concatenate([uv[i] for i in sub])
     block = np.concatenate([np.full(len(xy[i]), k) for k, i in enumerate(sub)])
@@ -137,26 +138,13 @@ def _refined(cam: CameraModel, xy: list[Array], uv: list[Array], T: Array, sub: 
     prob = RigProblem([cam], [M], block, np.zeros(len(block), np.int64), X, U, n_blocks=len(sub))
     state = RigState([cam.params], np.eye(3)[None], np.zeros((1, 3)), T[sub, :3, :3].copy(), T[sub, :3, 3].copy())
     try:
-        st, rep, _ = levenberg_marquardt(prob, state, max_iterations=ITERATIONS)
+        st, rep, ne = levenberg_marquardt(prob, state, max_iterations=iterations)
     except ConvergenceError:
-        return float("inf"), cam
+        return float("inf"), cam, float("inf")
     th = st.theta[0]
     if not (np.all(np.isfinite(th)) and th[0] > 0 and th[1] > 0 and np.isfinite(rep.final_cost)):
-        return float("inf"), cam
-    return float(rep.final_cost), cam.with_params(th)
-
-
-def start_cost(template: CameraModel, K: Array, H: Array, xy: list[Array], uv: list[Array]
-               ) -> tuple[float, Array]:
-    """The cost after a few LM iterations (:func:`_refined`, k1 and k2 free) from a closed-form ``K`` and
-    the homographies' poses, on at most :data:`MAX_VIEWS` views, and the pixel RMS it means."""
-    cam = _probe(template, ("radial3", "radial5"))
-    cam = dataclasses.replace(cam, fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
-    sub = _subset(len(xy))
-    T = poses_from_homographies(K, H)
-    cost, _ = _refined(cam, xy, uv, T, sub)
-    n = sum(len(xy[i]) for i in sub)
-    return cost, np.sqrt(2.0 * cost / max(n, 1))
+        return float("inf"), cam, float("inf")
+    return float(rep.final_cost), cam.with_params(th), robust_rms_norm(np.linalg.norm(ne.residuals, axis=1))
 
 
 def _probe(template: CameraModel, terms: tuple[str, ...]) -> CameraModel:
@@ -167,9 +155,9 @@ def _probe(template: CameraModel, terms: tuple[str, ...]) -> CameraModel:
                                distortion={p: 0.0 for p in lens.params_of_terms(radial)}, skew=0.0, inverse=None)
 
 
-def _subset(n: int) -> Array:
-    """At most :data:`MAX_VIEWS` view indices spread over ``n`` views."""
-    return np.unique(np.linspace(0, n - 1, min(MAX_VIEWS, n)).round().astype(int))
+def _subset(n: int, most: int = MAX_VIEWS) -> Array:
+    """At most ``most`` view indices spread over ``n`` views."""
+    return np.unique(np.linspace(0, n - 1, min(most, n)).round().astype(int))
 
 
 def sweep_focal(template: CameraModel, xy: list[Array], uv: list[Array], extra: list[Array] | None = None
@@ -202,9 +190,9 @@ def sweep_focal(template: CameraModel, xy: list[Array], uv: list[Array], extra: 
     sub = _subset(len(xy))
     best = None
     for _, fit, T in found[:REFINED]:
-        cost, cam = _refined(fit, xy, uv, T, sub)
-        if best is None or cost < best[0]:
-            best = (cost, cam, T)
+        _, cam, rms = _refined(fit, xy, uv, T, sub)
+        if best is None or rms < best[0]:
+            best = (rms, cam, T)
     cost, found, T = best
     if np.isfinite(cost):
         # every view's pose from its homography of the pixels undistorted by the refined camera

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal import geometry as geo
-from rigcal.calib.focal_sweep import PARALLEL_DEG, planes_parallel, start_cost, sweep_focal
+from rigcal.calib.focal_sweep import PARALLEL_DEG, planes_parallel, sweep_focal
 from rigcal.calib.planar_views import padded as _padded
 from rigcal.calib.planar_views import poses_from_homographies
 from rigcal.calib.wide_init import initialise_wide
@@ -147,31 +147,11 @@ def _focal_only(Hn: Array) -> Array | None:
     return np.diag([1 / np.sqrt(sol[0]), 1 / np.sqrt(sol[1]), 1.0])
 
 
-#: Zhang's start is kept when its views' reprojection RMS (pinhole, no distortion; else after a few LM
-#: iterations with k1, k2) is below this many pixels or this fraction of the image's half-diagonal, whichever
-#: is larger; beyond, the focal-length search (:mod:`rigcal.calib.focal_sweep`) starts the camera, with
-#: Zhang's K among its candidates
-ZHANG_RMS_PX = 3.0
-ZHANG_RMS_FRACTION = 0.004
-
-
-def _pinhole_rms(K: Array, T: Array, xy: list[Array], uv: list[Array]) -> float:
-    """RMS (pixels) of the views' points through the pinhole ``K`` at poses ``T`` (n, 4, 4)."""
-    err = []
-    for Ti, x, u in zip(T, xy, uv):
-        p = x @ Ti[:3, :2].T + Ti[:3, 3]
-        q = p @ K.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            err.append(q[:, :2] / q[:, 2:3] - u)
-    e = np.concatenate(err)
-    return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))) if np.all(np.isfinite(e)) else float("inf")
-
-
 def _planar_start(H: Array, template: CameraModel, xy: list[Array], uv: list[Array], estimate_skew: bool):
-    """``(K, T_cam_plane)`` of Zhang's closed form when it gives a plausible start, else
-    ``(None, (camera, T_cam_plane))`` of the focal-length search (:mod:`rigcal.calib.focal_sweep`): for
-    strong lenses, whose distortion bends the homographies (no K, or one whose poses reproject badly);
-    truly parallel target planes raise :class:`InitialisationError`."""
+    """``(K, T_cam_plane)`` of Zhang's closed form when it gives a K, else ``(None, (camera, T_cam_plane))``
+    of the focal-length search (:mod:`rigcal.calib.focal_sweep`): for strong lenses, whose distortion bends
+    the homographies so that B is not positive definite; truly parallel target planes raise
+    :class:`InitialisationError`."""
     size = template.image_size
     if planes_parallel(H, size):
         # no focal length follows from parallel planes, whatever the closed form makes of the noise
@@ -183,14 +163,10 @@ def _planar_start(H: Array, template: CameraModel, xy: list[Array], uv: list[Arr
     except InitialisationError:
         K = None
     if K is not None and K[0, 0] > 0 and K[1, 1] > 0:
-        T = poses_from_homographies(K, H)
-        limit = max(ZHANG_RMS_PX, ZHANG_RMS_FRACTION * 0.5 * float(np.hypot(*size)))
-        # Zhang's start is kept when its views reproject well through a pinhole, or once a few LM
-        # iterations with k1, k2 have taken it there (a strong lens bends the homographies but not the start)
-        if _pinhole_rms(K, T, xy, uv) <= limit or start_cost(template, K, H, xy, uv)[1] <= limit:
-            return K, T
-    cam, T = sweep_focal(template, xy, uv, extra=None if K is None else [K])
-    return None, (cam, T)
+        # a strong lens bends the homographies, but where Zhang still gives a K the bundle adjustment
+        # converges from it (measured: docs/model-check.md)
+        return K, poses_from_homographies(K, H)
+    return None, sweep_focal(template, xy, uv)
 
 
 def dlt_projection(X: Array, uv: Array, mask: Array) -> Array:

@@ -27,7 +27,7 @@ from typing import Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rigcal.camera.callab import DEFAULT_TERMS, distort, radial_slope_radius, undistort
+from rigcal.camera.callab import distort, radial_slope_radius, undistort
 from rigcal.camera.family import MODEL_NAMES, lens_model, split_model_spec
 from rigcal.camera.lens import Lens
 from rigcal.errors import InputError, shown
