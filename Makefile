@@ -16,16 +16,18 @@ demo: $(STAMP)
 	$(VENV)/bin/rigcal demo
 
 # two pytest workers (pytest-xdist): the suite is CPU-bound and CI has 2 cores; TEST_WORKERS=0 runs it serially.
+# worksteal: an idle worker takes tests queued for the other, so the long statistical tests do not leave
+# one core idle at the end (about 10 % of the wall time).
 # The timing tests (speed against OpenCV, time budgets) run first, alone, on a quiet machine: nothing else
 # runs beside them and no process the parallel part started (Dask workers, a browser) is still exiting.
 TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q -m timing
-	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) -m "not timing"
+	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "not timing"
 
 # the edit loop: everything but the tests marked slow (statistics over many seeds, subprocesses, real data)
 test-fast: $(STAMP)
-	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) -m "not slow"
+	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "not slow"
 
 # every reader fed mutated files for about five minutes (make test runs 40 examples per reader)
 fuzz: $(STAMP)
