@@ -60,6 +60,20 @@ def test_the_score_test_predicts_what_a_refit_with_the_term_gains_and_moves():
     assert s.coefficients["p1"] == pytest.approx(with_term.cameras[0].distortion["p1"], rel=0.2)
 
 
+def test_in_a_rig_each_cameras_term_is_tested_with_the_other_cameras_terms_held():
+    ds, _ = simulate_scene(n_stations=15, n_cameras=3, seed=2)          # every camera radial3, radial5
+    cal = calibrate_stage1(ds, Stage1Options(terms=("radial3", "radial5"), reject=False))
+    scores = {(s.camera, s.term): s.chi2 for s in score_omitted_terms(cal)}
+    for name in ("0", "1"):
+        terms = {n: ("radial3", "radial5") for n in ds.camera_names}
+        terms[name] = ("radial3", "radial5", "radial7")
+        refit = calibrate_stage1(ds, Stage1Options(camera_terms=terms, reject=False))
+        lr = 2 * (cal.solver.final_cost - refit.solver.final_cost) / cal.covariance.sigma2
+        assert scores[(name, "radial7")] == pytest.approx(lr, abs=0.1 + 0.1 * lr)
+    auto = calibrate_stage1(ds, Stage1Options(terms="auto"))
+    assert [c.terms for c in auto.cameras] == [("radial3", "radial5")] * 3
+
+
 def test_the_halves_linearised_agree_with_halves_solved_to_convergence():
     ds, _ = lens_scene(RADIAL, ("radial3", "radial5"), 4)
     cal = calibrate_stage1(ds, Stage1Options(reject=False))

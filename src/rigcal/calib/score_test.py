@@ -184,7 +184,12 @@ def score_omitted_terms(cal: Calibration, candidates: dict[int, list[str]] | Non
     S, e, prob, cams = system.S, system.e, system.problem, system.cameras
     names = prob.global_names()
     sigma2 = float(cal.covariance.sigma2)
-    # each camera's free parameter columns: which of its free parameters are new coefficients
+    # the columns of every camera's added coefficients: a term is tested with all of them held at zero
+    added = set()
+    for c, terms in candidates.items():
+        cam = cams[c]
+        new_params = {p for t in terms for p in cam.lens.terms_table[t]}
+        added |= {i for i, n in enumerate(names) if n.startswith(f"{cam.name}.") and n.split(".", 1)[1] in new_params}
     out: list[TermScore] = []
     for c, terms in candidates.items():
         cam, Mf, off = cams[c], prob.free_maps[c], int(prob.intrinsic_offsets[c])
@@ -194,9 +199,7 @@ def score_omitted_terms(cal: Calibration, candidates: dict[int, list[str]] | Non
             nz = np.flatnonzero(Mf[:, j])
             if len(nz):
                 col_of_param.setdefault(pn[int(nz[0])], off + j)
-        new_params = {p for t in terms for p in cam.lens.terms_table[t]}
-        old = [i for i, n in enumerate(names)
-               if not (n.startswith(f"{cam.name}.") and n.split(".", 1)[1] in new_params)]
+        old = [i for i in range(len(names)) if i not in added]
         old_std = dict(zip(cal.cameras[c].param_names, np.sqrt(np.clip(np.diag(cal.camera_covariance(c)), 0, None))))
         C_old = _inverse_or_none(S[np.ix_(old, old)])
         old_pos = {col: k for k, col in enumerate(old)}
