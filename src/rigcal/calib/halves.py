@@ -61,7 +61,7 @@ def linearised_halves(cal: Calibration, cameras: list[CameraModel] | None = None
         raise DegenerateDataError(f"{len(ids)} solved stations: cross-validation needs at least {MIN_CV_STATIONS}")
     st = cal.observations.station
     parts = (ids[0::2], ids[1::2])
-    systems = [reduced_system_of(cal, cameras, keep & np.isin(st, part)) for part in parts]
+    systems = [reduced_system_of(cal, cameras, keep & np.isin(st, part), keep) for part in parts]
     return systems[0], systems[1], list(parts[0]), list(parts[1])
 
 

@@ -160,14 +160,16 @@ def solved_inliers(cal: Calibration) -> tuple[NDArray[np.bool_], list[int]]:
 
 
 def inlier_problem(cal: Calibration, cameras: list[CameraModel] | None = None,
-                   options: IntrinsicsOptions | None = None, keep: NDArray[np.bool_] | None = None
+                   options: IntrinsicsOptions | None = None, keep: NDArray[np.bool_] | None = None,
+                   inliers: NDArray[np.bool_] | None = None
                    ) -> tuple[RigProblem, RigState, NDArray[np.int64], list[int]]:
     """The bundle-adjustment problem of a calibration's inliers (or of ``keep``, a subset of them) with
     ``cameras`` (default the calibration's; e.g. with more terms, their new coefficients at zero), and
     the state at the calibration's solution.  Returns ``(problem, state, rows, station ids)``: ``rows``
-    index the calibration's observations in the problem's order."""
+    index the calibration's observations in the problem's order.  ``inliers``: :func:`solved_inliers`'s
+    mask, when the caller has it."""
     cams = list(cal.cameras if cameras is None else cameras)
-    inl, _ = solved_inliers(cal)
+    inl = solved_inliers(cal)[0] if inliers is None else inliers     # (the caller's, when it has them)
     keep = inl if keep is None else (keep & inl)
     ids = sorted(set(cal.observations.station[keep].tolist()))
     warp, coeffs = warp_of(cal)

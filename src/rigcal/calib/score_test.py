@@ -159,10 +159,11 @@ def augmented_cameras(cal: Calibration, candidates: dict[int, list[str]]) -> lis
 
 
 def reduced_system_of(cal: Calibration, cameras: list[CameraModel] | None = None,
-                      keep: NDArray[np.bool_] | None = None) -> ReducedSystem:
+                      keep: NDArray[np.bool_] | None = None, inliers: NDArray[np.bool_] | None = None
+                      ) -> ReducedSystem:
     """One linearisation of the calibration's inliers (or of ``keep``, a subset of them) at its solution,
     with ``cameras`` (default its own), reduced to the global parameters (:func:`reduced_system`)."""
-    prob, state, _, _ = inlier_problem(cal, cameras, keep=keep)
+    prob, state, _, _ = inlier_problem(cal, cameras, keep=keep, inliers=inliers)
     ne, _, _ = lm_data_normal_equations(prob, state, BlockLayout.of(prob.block, prob.n_blocks), None)
     S, e = reduced_system(ne)
     return ReducedSystem(S, e, prob, list(prob.cameras))

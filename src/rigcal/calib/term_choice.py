@@ -25,7 +25,7 @@ A stepwise selection over the terms of each camera's lens family (docs/model-che
   says so without a refit), and is kept only when cross-validation confirms it: the
   calibration with it, solved again on the even and on the odd stations of its inliers, gives intrinsics
   that agree within their noise (``chi2`` of the difference of the two halves' free intrinsics with the
-  sum of their covariances, ``p >= alpha``).  These terms correct small effects and are nearly aliased
+  sum of their covariances, ``p >= alpha / K``).  These terms correct small effects and are nearly aliased
   with the principal point (decentering2 with thinprism2 holds a sensor tilt); on data whose halves
   disagree beyond the noise they fit the data's own systematic errors (a target that is not flat,
   detection bias), not the lens.  A term refused so stays refused for the rest of the choice.
@@ -173,16 +173,20 @@ def _wald(cal: Calibration, c: int, term: str) -> tuple[float, int]:
     return stat, len(idx)
 
 
-def halves_agree(cal: Calibration, c: int, cameras: list[CameraModel] | None = None) -> dict[str, Any]:
+def halves_agree(cal: Calibration, c: int, cameras: list[CameraModel] | None = None,
+                 n_tests: int = 1) -> dict[str, Any]:
     """Cross-validation of camera ``c``'s model (:func:`rigcal.calib.halves.solve_halves`, with
-    ``cameras``' terms when given): ``{"confirmed": p >= LEVEL, "chi2", "dof", "p", "halves"}`` of the
-    halves' intrinsics difference, or ``{"confirmed": False, "reason"}`` when the data cannot be split."""
+    ``cameras``' terms when given): ``{"confirmed": p >= LEVEL / n_tests, "chi2", "dof", "p", "halves"}`` of
+    the halves' intrinsics difference (refused only when the halves disagree at the selection's Bonferroni
+    level, so that a true term is refused as rarely as a false one is added), or ``{"confirmed": False,
+    "reason"}`` when the data cannot be split."""
     try:
         a, b = solve_halves(cal, cameras)
     except RigcalError as e:
         return {"confirmed": False, "reason": str(e)}
     stat, dof, p = intrinsics_difference(a, b, c)
-    return {"confirmed": p >= LEVEL, "chi2": stat, "dof": dof, "p": p, "halves": [len(a.stations), len(b.stations)]}
+    return {"confirmed": p >= LEVEL / max(n_tests, 1), "chi2": stat, "dof": dof, "p": p,
+            "halves": [len(a.stations), len(b.stations)]}
 
 
 def _key(terms: dict[str, tuple[str, ...]]) -> tuple:
@@ -275,7 +279,7 @@ def _stepwise(dataset: Dataset, cal: Calibration, terms: dict[str, tuple[str, ..
                     told(f"cross-validating {names[c]} {s.term}")
                     cams = list(cal.cameras)
                     cams[c] = _with_terms(cams[c], terms[names[c]] + (s.term,))
-                    cv = halves_agree(cal, c, cams)
+                    cv = halves_agree(cal, c, cams, K[c])
                     if not cv["confirmed"]:
                         refuse[c] = cv
             for c, s in picks.items():
