@@ -153,7 +153,7 @@ def _difference_jacobians(a: CameraModel, b: CameraModel, R: Array, p_fit: Array
     Ja_e, Jb_e, G_e = jac(p_eval)
     La, Lb = -Ja_e, Jb_e                                        # (K, 2, P)
     if fit_rotation:
-        Ja_f, Jb_f, G_f = jac(p_fit)
+        Ja_f, Jb_f, G_f = (Ja_e, Jb_e, G_e) if p_fit is p_eval else jac(p_fit)
         Gf = G_f.reshape(-1, 3)
         H = np.linalg.pinv(Gf.T @ Gf) @ Gf.T                    # w = -H e_fit
         Wa = -H @ (-Ja_f.reshape(-1, Ja_f.shape[-1]))           # dw / dtheta_A (3, Pa)
@@ -192,7 +192,8 @@ def difference_at(a: CameraModel, b: CameraModel, pixels: ArrayLike, cov_a: Arra
     R = _fit_rotation(b, p[ok], q[ok])[0] if fit_rotation else np.eye(3)
     vec = np.full_like(q, np.nan)
     vec[ok] = b.project(p[ok] @ R.T) - q[ok]
-    L_a, L_b = _difference_jacobians(a, b, R, p[ok], p[ok], fit_rotation)
+    p_ok = p[ok]
+    L_a, L_b = _difference_jacobians(a, b, R, p_ok, p_ok, fit_rotation)
     La, Lb = L_a.reshape(-1, L_a.shape[-1]), L_b.reshape(-1, L_b.shape[-1])
     K = len(q)
     if factor:

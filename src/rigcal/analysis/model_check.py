@@ -201,7 +201,12 @@ def residual_structure(cal: Calibration, c: int) -> dict[str, Any]:
                     "bins": [{"u": u, "v": v, "n": int(counts[b]), "mean_u": float(sums[b, 0] / counts[b]),
                               "mean_v": float(sums[b, 1] / counts[b])} for (u, v), b in zip(centres, used)]}
     ids = obs.point_id[sel]
-    uniq, inverse = np.unique(ids, return_inverse=True)
+    if ids.size and ids.min() >= 0 and ids.max() < 16 * n:            # small ids: counted, not sorted
+        per_id = np.bincount(ids)
+        uniq = np.flatnonzero(per_id)
+        inverse = np.searchsorted(uniq, ids)
+    else:
+        uniq, inverse = np.unique(ids, return_inverse=True)
     if len(uniq) <= n / MIN_BIN_POINTS and np.median(np.bincount(inverse)) >= MIN_BIN_POINTS:
         tgt_bins, kind = inverse.astype(np.int64), "point id"
     else:
