@@ -279,7 +279,7 @@ def test_kalibr_rig_round_trip(tmp_path):
     c2 = default_camera(np.random.default_rng(7), terms=("radial3", "radial5"), name="upper")
     T2 = transform_from_rt([-0.02, 0.05, 0.01, 10.0, -150.0, 4.0])
     ms = ModelSet([c0, c1, c2], ["left", "right", "upper"], [np.eye(4), T_RIGHT_LEFT, T2])
-    path = export_model(ms, "kalibr", tmp_path / "camchain.yaml")
+    path = export_model(ms, "kalibr", tmp_path / "camchain.yaml", length_unit="m")
     import yaml
 
     raw = yaml.safe_load(path.read_text())
@@ -651,7 +651,9 @@ def calibration(tmp_path_factory):
 def test_cli_exports_a_saved_calibration_in_every_format(cli, calibration, fmt, name, tmp_path):
     from rigcal.result import Calibration
 
-    r = cli("export", calibration, "--format", fmt, "--out", tmp_path / name)
+    # a library calibration records no length unit: Kalibr (metres) needs it said
+    unit = ["--length-unit", "mm"] if fmt == "kalibr" else []
+    r = cli("export", calibration, "--format", fmt, "--out", tmp_path / name, *unit)
     assert r.exit_code == 0, r.output
     assert f"wrote {tmp_path / name}" in r.stdout
     cal = Calibration.load_json(calibration)
@@ -662,7 +664,9 @@ def test_cli_exports_a_saved_calibration_in_every_format(cli, calibration, fmt, 
         assert "one camera per file" in r.stdout
     else:
         assert len(back.cameras) == 2
-        np.testing.assert_allclose(back.T_cam_cam0[1], cal.T_cam_cam0[1], atol=1e-12)
+        scale = 1e-3 if fmt == "kalibr" else 1.0
+        np.testing.assert_allclose(back.T_cam_cam0[1][:3, :3], cal.T_cam_cam0[1][:3, :3], atol=1e-12)
+        np.testing.assert_allclose(back.T_cam_cam0[1][:3, 3], scale * cal.T_cam_cam0[1][:3, 3], atol=1e-12)
     if fmt == "kalibr":
         assert "cam_overlaps: [1]" in (tmp_path / name).read_text()
 

@@ -9,6 +9,7 @@ from rigcal.analysis.crb import cramer_rao_covariance
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.init import InitialisationError
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1
+from rigcal.errors import InputError
 from rigcal.camera import DISTORTION_TERMS
 from rigcal.dataset import View
 from rigcal.result import Calibration
@@ -136,17 +137,23 @@ def test_skew_is_estimated_when_asked():
     assert fixed.cameras[0].skew == 0.0 and fixed.camera_std(0)["skew"] == 0.0
 
 
-def test_fixed_aspect_ratio_and_principal_point_are_held():
+def test_fixed_aspect_ratio_and_principal_point_are_held_as_opencv_means_them():
+    # OpenCV's CALIB_FIX_PRINCIPAL_POINT and CALIB_FIX_ASPECT_RATIO: the image centre, fx / fy = 1; never
+    # the closed-form start
     ds, truth = simulate_scene(n_stations=15, pixel_sigma=SIGMA, seed=6)
     cal = calibrate_stage1(ds, Stage1Options(intrinsics=IntrinsicsOptions(fix_principal_point=True,
                                                                           fix_aspect_ratio=True), reject=False))
-    from rigcal.calib.init import initialise
-    init = initialise(ds, ("radial3", "radial5"))
-    cam0 = init.cameras[0]
     cam = cal.cameras[0]
-    assert (cam.cx, cam.cy) == (cam0.cx, cam0.cy)
-    assert cam.fy / cam.fx == pytest.approx(cam0.fy / cam0.fx, rel=1e-12)
-    assert cal.camera_std(0)["cx"] == 0.0
+    assert (cam.cx, cam.cy) == ((cam.width - 1) / 2, (cam.height - 1) / 2)
+    assert cam.fx == cam.fy
+    assert cal.camera_std(0)["cx"] == 0.0 and cal.settings["principal_point"] == {"left": [cam.cx, cam.cy]}
+    given = calibrate_stage1(ds, Stage1Options(intrinsics=IntrinsicsOptions(
+        fix_principal_point=True, principal_point={"left": (641.0, 478.5)}, fix_aspect_ratio=True,
+        aspect_ratio=1.002), reject=False))
+    g = given.cameras[0]
+    assert (g.cx, g.cy) == (641.0, 478.5) and g.fx / g.fy == pytest.approx(1.002, rel=1e-14)
+    with pytest.raises(InputError, match="fix_principal_point is off"):
+        IntrinsicsOptions(principal_point=(1.0, 2.0))
 
 
 def test_three_camera_rig_with_missing_views():

@@ -634,6 +634,8 @@ class ModelSet:
     source: str = ""
     format: str = "rigcal"              # "rigcal", "opencv", "mrcal", "ros", "kalibr", "bouguet", "par"
     calibration: "Calibration | None" = None
+    #: the length unit of the translations (``mm``, ``cm``, ``m``, ``in``) when the file says it, else None
+    length_unit: str | None = None
 
     def __post_init__(self) -> None:
         if not self.covariances:
@@ -657,7 +659,9 @@ class ModelSet:
         return cls(cameras=list(cal.cameras), camera_names=list(cal.camera_names),
                    T_cam_cam0=[np.asarray(T, float) for T in cal.T_cam_cam0],
                    covariances=[cal.camera_covariance(c) for c in range(len(cal.cameras))],
-                   source=source, format="rigcal", calibration=cal)
+                   source=source, format="rigcal", calibration=cal,
+                   length_unit=cal.settings.get("length_unit") if isinstance(cal.settings.get("length_unit"), str)
+                   else None)
 
     @classmethod
     def of(cls, source: "ModelSet | Calibration") -> "ModelSet":

@@ -282,7 +282,8 @@ def check_model(cal: Calibration, level: float = LEVEL, crossvalidation: bool = 
     test 3 out.  One linearisation of the inliers, with every omitted term added at zero and split into the
     two halves of the stations, serves the score tests and the cross-validation
     (:mod:`rigcal.calib.halves`)."""
-    candidates = {c: omitted_terms(cam) for c, cam in enumerate(cal.cameras)}
+    # a camera whose intrinsics are all held (--fix-intrinsics) has no term to test: nothing would move
+    candidates = {c: (omitted_terms(cam) if cal.free_maps[c].shape[1] else []) for c, cam in enumerate(cal.cameras)}
     cams = augmented_cameras(cal, candidates)
     held = {c: {p for t in terms for p in cam.lens.terms_table[t]} for c, (cam, terms) in
             enumerate(zip(cal.cameras, candidates.values())) if terms}

@@ -19,6 +19,7 @@ principal point, any named one) or ties fy to fx (fixed aspect ratio) without pr
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
@@ -36,17 +37,78 @@ Array = NDArray[np.float64]
 
 @dataclass
 class IntrinsicsOptions:
-    """What of a camera's intrinsics is estimated."""
+    """What of a camera's intrinsics is estimated.
+
+    ``fix_principal_point`` and ``fix_aspect_ratio`` mean what OpenCV's flags mean: the principal point
+    held at the image centre ``((W - 1) / 2, (H - 1) / 2)`` (pixel (0, 0) the centre of the upper-left
+    pixel) unless ``principal_point`` gives it, and ``fx / fy`` held at 1 unless ``aspect_ratio`` gives it;
+    never at an internal starting guess.  Both values are one for every camera or a dict per camera name.
+    """
 
     estimate_skew: bool = False
     fix_principal_point: bool = False
     fix_aspect_ratio: bool = False
     fixed: tuple[str, ...] = ()        # parameter names held at their initial value, e.g. ("k3",)
+    #: with fix_principal_point: the held (cx, cy), for every camera or per camera name (default the centre)
+    principal_point: tuple[float, float] | dict[str, tuple[float, float]] | None = None
+    #: with fix_aspect_ratio: the held fx / fy, for every camera or per camera name (default 1)
+    aspect_ratio: float | dict[str, float] | None = None
     #: per camera name, more parameters held (the splined model's gauge and unreached control points)
     camera_fixed: dict[str, tuple[str, ...]] = field(default_factory=dict)
     #: per camera name, the stereographic points (sx, sy) of its observations at the start: the metric
     #: of the splined model's gauge constraint (:meth:`rigcal.camera.splined.SplinedLens.constrained_basis`)
     lens_points: dict[str, tuple[Array, Array]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        pp = self.principal_point
+        if pp is not None:
+            items = pp.items() if isinstance(pp, dict) else [(None, pp)]
+            for name, v in items:
+                try:
+                    cx, cy = (float(x) for x in v)
+                except (TypeError, ValueError):
+                    raise InputError(f"principal point {v!r}{'' if name is None else f' of camera {name}'}: two "
+                                     "numbers CX, CY are needed", option="principal_point") from None
+                if not (np.isfinite(cx) and np.isfinite(cy)):
+                    raise InputError(f"principal point {v!r} must be finite", option="principal_point")
+            if not self.fix_principal_point:
+                raise InputError("a principal point is given but fix_principal_point is off: the given point is "
+                                 "the one it holds (to start from a value and estimate it, use an intrinsic guess)",
+                                 option="principal_point")
+        r = self.aspect_ratio
+        if r is not None:
+            for name, v in (r.items() if isinstance(r, dict) else [(None, r)]):
+                if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v <= 0:
+                    raise InputError(f"aspect ratio {v!r}{'' if name is None else f' of camera {name}'} must be a "
+                                     "positive number fx / fy", option="aspect_ratio")
+            if not self.fix_aspect_ratio:
+                raise InputError("an aspect ratio is given but fix_aspect_ratio is off: the given ratio is the one "
+                                 "it holds", option="aspect_ratio")
+
+    def held_principal_point(self, camera: CameraModel) -> tuple[float, float]:
+        """The principal point ``fix_principal_point`` holds for ``camera``: the given one, else the centre."""
+        pp = self.principal_point
+        if isinstance(pp, dict):
+            pp = pp.get(camera.name)
+        if pp is None:
+            return (camera.width - 1) / 2.0, (camera.height - 1) / 2.0
+        return float(pp[0]), float(pp[1])
+
+    def held_aspect_ratio(self, camera: CameraModel) -> float:
+        """The fx / fy ``fix_aspect_ratio`` holds for ``camera`` (default 1)."""
+        r = self.aspect_ratio
+        if isinstance(r, dict):
+            r = r.get(camera.name)
+        return 1.0 if r is None else float(r)
+
+    def with_held_values(self, camera: CameraModel) -> CameraModel:
+        """``camera`` with the values the options hold: the principal point, fy = fx / (fx / fy)."""
+        changes = {}
+        if self.fix_principal_point:
+            changes["cx"], changes["cy"] = self.held_principal_point(camera)
+        if self.fix_aspect_ratio and "fx" not in self.fixed and "fy" not in self.fixed:
+            changes["fy"] = camera.fx / self.held_aspect_ratio(camera)
+        return dataclasses.replace(camera, **changes, inverse=None) if changes else camera
 
     def free_map(self, camera: CameraModel) -> Array:
         """The (P, F) matrix M with ``theta = theta0 + M z`` for this camera's parameter vector."""

@@ -22,7 +22,8 @@ from rigcal.result import Calibration
 
 Array = NDArray[np.float64]
 
-__all__ = ["BoardWarpSpec", "all_residuals", "build_problem", "inlier_dataset", "inlier_problem", "intrinsics_options_of",
+__all__ = ["BoardWarpSpec", "all_residuals", "build_problem", "held_value", "inlier_dataset", "inlier_problem",
+           "intrinsics_options_of",
            "solved_inliers", "state_from", "warp_of"]
 
 
@@ -141,12 +142,23 @@ def warp_of(cal: Calibration) -> tuple[BoardWarpSpec | None, Array | None]:
             np.asarray(w["coefficients"], float))
 
 
+def held_value(settings: dict, key: str, flag: str):
+    """The held principal points or aspect ratios a calibration's settings record (per camera), or None."""
+    v = settings.get(key)
+    if not settings.get(flag) or not isinstance(v, dict):
+        return None
+    return {str(n): (tuple(float(x) for x in x_) if isinstance(x_, (list, tuple)) else float(x_)) for n, x_ in v.items()}
+
+
+
 def intrinsics_options_of(cal: Calibration) -> IntrinsicsOptions:
     """The intrinsics options a calibration was solved with (its ``settings``)."""
     s = cal.settings
     return IntrinsicsOptions(estimate_skew=bool(s.get("estimate_skew", False)),
                              fix_principal_point=bool(s.get("fix_principal_point", False)),
                              fix_aspect_ratio=bool(s.get("fix_aspect_ratio", False)),
+                             principal_point=held_value(s, "principal_point", "fix_principal_point"),
+                             aspect_ratio=held_value(s, "aspect_ratio", "fix_aspect_ratio"),
                              fixed=tuple(s.get("fixed", ())))
 
 

@@ -353,7 +353,8 @@ def _calibrate_with_terms(dataset: Dataset, options: Stage1Options, initial: Ini
     located = [s for s, T in enumerate(init.T_cam0_object) if T is not None]
     if not located:
         raise CalibrationError("no station could be located")
-    cameras = init.cameras
+    # the held values as OpenCV's flags mean them (the image centre, fx / fy = 1), never the start's
+    cameras = [iopt.with_held_values(c) for c in init.cameras]
     obs = dataset.observations()
     iopt = _with_lens_gauge(iopt, cameras, obs)
     warp = None
@@ -493,6 +494,10 @@ def _calibrate_with_terms(dataset: Dataset, options: Stage1Options, initial: Ini
                   "camera_terms": {n: list(c.terms) for n, c in zip(dataset.camera_names, final_cams)},
                   "terms_chosen_by": "user", "estimate_skew": iopt.estimate_skew,
                   "fix_principal_point": iopt.fix_principal_point, "fix_aspect_ratio": iopt.fix_aspect_ratio,
+                  **({"principal_point": {n: list(iopt.held_principal_point(c)) for n, c in
+                                          zip(dataset.camera_names, final_cams)}} if iopt.fix_principal_point else {}),
+                  **({"aspect_ratio": {n: iopt.held_aspect_ratio(c) for n, c in
+                                       zip(dataset.camera_names, final_cams)}} if iopt.fix_aspect_ratio else {}),
                   "fixed": list(iopt.fixed), "reject": options.reject, "reject_k": options.reject_k,
                   "reject_rounds": rounds, "refused_points": refused,
                   **({} if warp is None else {"board_warp": _warp_settings(warp, state.warp, prob, cov)})},

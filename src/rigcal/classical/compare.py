@@ -15,7 +15,8 @@ errors reach a measurement.  :func:`compare_methods` runs them on one data set (
 
 For each: the intrinsics with std, the pose of the reference view, the reprojection RMS of the
 training points, and on the held-out points the 2-D RMS (pixels) and the 3-D error (target units): the
-distance of each held-out object point from the ray its pixel back-projects to.
+distance of each held-out object point from the ray its pixel back-projects to.  The held-out figures
+leave out the gross points of the data (:func:`compare_methods`), for every method alike.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from rigcal.classical.dlt import dlt_calibrate, project_with_matrix
 from rigcal.classical.tsai import SensorData, tsai_calibrate
 from rigcal.dataset import Dataset, Station, View
 from rigcal.errors import DegenerateDataError, InputError, RigcalError
+from rigcal.solve import robust_rms_norm
 
 Array = NDArray[np.float64]
 
@@ -53,13 +55,15 @@ class MethodResult:
     train_rms_px: float = math.nan
     holdout_rms_px: float = math.nan
     holdout_3d: float = math.nan
+    #: held-out points left out as gross errors of the data (:func:`compare_methods`)
+    holdout_excluded: int = 0
     note: str = ""
 
     def to_dict(self) -> dict:
         f = lambda d: {k: float(v) for k, v in d.items()}  # noqa: E731 - numpy scalars to JSON numbers
         return {"method": self.method, "view": self.view, "intrinsics": f(self.values), "std": f(self.std),
                 "pose": f(self.pose), "train_rms_px": self.train_rms_px, "holdout_rms_px": self.holdout_rms_px,
-                "holdout_3d_error": self.holdout_3d, "note": self.note}
+                "holdout_3d_error": self.holdout_3d, "holdout_excluded": self.holdout_excluded, "note": self.note}
 
 
 def _split(n: int, fraction: float, rng: np.random.Generator) -> NDArray[np.bool_]:
@@ -89,9 +93,18 @@ def _rms(r: Array) -> float:
     return float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))) if len(r) else math.nan
 
 
+#: a held-out point whose error under the robust method (Zhang: outlier rejection) exceeds this many
+#: robust RMS of the held-out errors is a gross point of the data, left out of every method's figures
+HOLDOUT_REJECT_K = 3.0
+
+
 def compare_methods(dataset: Dataset, sensor: SensorData | None = None, holdout: float = 0.2,
                     terms: tuple[str, ...] = ("radial3",), seed: int = 0) -> list[MethodResult]:
-    """Zhang, DLT and Tsai on camera 0 of ``dataset`` (module docstring): one :class:`MethodResult` each."""
+    """Zhang, DLT and Tsai on camera 0 of ``dataset`` (module docstring): one :class:`MethodResult` each.
+
+    The held-out figures are on the held-out *inliers*: a held-out point whose error under Zhang's
+    calibration (the one method with outlier rejection) exceeds :data:`HOLDOUT_REJECT_K` robust RMS is a
+    gross point of the data and counts for no method (each row says how many were left out)."""
     if not (0.0 <= holdout < 1.0):
         raise InputError(f"holdout must be a fraction in [0, 1), got {holdout!r}", option="holdout")
     rng = np.random.default_rng(seed)
@@ -104,13 +117,20 @@ def compare_methods(dataset: Dataset, sensor: SensorData | None = None, holdout:
     ref_train = ~held[ref_s]
     X_ref, uv_ref = ref_v.object_points[ref_train], ref_v.image_points[ref_train]
     X_ref_h, uv_ref_h = ref_v.object_points[held[ref_s]], ref_v.image_points[held[ref_s]]
-    out = [_zhang(dataset, views, held, terms, ref_s, ref_name), _dlt(X_ref, uv_ref, X_ref_h, uv_ref_h, ref_v,
-                                                                      ref_name)]
-    out.append(_tsai(X_ref, uv_ref, X_ref_h, uv_ref_h, sensor, ref_name))
+    zhang, gross = _zhang(dataset, views, held, terms, ref_s, ref_name)
+    # the reference view's held-out inliers (Zhang's verdict) for the single-view methods
+    good = np.ones(int(held[ref_s].sum()), bool) if gross.get(ref_s) is None else ~gross[ref_s]
+    out = [zhang, _dlt(X_ref, uv_ref, X_ref_h[good], uv_ref_h[good], ref_v, ref_name)]
+    out.append(_tsai(X_ref, uv_ref, X_ref_h[good], uv_ref_h[good], sensor, ref_name))
+    for row in out[1:]:
+        if not row.note:
+            row.holdout_excluded = int((~good).sum())
     return out
 
 
-def _zhang(dataset: Dataset, views, held, terms, ref_s: int, ref_name: str) -> MethodResult:
+def _zhang(dataset: Dataset, views, held, terms, ref_s: int, ref_name: str
+           ) -> tuple[MethodResult, dict[int, NDArray[np.bool_]]]:
+    """Zhang's row and, per station, which of its held-out points are gross (module docstring)."""
     row = MethodResult("zhang", f"all {len(views)} views")
     stations = []
     for s, v in views:
@@ -122,7 +142,7 @@ def _zhang(dataset: Dataset, views, held, terms, ref_s: int, ref_name: str) -> M
         cal = calibrate_stage1(Dataset(stations, dataset.camera_names[:1]), Stage1Options(terms=tuple(terms)))
     except RigcalError as e:
         row.note = f"not computed: {e}"
-        return row
+        return row, {}
     cam = cal.cameras[0]
     std = cal.covariance.std()
     row.values = {k: float(getattr(cam, k)) if k != "k1" else float(cam.distortion.get("k1", math.nan))
@@ -133,7 +153,7 @@ def _zhang(dataset: Dataset, views, held, terms, ref_s: int, ref_name: str) -> M
         row.pose = _pose_dict(cal.T_cam0_object[idx])
     r = cal.residuals[cal.inlier]
     row.train_rms_px = _rms(r[np.isfinite(r[:, 0])])
-    pred, dist = [], []
+    pred, dist, where = [], [], []
     for i, (s, v) in enumerate(views):
         h = held[s]
         T = cal.T_cam0_object[i]
@@ -143,10 +163,18 @@ def _zhang(dataset: Dataset, views, held, terms, ref_s: int, ref_name: str) -> M
         pred.append(cam.project(p) - v.image_points[h])
         rays = cam.unproject(v.image_points[h]) @ T[:3, :3]            # directions in the object frame
         dist.append(_ray_distance(v.object_points[h], geo.invert_transform(T)[:3, 3], rays))
+        where.append(s)
+    gross: dict[int, NDArray[np.bool_]] = {}
     if pred:
-        row.holdout_rms_px = _rms(np.concatenate(pred))
-        row.holdout_3d = float(np.sqrt(np.mean(np.concatenate(dist) ** 2)))
-    return row
+        norms = np.linalg.norm(np.concatenate(pred), axis=1)
+        bad = ~(norms <= HOLDOUT_REJECT_K * robust_rms_norm(norms[np.isfinite(norms)]))
+        pieces = np.split(bad, np.cumsum([len(x) for x in pred])[:-1])
+        gross = dict(zip(where, pieces))
+        keep = ~bad
+        row.holdout_rms_px = _rms(np.concatenate(pred)[keep])
+        row.holdout_3d = float(np.sqrt(np.mean(np.concatenate(dist)[keep] ** 2)))
+        row.holdout_excluded = int(bad.sum())
+    return row, gross
 
 
 def _dlt(X, uv, Xh, uvh, view: View, ref_name: str) -> MethodResult:

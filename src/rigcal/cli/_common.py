@@ -105,6 +105,13 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
     "target": "--pattern ball:DIAMETER or --pattern spot",
     "board_warp": "--board-warp",
     "model": "--model",
+    "principal_point": "--principal-point is the value --fix-principal-point holds; to start from a value, "
+                       "--intrinsic-guess FILE",
+    "aspect_ratio": "--aspect-ratio is the value --fix-aspect-ratio holds",
+    "fixed_intrinsics": "--fix-intrinsics holds every intrinsic: drop --fix-principal-point, --fix-aspect-ratio, "
+                        "--fix and --skew",
+    "export_unit": "give --length-unit mm|cm|m|in, or --translation-scale",
+    "terms": "--distortion",
 }
 
 

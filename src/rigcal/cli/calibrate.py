@@ -42,7 +42,9 @@ HE_POSES = typer.Option(None, "--poses", help="Robot world->TCP poses: CSV (stat
                                               "station,rx,ry,rz,tx,ty,tz) or a folder of N.yaml files.")
 HE_POSE_UNITS = typer.Option(None, "--pose-units", help="Length unit of the poses file: m or mm "
                                                         "(default: m for YAML folders, mm for CSV).")
-HE_LENGTH_UNIT = typer.Option("mm", "--length-unit", help="Length unit of the target's points: mm or m.")
+HE_LENGTH_UNIT = typer.Option("mm", "--length-unit", help="Length unit of the target's points (mm, cm, m, in; "
+                                                            "hand-eye: mm or m), recorded in the result: exports "
+                                                            "to a format with a fixed unit (Kalibr: m) convert from it.")
 HE_ANGLE_UNITS = typer.Option("deg", "--angle-units", help="Angles of the Euler CSV layout: deg or rad.")
 HE_SOLVER = typer.Option("nelder-mead", "--solver", help="Optimal method's minimiser: nelder-mead or lm.")
 HE_SCALE = typer.Option(False, "--estimate-pattern-scale",
@@ -101,7 +103,10 @@ def calibrate(
     skew: bool = opt.SKEW,
     no_reject: bool = opt.NO_REJECT,
     reject_k: float = opt.REJECT_K, fix_principal_point: bool = opt.FIX_PRINCIPAL_POINT,
-    fix_aspect_ratio: bool = opt.FIX_ASPECT_RATIO, fix: List[str] = opt.FIX,
+    principal_point: List[str] = opt.PRINCIPAL_POINT,
+    fix_aspect_ratio: bool = opt.FIX_ASPECT_RATIO, aspect_ratio: List[str] = opt.ASPECT_RATIO,
+    fix: List[str] = opt.FIX,
+    intrinsic_guess: Optional[Path] = opt.INTRINSIC_GUESS, fix_intrinsics: Optional[Path] = opt.FIX_INTRINSICS,
     max_iterations: int = opt.MAX_ITERATIONS,
     out: Optional[Path] = typer.Option(None, "--out", help="Write the rigcal JSON result here."),
     par: Optional[Path] = typer.Option(None, "--par", help="Write an HH .par file here."),
@@ -134,12 +139,26 @@ def calibrate(
     """Stage 1: calibrate the intrinsics of every camera and the rig extrinsics (with --handeye: Stages 2, 3)."""
     from rigcal.pipeline.jobs import OutputPaths, calibrate_images, calibrate_pts, stage1_options
     from rigcal.report.summary import calibration_summary
+    from rigcal.pipeline.jobs import KnownCameras
     outputs = OutputPaths(out, par, matlab)
     check_outputs([("--out", out), ("--par", par), ("--matlab", matlab), ("--report", report)],
-                  list(paths) + [poses], overwrite, folders=[("--detections", detections, True)])
+                  list(paths) + [poses, intrinsic_guess, fix_intrinsics], overwrite,
+                  folders=[("--detections", detections, True)])
     with exit_on_error():
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,
-                                 fix_aspect_ratio, fix, max_iterations, model, board_warp)
+                                 fix_aspect_ratio, fix, max_iterations, model, board_warp, principal_point,
+                                 aspect_ratio)
+    from rigcal.io.exporters import METRES_PER_UNIT
+    if length_unit not in METRES_PER_UNIT:
+        raise fail(f"--length-unit must be one of {', '.join(METRES_PER_UNIT)}, got {length_unit!r}")
+    if intrinsic_guess is not None and fix_intrinsics is not None:
+        raise fail("--intrinsic-guess starts from a model file and --fix-intrinsics holds one: give one of them")
+    known = None
+    for flag, path, hold in (("--intrinsic-guess", intrinsic_guess, False), ("--fix-intrinsics", fix_intrinsics, True)):
+        if path is not None:
+            if not path.is_file():
+                raise fail(f"{flag} {path}: no such file")
+            known = KnownCameras(path, hold)
     if handeye or poses is not None:
         _check_handeye_options(method, eye_to_hand, solver, estimate_pattern_scale, joint, pose_units, length_unit,
                                angle_units, poses)
@@ -153,10 +172,13 @@ def calibrate(
         if pattern is None:
             # the progress line: what the solver does, step by step (a terminal only; nothing when piped)
             with console.status("calibrating...") as status:
-                cal = calibrate_pts(paths, options, progress=lambda text: status.update(f"calibrating: {text}"))
+                cal = calibrate_pts(paths, options, progress=lambda text: status.update(f"calibrating: {text}"),
+                                    known=known)
         else:
             cal, _ = calibrate_images(paths, pattern, options, globs, detections, scheduler, workers,
-                                      overwrite=overwrite, on_detection=print_detection, dashboard=dashboard)
+                                      overwrite=overwrite, on_detection=print_detection, dashboard=dashboard,
+                                      known=known)
+    cal.settings["length_unit"] = length_unit        # the target's unit: exports with a fixed unit convert from it
     from rigcal.pipeline.jobs import check_fits, check_model_fit
     for line in check_fits(cal):
         warn(line)

@@ -52,7 +52,7 @@ def compare_methods_command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
 ) -> None:
     """DLT, Tsai and Zhang on the same data: intrinsics with std, pose, reprojection and held-out errors."""
-    from rigcal.classical.compare import compare_methods
+    from rigcal.classical.compare import HOLDOUT_REJECT_K, compare_methods
     from rigcal.classical.tsai import SensorData
     from rigcal.io.pts import read_pts_folder
     from rigcal.pipeline.jobs import parse_terms
@@ -78,6 +78,10 @@ def compare_methods_command(
                  for k in ("fx", "fy", "cx", "cy", "skew", "k1")]
         table.add_row(r.method, r.view, *cells, _f(r.train_rms_px, 4), _f(r.holdout_rms_px, 4), _f(r.holdout_3d, 4))
     console.print(table)
+    excluded = [f"{r.method} {r.holdout_excluded}" for r in rows if r.holdout_excluded]
+    if excluded:
+        say("held-out figures on the inliers: gross held-out points left out (beyond "
+            f"{HOLDOUT_REJECT_K:g} robust RMS of Zhang's held-out errors): " + ", ".join(excluded))
     poses = Table(title="Pose of the reference view (rotation vector [rad], translation)", box=box.SIMPLE_HEAVY)
     for col in ("method", "rx", "ry", "rz", "tx", "ty", "tz"):
         poses.add_column(col, justify="right" if col != "method" else "left")
@@ -193,36 +197,39 @@ def design_command(
 
 
 def undistort_command(
-    calibration: Path = typer.Argument(..., help="A calibration or camera model file rigcal reads."),
-    images: List[Path] = typer.Argument(..., help="Images (or folders of images) of that camera."),
-    out: Path = typer.Option(..., "--out", help="Folder for the undistorted images (same names)."),
+    calibration: Path = typer.Argument(..., help="A calibration or camera model file rigcal reads (rigcal JSON, "
+                                                 "OpenCV, mrcal, Kalibr, ROS, .par, Bouguet)."),
+    images: List[Path] = typer.Argument(..., help="Images (or folders of images); each is undistorted with its own "
+                                                  "camera (CalLab names, or --camera NAME=GLOB)."),
+    out: Path = typer.Option(..., "--out", help="Folder for the undistorted images (same names) and "
+                                                "undistorted.yml (the new camera matrices, OpenCV keys)."),
     alpha: float = typer.Option(0.0, "--alpha", help="0: only valid pixels (cropped); 1: every source pixel."),
-    camera: Optional[str] = typer.Option(None, "--camera", help="The camera (name or index; default the first)."),
+    camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera of the model "
+                                                          "(repeatable; as rigcal detect groups images); or NAME "
+                                                          "(or an index): that camera for every image."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output images."),
 ) -> None:
-    """Undistort images with a calibrated model (exact inverse remap) into an ideal pinhole camera."""
-    import cv2  # image reading, resampling and writing
-
-    from rigcal.classical.undistortion import new_camera_matrix, undistortion_maps
+    """Undistort images with a calibrated model (exact inverse remap) into ideal pinhole cameras, each image
+    with its own camera."""
     from rigcal.io.importers import load_models
+    from rigcal.pipeline.images import collect_images, parse_camera_option
+    from rigcal.pipeline.undistortion import UNDISTORTED_FILE, undistort_images
 
     if not (0.0 <= alpha <= 1.0):
         raise fail(f"--alpha must be in [0, 1], got {alpha!r}")
-    files: list[Path] = []
     for p in images:
-        if p.is_dir():
-            files += sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES)
-        elif p.is_file():
-            files.append(p)
-        else:
+        if not p.exists():
             raise fail(f"{p}: no such file or folder")
-    if not files:
-        raise fail("no image given (files, or folders with .png/.jpg/.tif/.bmp images)")
     if out.exists() and not out.is_dir():
         raise fail(f"--out {out} is a file; give a folder")
-    targets = [out / f.name for f in files]
-    if len({t.name for t in targets}) != len(targets):
-        raise fail("two images have the same file name: they would overwrite each other in --out")
+    globs = [c for c in camera if "=" in c]
+    single = [c for c in camera if "=" not in c]
+    if len(single) > 1 or (single and globs):
+        raise fail("--camera takes NAME=GLOB per camera, or one NAME for every image")
+    with exit_on_error():
+        files = collect_images(images)
+        camera_globs = parse_camera_option(globs) if globs else None
+    targets = [out / f.name for f in files] + [out / UNDISTORTED_FILE]
     if out.is_dir():        # every target is checked: none may be an input, none replaced without --overwrite
         check_outputs([(f"--out ({t.name})", t) for t in targets], [calibration] + files, overwrite,
                       folders=[("--out", out, False)])
@@ -230,24 +237,12 @@ def undistort_command(
         raise fail(f"{out.parent}: no such folder (for --out {out})")
     with exit_on_error():
         models = load_models(calibration)
-        idx = models.camera_index(camera) if camera is not None else 0
-        cam = models.cameras[idx]
-        K_new = new_camera_matrix(cam, alpha)
-    maps = undistortion_maps(cam, K_new)
-    out.mkdir(parents=True, exist_ok=True)
-    for f, t in zip(files, targets):
-        img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise fail(f"{f}: not an image OpenCV can read")
-        if img.shape[:2] != (cam.height, cam.width):
-            raise fail(f"{f}: {img.shape[1]}x{img.shape[0]} pixels, but camera {cam.name} is {cam.width}x{cam.height}")
-        und = cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        tmp = t.with_name(f".{t.name}.tmp{t.suffix}")
-        if not cv2.imwrite(str(tmp), und):
-            raise fail(f"{t}: could not be written")
-        tmp.replace(t)
-    say(f"wrote {len(files)} undistorted image(s) to {out} (K_new fx {K_new[0, 0]:.6g}, fy {K_new[1, 1]:.6g}, "
-        f"cx {K_new[0, 2]:.6g}, cy {K_new[1, 2]:.6g})")
+        job = undistort_images(models, files, out, alpha, camera_globs, single[0] if single else None)
+    for c, K in sorted(job.K_new.items()):
+        n = sum(1 for _, i in job.images if i == c)
+        say(f"{models.camera_names[c]}: {n} image(s) (K_new fx {K[0, 0]:.6g}, fy {K[1, 1]:.6g}, cx {K[0, 2]:.6g}, "
+            f"cy {K[1, 2]:.6g})")
+    say(f"wrote {len(job.images)} undistorted image(s) and {UNDISTORTED_FILE} to {out}")
 
 
 def fit_undistortion_command(

@@ -33,9 +33,13 @@ def register(app) -> None:
                                          help="Refit what the format cannot hold (skew, p3, ...) instead of "
                                               "refusing; prints the max pixel error."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
-        translation_scale: float = typer.Option(1.0, "--translation-scale",
-                                                help="Multiply translations by this (e.g. 0.001: a target in "
-                                                     "mm to the metres Kalibr expects)."),
+        translation_scale: Optional[float] = typer.Option(None, "--translation-scale",
+                                                          help="Multiply translations by this instead of converting "
+                                                               "units (e.g. 0.001: a target in mm to metres)."),
+        length_unit: Optional[str] = typer.Option(None, "--length-unit",
+                                                  help="The calibration's length unit (mm, cm, m, in) when the file "
+                                                       "does not record it; a format with a fixed unit (Kalibr: "
+                                                       "metres) gets its translations converted from it."),
         image_size: Optional[str] = typer.Option(None, "--image-size",
                                                  help="WxH for an OpenCV input file without an image size."),
         extrinsics: Optional[Path] = typer.Option(None, "--extrinsics",
@@ -56,10 +60,8 @@ def register(app) -> None:
         notes: list[str] = []
         with exit_on_error():
             path = export_model(models, fmt, out, camera, approximate, overwrite,
-                                translation_scale=translation_scale, warn=warn, note=notes.append)
-        if fmt == "kalibr" and translation_scale == 1.0:
-            notes.append("Kalibr reads translations in metres; these are in the target's length unit "
-                         "(for a target in mm pass --translation-scale 0.001)")
+                                translation_scale=translation_scale, length_unit=length_unit, warn=warn,
+                                note=notes.append)
         for n in notes:
             if "one camera per file" in n:
                 n += " (--camera NAME)"

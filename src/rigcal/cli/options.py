@@ -30,13 +30,30 @@ MODEL = typer.Option("callab", "--model", help="Lens model of every camera: call
                                                "terms of the cameras of the default model).")
 BOARD_WARP = typer.Option("none", "--board-warp", help="Estimate the target's flatness jointly: none, paraboloid "
                                                       "(2 coefficients, mrcal's) or cubic5 (5).")
-SKEW = typer.Option(False, "--skew", help="Estimate the skew (default: fixed at 0).")
+SKEW = typer.Option(False, "--skew", help="Estimate the skew (default: held at 0).")
 NO_REJECT = typer.Option(False, "--no-reject", help="Keep all points (no outlier rejection).")
 REJECT_K = typer.Option(3.0, "--reject-k", help="Drop points beyond k times the robust RMS.")
-FIX_PRINCIPAL_POINT = typer.Option(False, "--fix-principal-point")
-FIX_ASPECT_RATIO = typer.Option(False, "--fix-aspect-ratio")
+FIX_PRINCIPAL_POINT = typer.Option(False, "--fix-principal-point",
+                                   help="Hold the principal point at the image centre ((W - 1)/2, (H - 1)/2; "
+                                        "OpenCV's CALIB_FIX_PRINCIPAL_POINT), or at --principal-point.")
+PRINCIPAL_POINT = typer.Option([], "--principal-point",
+                               help="With --fix-principal-point: the held point, CX,CY for every camera or "
+                                    "NAME=CX,CY per camera (repeatable).")
+FIX_ASPECT_RATIO = typer.Option(False, "--fix-aspect-ratio",
+                                help="Hold fx / fy at 1 (OpenCV's CALIB_FIX_ASPECT_RATIO), or at --aspect-ratio.")
+ASPECT_RATIO = typer.Option([], "--aspect-ratio",
+                            help="With --fix-aspect-ratio: the held fx / fy, R for every camera or NAME=R per "
+                                 "camera (repeatable).")
+INTRINSIC_GUESS = typer.Option(None, "--intrinsic-guess",
+                               help="Start from the cameras of this model file (any file rigcal reads: rigcal "
+                                    "JSON, OpenCV, mrcal, Kalibr, ROS, .par, Bouguet; OpenCV's "
+                                    "CALIB_USE_INTRINSIC_GUESS): their lens models and terms, every pose through "
+                                    "them; everything is then estimated.")
+FIX_INTRINSICS = typer.Option(None, "--fix-intrinsics",
+                              help="Hold the intrinsics of the cameras of this model file and solve the rig and "
+                                   "the station poses only (stereoCalibrate's CALIB_FIX_INTRINSIC).")
 FIX = typer.Option([], "--fix", help="Hold a parameter at its initial value (repeatable).")
-MAX_ITERATIONS = typer.Option(100, "--max-iterations")
+MAX_ITERATIONS = typer.Option(100, "--max-iterations", help="The Levenberg-Marquardt iteration limit of a solve.")
 
 # --- the Dask fan-out of image work (detect, refine) ---
 SCHEDULER = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler.")

@@ -231,13 +231,40 @@ def _overlaps(models, idx: Sequence[int]) -> list[list[int]] | None:
     return [[j for j in range(len(idx)) if j != i and stations[i] & stations[j]] for i in range(len(idx))]
 
 
+#: metres per length unit (the units a calibration's translations can be in)
+METRES_PER_UNIT = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254}
+#: formats whose translations are in a fixed unit: Kalibr's camchain holds metres
+FORMAT_UNITS = {"kalibr": "m"}
+
+
+def translation_scale_for(models, fmt: str, translation_scale: float | None = None,
+                          length_unit: str | None = None) -> float:
+    """The factor the translations of ``models`` are written with in ``fmt``: ``translation_scale`` when given;
+    else, for a format with a fixed unit (:data:`FORMAT_UNITS`), from the calibration's length unit
+    (``length_unit``, else the one the file records: ``ModelSet.length_unit``) to that unit, an InputError
+    when neither is known; else 1 (the file keeps the calibration's unit)."""
+    if translation_scale is not None:
+        if not (np.isfinite(translation_scale) and translation_scale > 0):
+            raise InputError(f"the translation scale must be a positive number, got {translation_scale}",
+                             option="translation_scale")
+        return float(translation_scale)
+    target = FORMAT_UNITS.get(fmt)
+    if target is None:
+        return 1.0
+    unit = length_unit or getattr(ModelSet.of(models), "length_unit", None)
+    if unit is None:
+        raise InputError(f"{fmt} holds translations in {target}; the length unit of these models is not known "
+                         f"(the file does not say it): give the unit (length_unit: mm, cm, m, in) or the factor "
+                         f"(translation_scale)", option="export_unit")
+    if unit not in METRES_PER_UNIT:
+        raise InputError(f"unknown length unit {unit!r}: one of {', '.join(METRES_PER_UNIT)}", option="length_unit")
+    return METRES_PER_UNIT[unit] / METRES_PER_UNIT[target]
+
+
 def render_export(models, fmt: str, camera: str | int | None = None, approximate: bool = False,
-                  translation_scale: float = 1.0) -> Export:
+                  translation_scale: float | None = None, length_unit: str | None = None) -> Export:
     """The file text of ``models`` in format ``fmt`` (no file is written); see :func:`export_model`."""
     spec = _spec(fmt)
-    if not (np.isfinite(translation_scale) and translation_scale > 0):
-        raise InputError(f"the translation scale must be a positive number, got {translation_scale}",
-                         option="translation_scale")
     n = len(models.cameras)
     notes: list[str] = []
     if camera is not None:
@@ -258,6 +285,12 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
         if a is not None:
             approx.append(a)
     names = [models.camera_names[i] for i in idx]
+    # the unit after the models: a camera the format cannot hold is said first; one camera alone writes no
+    # translation (Kalibr's first camera has no T_cn_cnm1), so its unit does not matter
+    if len(idx) > 1 or fmt not in FORMAT_UNITS or translation_scale is not None:
+        translation_scale = translation_scale_for(models, fmt, translation_scale, length_unit)
+    else:
+        translation_scale = 1.0
     T0 = np.linalg.inv(check_transform(models.T_cam_cam0[idx[0]], name=f"T_cam_cam0 of {names[0]}"))
     Ts = []
     for i in idx:
@@ -268,6 +301,7 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
     Ts[0] = np.eye(4)
     origin = f"rigcal {__version__} from {models.source or 'a calibration'}"
     unit = "" if translation_scale == 1.0 else f" times {translation_scale!r}"
+    known = length_unit or models.length_unit
     if fmt in ("opencv", "opencv-json"):
         rig = len(idx) > 1
         text = format_opencv(cams, names, Ts if rig else None, "json" if fmt == "opencv-json" else "yaml")
@@ -278,18 +312,18 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
         text = format_cameramodel(cams[0], T, [
             f"written by {origin}: camera {names[0]!r}",
             f"reference frame: rigcal's rig frame cam0 (camera {models.camera_names[0]!r}); translations in the "
-            f"calibration's length unit{unit}"])
+            f"calibration's length unit{'' if known is None else f' ({known})'}{unit}"])
     elif fmt == "kalibr":
         text = format_camchain(cams, names, Ts, _overlaps(models, idx), [
             f"Kalibr camera chain written by {origin}",
-            f"translations in the calibration's length unit{unit} (Kalibr expects metres)"])
+            f"translations in metres (the calibration's {known or 'length unit'}{unit})"])
     else:
         text = format_camera_info(cams[0], names[0], [f"written by {origin}: camera {names[0]!r}"])
     return Export(fmt, text, names, approx, notes)
 
 
 def export_model(models, fmt: str, path: PathArg, camera: str | int | None = None, approximate: bool = False,
-                 overwrite: bool = False, *, translation_scale: float = 1.0,
+                 overwrite: bool = False, *, translation_scale: float | None = None, length_unit: str | None = None,
                  warn: Callable[[str], None] | None = None, note: Callable[[str], None] | None = None) -> Path:
     """Write ``models`` (a :class:`~rigcal.result.Calibration` or :class:`~rigcal.result.ModelSet`) to
     ``path`` in format ``fmt``.
@@ -299,10 +333,13 @@ def export_model(models, fmt: str, path: PathArg, camera: str | int | None = Non
     the one-camera formats (mrcal, ROS) the first (a note says so).  ``approximate``: refit what the
     format cannot hold instead of refusing (module docstring); each approximation is reported through
     ``warn`` (default: :class:`ApproximationWarning`), notes through ``note`` (default: dropped).
-    ``translation_scale`` multiplies the written translations (e.g. 0.001: mm to the metres Kalibr
-    expects).  Raises ValueError (unknown format or camera, inexpressible model), FileExistsError.
+    A format with a fixed unit (Kalibr: metres) gets the translations converted from the calibration's
+    length unit (``length_unit``, else the one the calibration records, ``settings["length_unit"]``);
+    ``translation_scale`` multiplies them instead (e.g. 0.001: mm to metres); one of them is needed when
+    the unit is not known.  Raises ValueError (unknown format or camera, inexpressible model, unknown
+    unit), FileExistsError.
     """
-    ex = render_export(ModelSet.of(models), fmt, camera, approximate, translation_scale)
+    ex = render_export(ModelSet.of(models), fmt, camera, approximate, translation_scale, length_unit)
     out = write_text_atomic(path, ex.text, overwrite)
     for a in ex.approximations:
         if warn is None:
@@ -315,5 +352,6 @@ def export_model(models, fmt: str, path: PathArg, camera: str | int | None = Non
     return out
 
 
-__all__ = ["FORMATS", "FormatSpec", "Approximation", "ApproximationWarning", "Export", "express", "lost_parts",
-           "refit", "projection_error", "render_export", "export_model"]
+__all__ = ["FORMATS", "FORMAT_UNITS", "METRES_PER_UNIT", "FormatSpec", "Approximation", "ApproximationWarning", "Export",
+           "express", "lost_parts", "refit", "projection_error", "render_export", "export_model",
+           "translation_scale_for"]

@@ -208,7 +208,7 @@ def read_camchain(path: PathArg, text: str | None = None):
             raise FormatError(p, line_t, f"{key}: {e}") from None
         Ts.append(T @ Ts[-1])
     names = [f"cam{n}" for n in idx]
-    return ModelSet(cameras=cams, camera_names=names, T_cam_cam0=Ts, source=str(p), format="kalibr")
+    return ModelSet(cameras=cams, camera_names=names, T_cam_cam0=Ts, source=str(p), format="kalibr", length_unit="m")
 
 
 __all__ = ["KALIBR_COEFFS", "KALIBR_MODELS", "kalibr_coefficients", "format_camchain", "read_camchain"]

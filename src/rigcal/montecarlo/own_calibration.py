@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.init import InitialGuess
+from rigcal.calib.problem import held_value
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, inlier_dataset
 from rigcal.dataset import Dataset
 from rigcal.errors import InputError
@@ -57,6 +58,9 @@ def options_of(cal: Calibration) -> Stage1Options:
                          intrinsics=IntrinsicsOptions(estimate_skew=bool(s.get("estimate_skew", False)),
                                                       fix_principal_point=bool(s.get("fix_principal_point", False)),
                                                       fix_aspect_ratio=bool(s.get("fix_aspect_ratio", False)),
+                                                      principal_point=held_value(s, "principal_point",
+                                                                                 "fix_principal_point"),
+                                                      aspect_ratio=held_value(s, "aspect_ratio", "fix_aspect_ratio"),
                                                       fixed=tuple(s.get("fixed") or ())),
                          reject=False, board_warp=str(warp["kind"]) if isinstance(warp, dict) else "none")
 

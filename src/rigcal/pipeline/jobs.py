@@ -11,6 +11,7 @@ calibration from ``.pts`` files loads none of them.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from dataclasses import dataclass
@@ -24,6 +25,7 @@ from rigcal import geometry as geo
 from rigcal.analysis.fit_check import check_invertible
 from rigcal.analysis.model_check import check_model
 from rigcal.calib.bundle import IntrinsicsOptions
+from rigcal.calib.known_intrinsics import check_known_cameras, guess_from_cameras, hold_all
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, parse_model_spec
 from rigcal.camera import lens_model
 from rigcal.dataset import Dataset
@@ -31,6 +33,7 @@ from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye
 from rigcal.inverse_model import DEFAULT_TOL_PX
 from rigcal.io.bouguet import calibration_stds, format_bouguet_m, station_observations
+from rigcal.io.importers import load_models
 from rigcal.io.par import format_par
 from rigcal.io.poses import read_poses
 from rigcal.io.pts import find_pts_files, read_pts_folder
@@ -41,7 +44,8 @@ if TYPE_CHECKING:
     from rigcal.pipeline.detection import DetectReport
 
 __all__ = ["read_dataset", "calibrate_pts", "calibrate_images", "run_handeye", "robot_poses_for", "OutputPaths",
-           "write_outputs", "stage1_options", "parse_terms", "compare_with_truth", "check_model_fit"]
+           "write_outputs", "stage1_options", "parse_terms", "compare_with_truth", "check_model_fit",
+           "KnownCameras", "known_camera_models", "stage1_with_known_cameras"]
 
 Array = NDArray[np.float64]
 PathArg = str | os.PathLike
@@ -71,9 +75,57 @@ def read_dataset(paths: PathArg | Sequence[PathArg]) -> Dataset:
     return read_pts_folder(find_pts_files([paths] if isinstance(paths, (str, os.PathLike)) else list(paths)))
 
 
+@dataclass
+class KnownCameras:
+    """Cameras to start Stage 1 from or to hold (``rigcal calibrate --intrinsic-guess`` /
+    ``--fix-intrinsics``): a model file any rigcal reader takes, and whether its intrinsics are held."""
+
+    path: PathArg
+    hold: bool = False
+
+
+def known_camera_models(path: PathArg, dataset: Dataset) -> list:
+    """The cameras of the model file ``path`` (:func:`rigcal.io.importers.load_models`) for ``dataset``'s
+    cameras: by name when the file names them all, else in order; InputError naming what does not fit."""
+    models = load_models(path)
+    names = list(dataset.camera_names)
+    if set(names) <= set(models.camera_names):
+        cams = [models.cameras[models.camera_names.index(n)] for n in names]
+    else:
+        cams = list(models.cameras)
+    return check_known_cameras(dataset, cams, str(path))
+
+
+def stage1_with_known_cameras(dataset: Dataset, options: Stage1Options | None, known: KnownCameras | None,
+                              progress: Callable[[str], None] | None = None) -> Calibration:
+    """:func:`calibrate_stage1`, started from ``known`` cameras when given: their lens models and terms
+    (the automatic choice of terms starts from them), every pose through them; with ``known.hold`` their
+    intrinsics held (the rig and the stations solved only, no choice of terms)."""
+    options = options or Stage1Options()
+    if known is None:
+        return calibrate_stage1(dataset, options, progress=progress)
+    cams = known_camera_models(known.path, dataset)
+    guess = guess_from_cameras(dataset, cams)
+    specs = {c.name: (c.lens.spec() if hasattr(c.lens, "spec") else c.model) for c in cams}
+    terms = {c.name: tuple(c.terms) for c in cams}
+    opts = dataclasses.replace(options, camera_models=specs, camera_terms=terms)
+    if known.hold:
+        iopt = options.intrinsics or IntrinsicsOptions()
+        if iopt.fix_principal_point or iopt.fix_aspect_ratio or iopt.fixed or iopt.estimate_skew:
+            raise InputError("held intrinsics are held whole: fix_principal_point, fix_aspect_ratio, fixed and "
+                             "estimate_skew have nothing left to act on", option="fixed_intrinsics")
+        opts = dataclasses.replace(opts, terms=None,
+                                   intrinsics=dataclasses.replace(iopt, camera_fixed={**iopt.camera_fixed,
+                                                                                       **hold_all(cams)}))
+    cal = calibrate_stage1(dataset, opts, initial=guess, progress=progress)
+    cal.provenance.update({"fixed_intrinsics" if known.hold else "intrinsic_guess": str(known.path)})
+    return cal
+
+
 def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None,
-                  progress: Callable[[str], None] | None = None) -> Calibration:
-    """Stage 1 calibration of the stations in CalLab ``.pts`` files (files and/or folders).
+                  progress: Callable[[str], None] | None = None, known: KnownCameras | None = None) -> Calibration:
+    """Stage 1 calibration of the stations in CalLab ``.pts`` files (files and/or folders), started from
+    (or holding) ``known`` cameras when given (:func:`stage1_with_known_cameras`).
 
     Raises :class:`rigcal.errors.FormatError` for malformed files,
     :class:`rigcal.errors.DegenerateDataError` for data that cannot be calibrated (too few views, a
@@ -84,7 +136,7 @@ def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None
     if progress is not None:
         progress(f"reading {len(files)} .pts files")
     dataset = read_pts_folder(files)
-    cal = calibrate_stage1(dataset, options, progress=progress)
+    cal = stage1_with_known_cameras(dataset, options, known, progress)
     cal.provenance.update(inputs=[str(f) for f in files])
     return cal
 
@@ -306,17 +358,54 @@ def check_fits(cal: Calibration) -> list[str]:
     return lines
 
 
+def _per_camera_values(items: Sequence[str], what: str, flag: str, count: int):
+    """``--principal-point`` / ``--aspect-ratio`` values: one for every camera (``1.5`` or ``320,240``) or
+    ``NAME=...`` per camera (repeatable); None when none is given."""
+    def numbers(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            raise InputError(f"{flag} {text!r}: {what} must be {count} number(s)"
+                             + (" separated by a comma" if count > 1 else ""), option=flag) from None
+        if len(vals) != count:
+            raise InputError(f"{flag} {text!r}: {what} must be {count} number(s)", option=flag)
+        return vals
+
+    items = [str(x).strip() for x in items if str(x).strip()]
+    if not items:
+        return None
+    named = {}
+    for it in items:
+        if "=" in it:
+            name, _, val = (x.strip() for x in it.partition("="))
+            if name in named:
+                raise InputError(f"{flag}: camera {name!r} is given twice", option=flag)
+            named[name] = numbers(val)
+        else:
+            if len(items) > 1:
+                raise InputError(f"{flag}: one value for every camera, or NAME=VALUE per camera, not both",
+                                 option=flag)
+            v = numbers(it)
+            return v if count > 1 else v[0]
+    return {n: (v if count > 1 else v[0]) for n, v in named.items()}
+
+
 def stage1_options(distortion: str | None = "radial3,radial5", skew: bool = False, reject: bool = True,
                    reject_k: float = 3.0, fix_principal_point: bool = False, fix_aspect_ratio: bool = False,
                    fixed: Sequence[str] = (), max_iterations: int = 100, model: str = "callab",
-                   board_warp: str = "none") -> Stage1Options:
+                   board_warp: str = "none", principal_point: Sequence[str] = (),
+                   aspect_ratio: Sequence[str] = ()) -> Stage1Options:
     """Stage 1 options from the command line's vocabulary (``distortion=None``: the model's default terms;
     ``model`` one for every camera or per camera, ``left=kb4,right=callab``: the terms are those of the
-    cameras of the default model)."""
+    cameras of the default model; ``principal_point`` / ``aspect_ratio``: the values the fix flags hold,
+    ``CX,CY`` or ``R`` for every camera, or ``NAME=...`` per camera)."""
     default, _ = parse_model_spec(model)       # an unknown model named before its terms are read
+    pp = _per_camera_values(principal_point, "a principal point", "--principal-point", 2)
+    ar = _per_camera_values(aspect_ratio, "an aspect ratio fx / fy", "--aspect-ratio", 1)
     return Stage1Options(model=model, board_warp=board_warp, terms=parse_terms(distortion, default),
                          intrinsics=IntrinsicsOptions(estimate_skew=skew, fix_principal_point=fix_principal_point,
-                                                      fix_aspect_ratio=fix_aspect_ratio, fixed=tuple(fixed)),
+                                                      fix_aspect_ratio=fix_aspect_ratio, fixed=tuple(fixed),
+                                                      principal_point=pp, aspect_ratio=ar),
                          reject=reject, reject_k=reject_k, max_iterations=max_iterations)
 
 
@@ -352,8 +441,8 @@ def calibrate_images(paths: Sequence[PathArg], spec: Any, options: Stage1Options
                      camera_globs: Mapping[str, str] | None = None, detections_dir: PathArg | None = None,
                      scheduler: str | None = None, workers: int | None = None, refine: bool = True,
                      overwrite: bool = False, progress: bool = True,
-                     on_detection: Callable[[DetectReport], None] | None = None, dashboard: bool = False
-                     ) -> tuple[Calibration, DetectReport]:
+                     on_detection: Callable[[DetectReport], None] | None = None, dashboard: bool = False,
+                     known: KnownCameras | None = None) -> tuple[Calibration, DetectReport]:
     """Stage 1 calibration straight from images: :func:`detect_images`, then Stage 1 on its Dataset.
 
     The detections are handed over in memory; with ``detections_dir`` they are also written as
@@ -370,7 +459,7 @@ def calibrate_images(paths: Sequence[PathArg], spec: Any, options: Stage1Options
         on_detection(report)
     if report.dataset is None:
         raise DegenerateDataError(f"no image gave usable points of the pattern {report.pattern}")
-    cal = calibrate_stage1(report.dataset, options)
+    cal = stage1_with_known_cameras(report.dataset, options, known)
     cal.provenance.update(inputs=[str(r.path) for r in report.images], pattern=report.pattern,
                           detections=None if detections_dir is None else [str(p) for p in report.pts_files])
     return cal, report

@@ -676,6 +676,22 @@ def simulate_scene(
     return dataset, truth
 
 
+def sensor_toml_text(camera: CameraModel, pitch_mm: float = 0.005) -> str:
+    """Tsai's sensor data of a simulated pinhole camera, as ``rigcal compare-methods --sensor`` reads them: a
+    sensor element pitch ``dy = pitch_mm`` and ``dx = dy fy / fx`` (Tsai's ``fx = f / dx``, ``fy = f / dy``
+    with sx = 1), ``Ncx = Nfx`` = the image width, ``(Cx, Cy)`` the true principal point."""
+    dy = float(pitch_mm)
+    dx = dy * camera.fy / camera.fx
+    return ("# Tsai's sensor data of the simulated camera " + repr(camera.name) + " (rigcal compare-methods --sensor)\n"
+            "[sensor]\n"
+            f"dx = {dx!r}        # mm, sensor element pitch in x (dy fy / fx)\n"
+            f"dy = {dy!r}        # mm\n"
+            f"Ncx = {int(camera.width)}\n"
+            f"Nfx = {int(camera.width)}\n"
+            f"Cx = {float(camera.cx)!r}    # px: the true principal point\n"
+            f"Cy = {float(camera.cy)!r}\n")
+
+
 def write_scene(folder: str | Path, dataset: Dataset, truth: SceneTruth, project: str = "shot",
                 overwrite: bool = False) -> list[Path]:
     """Write a simulated scene: CalLab ``<project><i>.pts`` files and ``truth.json`` into ``folder``.
