@@ -112,6 +112,8 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
                         "--fix and --skew",
     "export_unit": "give --length-unit mm|cm|m|in, or --translation-scale",
     "terms": "--distortion",
+    "pixel_noise": "--pixel-sigma",
+    "with_calibration_covariance": "drop --with-calibration-covariance",
 }
 
 

@@ -19,17 +19,21 @@ METHOD_HELP = "ml | linear | iterative | midpoint"
 
 
 def _load(calib: Path, obs: Path):
+    """The rig (a rigcal calibration, or a :class:`ModelSet` of any model file rigcal reads) and the
+    observations."""
+    from rigcal.io.importers import load_models
     from rigcal.io.measurements import read_observations
-    from rigcal.result import Calibration
 
     with exit_on_error():
-        cal = Calibration.load_json(calib)
-        labels, uv = read_observations(obs, cal.camera_names)
+        models = load_models(calib)
+        cal = models.calibration if models.calibration is not None else models
+        labels, uv = read_observations(obs, models.camera_names)
     return cal, labels, uv
 
 
 def triangulate_command(
-    calib: Path = typer.Argument(..., help="A rigcal JSON calibration of the rig."),
+    calib: Path = typer.Argument(..., help="The rig: a rigcal JSON calibration or any model file rigcal reads "
+                                           "(OpenCV, mrcal, Kalibr, ROS, .par, Bouguet; then give --pixel-sigma)."),
     obs: Path = typer.Argument(..., help="Observations CSV: point,camera,u,v (one row per observation)."),
     method: str = typer.Option("ml", "--method", help=METHOD_HELP),
     out: Optional[Path] = typer.Option(None, "--out", help="points.csv: point,X,Y,Z,std_X,std_Y,std_Z,rms_px,n_cameras."),

@@ -126,11 +126,12 @@ def simulate(
             pixel_sigma=sigma, outlier_fraction=outliers, robot=robot, tcp_sigma_mm=tcp_sigma_mm,
             tcp_sigma_deg=tcp_sigma_deg, skew=skew, seed=seed, eye_to_hand=eye_to_hand)
         files = write_scene(out_dir, dataset, truth, project=project, overwrite=overwrite)
+        extra = [files[-1]]
         if truth.cameras[0].model == "callab":      # Tsai's sensor data, for rigcal compare-methods --sensor
             from rigcal.io.textfile import write_text_atomic
             from rigcal.simulate.scene import sensor_toml_text
-            files.append(write_text_atomic(out_dir / "sensor.toml", sensor_toml_text(truth.cameras[0]), overwrite))
-    console.print(f"wrote {len(files) - 1} station files and {', '.join(str(f) for f in files[-2 if len(files) > 2 and files[-1].name == 'sensor.toml' else -1:])}")
+            extra.append(write_text_atomic(out_dir / "sensor.toml", sensor_toml_text(truth.cameras[0]), overwrite))
+    console.print(f"wrote {len(files) - 1} station files and {', '.join(map(str, extra))}")
 
 
 def demo(

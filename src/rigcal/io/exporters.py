@@ -52,10 +52,11 @@ from rigcal._version import __version__
 from rigcal.analysis.refit import projection_error, refit, restricted
 from rigcal.camera import DISTORTION_TERMS, CameraModel
 from rigcal.errors import InputError
+from rigcal import geometry as geo
 from rigcal.geometry import check_transform
 from rigcal.io.kalibr import format_camchain
 from rigcal.io.mrcal_model import format_cameramodel
-from rigcal.io.opencv_yaml import format_opencv
+from rigcal.io.opencv_yaml import essential_fundamental, format_opencv
 from rigcal.io.ros_camera_info import format_camera_info
 from rigcal.io.textfile import write_text_atomic
 from rigcal.result import ModelSet
@@ -261,6 +262,61 @@ def translation_scale_for(models, fmt: str, translation_scale: float | None = No
     return METRES_PER_UNIT[unit] / METRES_PER_UNIT[target]
 
 
+def _board(provenance: dict) -> tuple[int, int, float] | None:
+    """``(board_width, board_height, square_size)`` of a detected chessboard or circle grid (the pattern
+    of the calibration's provenance), or None."""
+    text = provenance.get("pattern")
+    if not isinstance(text, str):
+        return None
+    parts = text.split(":")
+    if len(parts) < 3 or parts[0] not in ("chessboard", "circles", "acircles", "charuco"):
+        return None
+    try:
+        cols, rows = (int(x) for x in parts[1].lower().split("x"))
+        return cols, rows, float(parts[2])
+    except ValueError:
+        return None
+
+
+def opencv_sample_entries(models, idx: list[int], cams: list, Ts: list | None) -> list[tuple[str, object]]:
+    """What OpenCV's calibration sample writes beside a camera, for a rigcal calibration's cameras ``idx``:
+    ``nframes``, ``board_width``, ``board_height``, ``square_size`` (when the target is known),
+    ``avg_reprojection_error`` (RMS of the inliers' residual norms, as the sample computes it),
+    ``per_view_reprojection_errors`` (the same per view) and ``extrinsic_parameters`` (a view per row: the
+    rotation vector and translation of ``T_cam_object``, the target in the camera); keys suffixed ``_<i>``
+    in a rig file, which also gets ``E_<i>`` and ``F_<i>`` of each camera with the first
+    (:func:`rigcal.io.opencv_yaml.essential_fundamental`, cv2.stereoCalibrate's convention).  Only the pair
+    matrices for a model set without its calibration."""
+    cal = models.calibration
+    out: list[tuple[str, object]] = []
+    rig = Ts is not None
+    if cal is not None:
+        board = _board(cal.provenance)
+        if board is not None:
+            out += [("board_width", board[0]), ("board_height", board[1]), ("square_size", float(board[2]))]
+        obs = cal.observations
+        ok = cal.inlier & np.all(np.isfinite(cal.residuals), axis=1)
+        norms2 = np.sum(cal.residuals ** 2, axis=1)
+        for k, c in enumerate(idx):
+            sfx = f"_{k}" if rig else ""
+            mine = ok & (obs.camera == c)
+            views = [s for s in range(len(cal.T_cam0_object))
+                     if cal.T_cam0_object[s] is not None and np.any(mine & (obs.station == s))]
+            if not views:
+                continue
+            per = np.array([[np.sqrt(np.mean(norms2[mine & (obs.station == s)]))] for s in views])
+            ext = np.array([np.r_[geo.rotvec_from_matrix((T := cal.T_cam_cam0[c] @ cal.T_cam0_object[s])[:3, :3]),
+                                  T[:3, 3]] for s in views])
+            out += [(f"nframes{sfx}", len(views)),
+                    (f"avg_reprojection_error{sfx}", float(np.sqrt(np.mean(norms2[mine])))),
+                    (f"per_view_reprojection_errors{sfx}", per), (f"extrinsic_parameters{sfx}", ext)]
+    if rig:
+        for k in range(1, len(idx)):
+            E, F = essential_fundamental(cams[0].K, cams[k].K, np.asarray(Ts[k], float))
+            out += [(f"E_{k}", E), (f"F_{k}", F)]
+    return out
+
+
 def render_export(models, fmt: str, camera: str | int | None = None, approximate: bool = False,
                   translation_scale: float | None = None, length_unit: str | None = None) -> Export:
     """The file text of ``models`` in format ``fmt`` (no file is written); see :func:`export_model`."""
@@ -304,7 +360,8 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
     known = length_unit or models.length_unit
     if fmt in ("opencv", "opencv-json"):
         rig = len(idx) > 1
-        text = format_opencv(cams, names, Ts if rig else None, "json" if fmt == "opencv-json" else "yaml")
+        extra = opencv_sample_entries(models, idx, cams, Ts if rig else None)
+        text = format_opencv(cams, names, Ts if rig else None, "json" if fmt == "opencv-json" else "yaml", extra)
     elif fmt == "mrcal":
         i = idx[0]
         T = check_transform(models.T_cam_cam0[i]).copy()
@@ -354,4 +411,4 @@ def export_model(models, fmt: str, path: PathArg, camera: str | int | None = Non
 
 __all__ = ["FORMATS", "FORMAT_UNITS", "METRES_PER_UNIT", "FormatSpec", "Approximation", "ApproximationWarning", "Export",
            "express", "lost_parts", "refit", "projection_error", "render_export", "export_model",
-           "translation_scale_for"]
+           "translation_scale_for", "opencv_sample_entries"]

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rigcal.camera import CameraModel
 from rigcal.errors import FormatError, InputError
 from rigcal.io._yaml import YamlMap, load_yaml
 from rigcal.io.bouguet import read_bouguet_m, read_bouguet_mat
@@ -75,6 +76,8 @@ def _sniff_json(p: Path, body: str):
         raise
     if not isinstance(d, dict):
         raise FormatError(p, None, f"a JSON {type(d).__name__}, not an object: no camera model or calibration")
+    if d.get("format") == SCENE_TRUTH_FORMAT:
+        return "truth", d                     # the ground truth `rigcal simulate` writes (truth.json)
     if d.get("format") == "rigcal.calibration" or ("format" in d and "cameras" in d):
         return "rigcal", d                    # a rigcal file (Calibration.from_dict checks the format)
     if "lensmodel" in d:
@@ -154,6 +157,8 @@ def _load_models(p: Path, image_size: tuple[int, int] | None, extrinsics: PathAr
             what = f"missing entry {e}" if isinstance(e, KeyError) else str(e)
             raise FormatError(p, None, f"not a readable rigcal calibration: {what}") from None
         return ModelSet.from_calibration(cal, source=str(p))
+    if fmt == "truth":
+        return _models_of_truth(p, obj)
     if fmt == "opencv":
         return read_opencv(p, image_size, extrinsics, text=text)
     if fmt == "mrcal":
@@ -163,6 +168,27 @@ def _load_models(p: Path, image_size: tuple[int, int] | None, extrinsics: PathAr
     if fmt == "bouguet":
         return read_bouguet_m(p, text)
     return read_camera_info(p, text)
+
+
+#: the ``format`` of the ground truth of a simulated scene (``rigcal simulate``'s truth.json)
+SCENE_TRUTH_FORMAT = "rigcal.scene-truth"
+
+
+def _models_of_truth(path: Path, d: dict) -> ModelSet:
+    """The true cameras and rig of a simulated scene (``truth.json``: its ``cameras`` in rigcal's camera
+    form and ``T_cam_cam0``), e.g. to difference a calibration against its truth; no covariances."""
+    try:
+        cams = [CameraModel.from_dict(c, where=f"cameras[{k}]") for k, c in enumerate(d["cameras"])]
+        Ts = [np.asarray(T, dtype=float) for T in d["T_cam_cam0"]]
+        if any(T.shape != (4, 4) for T in Ts) or len(Ts) != len(cams):
+            raise ValueError("T_cam_cam0 must hold one 4x4 transform per camera")
+    except InputError as e:
+        raise FormatError(path, None, f"not a readable scene truth: {e}") from None
+    except (KeyError, TypeError, ValueError) as e:
+        what = f"missing entry {e}" if isinstance(e, KeyError) else str(e)
+        raise FormatError(path, None, f"not a readable scene truth: {what}") from None
+    return ModelSet(cameras=cams, camera_names=[c.name for c in cams], T_cam_cam0=Ts, source=str(path),
+                    format="truth")
 
 
 def _models_of_par(path: Path) -> ModelSet:

@@ -134,14 +134,34 @@ def _entries(cameras: Sequence[CameraModel], names: Sequence[str],
     return out
 
 
+def _real(x: float) -> str:
+    """A float as cv2.FileStorage reads it back as a real (``1.`` rather than ``1``, an int)."""
+    t = repr(float(x))
+    return t if any(c in t for c in ".en") else t + "."
+
+
+def essential_fundamental(K0: Array, K1: Array, T_1_0: Array) -> tuple[Array, Array]:
+    """``(E, F)`` of a camera pair in cv2.stereoCalibrate's convention: ``T_1_0`` maps camera 0's points
+    into camera 1's (``p1 = R p0 + t``), ``E = [t]_x R`` and ``F = K1^-T E K0^-1``, so that
+    ``x1^T F x0 = 0`` for the undistorted pixels ``x0``, ``x1`` of one point."""
+    R, t = T_1_0[:3, :3], T_1_0[:3, 3]
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    E = tx @ R
+    F = np.linalg.inv(K1).T @ E @ np.linalg.inv(K0)
+    return E, F
+
+
 def format_opencv(cameras: Sequence[CameraModel], names: Sequence[str],
-                  T_cam_cam0: Sequence[Array] | None = None, style: str = "yaml") -> str:
+                  T_cam_cam0: Sequence[Array] | None = None, style: str = "yaml",
+                  extra: Sequence[tuple[str, Any]] = ()) -> str:
     """The text of an OpenCV file (module docstring): one camera, or a rig when ``T_cam_cam0`` is given.
 
     ``style`` is ``"yaml"`` (``%YAML:1.0``) or ``"json"``.  Numbers are written with the shortest
-    text that re-reads to the same double.
+    text that re-reads to the same double.  ``extra``: more ``(key, value)`` entries after the cameras'
+    (a value a str, int, float or matrix), e.g. what OpenCV's calibration sample writes beside the camera
+    (:func:`opencv_sample_entries`).
     """
-    entries = _entries(cameras, names, T_cam_cam0)
+    entries = _entries(cameras, names, T_cam_cam0) + list(extra)
     for k, v in entries:
         if isinstance(v, np.ndarray) and not np.all(np.isfinite(v)):
             raise InputError(f"{k} has non-finite values")
@@ -152,6 +172,8 @@ def format_opencv(cameras: Sequence[CameraModel], names: Sequence[str],
                 parts.append(_yaml_matrix(k, v))
             elif isinstance(v, str):
                 parts.append(f"{k}: {quoted(v)}\n")
+            elif isinstance(v, float):
+                parts.append(f"{k}: {_real(v)}\n")
             else:
                 parts.append(f"{k}: {int(v)}\n")
         return "".join(parts)
@@ -166,6 +188,8 @@ def format_opencv(cameras: Sequence[CameraModel], names: Sequence[str],
                             f'        "dt": "d",\n        "data": {data}\n    }}')
             elif isinstance(v, str):
                 body.append(f"    {quoted(k)}: {quoted(v)}")
+            elif isinstance(v, float):
+                body.append(f"    {quoted(k)}: {_real(v)}")
             else:
                 body.append(f"    {quoted(k)}: {int(v)}")
         return "{\n" + ",\n".join(body) + "\n}\n"

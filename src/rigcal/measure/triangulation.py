@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rigcal.errors import InputError
 from rigcal.geometry import chain_left_rotation
-from rigcal.result import Calibration
+from rigcal.result import Calibration, ModelSet
 
 Array = NDArray[np.float64]
 
@@ -66,6 +66,32 @@ class Triangulation:
         return np.sqrt(np.maximum(np.einsum("mii->mi", self.cov), 0.0))
 
 
+@dataclass
+class _Rig:
+    """What triangulation needs of a rig read from another tool's file: its cameras and extrinsics."""
+
+    cameras: list
+    camera_names: list
+    T_cam_cam0: list
+    T_cam0_object: list
+    covariance: object = None
+
+
+def _models_as_rig(models: ModelSet, station: int | None, pixel_sigma: float | None,
+                   with_calibration_covariance: bool) -> _Rig:
+    """A :class:`ModelSet` without its calibration as the rig :func:`triangulate` works on; InputError
+    for what it does not carry."""
+    if pixel_sigma is None:
+        raise InputError(f"{models.source or 'the model file'} carries no pixel noise: give pixel_sigma",
+                         option="pixel_noise")
+    if station is not None:
+        raise InputError("a model file has no station frames: triangulate in the rig frame (station None)")
+    if with_calibration_covariance:
+        raise InputError("the calibration's part of the point covariance needs a rigcal calibration (the rig's "
+                         "joint covariance); this file has none", option="with_calibration_covariance")
+    return _Rig(list(models.cameras), list(models.camera_names), [np.asarray(T, float) for T in models.T_cam_cam0], [])
+
+
 def _frame_poses(cal: Calibration, station: int | None) -> tuple[Array, Array]:
     """``R_c`` (C, 3, 3), ``t_c`` (C, 3) of ``T_cam_cam0[c] @ T_cam0_frame``."""
     T0 = np.eye(4)
@@ -92,10 +118,14 @@ def inverse_3x3(A: Array) -> tuple[Array, Array]:
         return co / det[:, None, None], det
 
 
-def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, method: str = "ml",
+def triangulate(cal: Calibration | ModelSet, uv: ArrayLike, station: int | None = None, method: str = "ml",
                 pixel_sigma: float | None = None, with_calibration_covariance: bool = False,
                 inverse_model: bool = False) -> Triangulation:
     """Triangulate points from their pixels ``uv`` (C, M, 2) in the C cameras of ``cal`` (NaN: not seen).
+
+    ``cal`` is a rigcal :class:`Calibration` or any :class:`ModelSet` (a rig read from another tool's files:
+    ``rigcal.load``); a model set without its calibration carries no pixel noise (give ``pixel_sigma``), no
+    station frames and no rig covariance (``with_calibration_covariance`` needs a rigcal calibration).
 
     ``station`` picks the measurement frame (the object frame of that station; None: the rig frame
     cam0).  ``pixel_sigma`` (pixels) defaults to the calibration's residual sigma.
@@ -108,6 +138,11 @@ def triangulate(cal: Calibration, uv: ArrayLike, station: int | None = None, met
     """
     if method not in METHODS:
         raise InputError(f"unknown triangulation method {method!r}; the methods are {', '.join(METHODS)}")
+    if isinstance(cal, ModelSet):
+        if cal.calibration is not None:
+            cal = cal.calibration
+        else:
+            cal = _models_as_rig(cal, station, pixel_sigma, with_calibration_covariance)
     uv = np.asarray(uv, dtype=float)
     C = len(cal.cameras)
     if uv.ndim != 3 or uv.shape[0] != C or uv.shape[2] != 2:
