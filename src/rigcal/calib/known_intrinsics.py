@@ -26,7 +26,7 @@ from rigcal.errors import InputError
 
 Array = NDArray[np.float64]
 
-__all__ = ["check_known_cameras", "guess_from_cameras", "hold_all"]
+__all__ = ["with_terms", "check_known_cameras", "guess_from_cameras", "hold_all"]
 
 
 def check_known_cameras(dataset: Dataset, cameras: list[CameraModel], source: str = "the model file") -> list[CameraModel]:
@@ -96,3 +96,15 @@ def hold_all(cameras: list[CameraModel]) -> dict[str, tuple[str, ...]]:
     """Per camera name every parameter of the camera: ``IntrinsicsOptions.camera_fixed`` that holds the
     intrinsics of ``cameras`` (stereoCalibrate's ``CALIB_FIX_INTRINSIC``)."""
     return {cam.name: tuple(cam.param_names) for cam in cameras}
+
+
+def with_terms(camera: CameraModel, terms: tuple[str, ...]) -> CameraModel:
+    """``camera`` with the distortion ``terms`` of its own lens family: the coefficients both have keep
+    their values, new ones start at the lens's base value (0), the others are dropped.  A start for a fit
+    whose terms the user chose (OpenCV's CALIB_USE_INTRINSIC_GUESS: the guess gives values, the flags the
+    model)."""
+    lens = camera.lens
+    names = lens.params_of_terms(terms)
+    base = lens.base_coefficients()
+    coeffs = {p: camera.distortion.get(p, base.get(p, 0.0)) for p in names}
+    return dataclasses.replace(camera, terms=tuple(terms), distortion=coeffs, inverse=None)

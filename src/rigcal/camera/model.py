@@ -367,8 +367,9 @@ class CameraModel:
         return np.stack([self.fx * x + self.skew * y + self.cx, self.fy * y + self.cy], axis=-1)
 
     def undistort_image(self, image: NDArray, interpolation: int | None = None) -> NDArray:
-        """Resample ``image`` (h, w) or (h, w, channels) into the ideal pinhole camera with this ``K`` (cv2.remap)."""
-        import cv2  # image resampling only; the model itself is rigcal's
+        """Resample ``image`` (h, w) or (h, w, channels) into the ideal pinhole camera with this ``K``
+        (:func:`rigcal.camera.remap.remap_image`: OpenCV's fixed-point grid, as cv2.undistort)."""
+        from rigcal.camera.remap import remap_image
 
         image = np.asarray(image)
         if image.ndim not in (2, 3):
@@ -379,13 +380,11 @@ class CameraModel:
         xd = (uu - self.cx - self.skew * yd) / self.fx
         if self.model == "callab":
             xyd = distort(np.stack([xd, yd], -1), self.distortion)
-            map_u = (self.fx * xyd[..., 0] + self.skew * xyd[..., 1] + self.cx).astype(np.float32)
-            map_v = (self.fy * xyd[..., 1] + self.cy).astype(np.float32)
+            src = np.stack([self.fx * xyd[..., 0] + self.skew * xyd[..., 1] + self.cx,
+                            self.fy * xyd[..., 1] + self.cy], axis=-1)
         else:
             src = self.project(np.stack([xd, yd, np.ones_like(xd)], -1))
-            map_u = np.nan_to_num(src[..., 0], nan=-1.0).astype(np.float32)
-            map_v = np.nan_to_num(src[..., 1], nan=-1.0).astype(np.float32)
-        return cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR if interpolation is None else interpolation)
+        return remap_image(image, src, interpolation)
 
     # ----- serialisation -----
     def to_dict(self) -> dict:

@@ -3,7 +3,8 @@
 **Undistorting an image** (``rigcal undistort``): the output is the image of an ideal pinhole camera
 ``K_new`` seeing the same rays.  For each output pixel ``q`` the ray ``K_new^-1 (q, 1)`` is projected
 through the calibrated model (its forward distortion: exact, no iteration) to the source pixel, which
-is sampled bilinearly (cv2.remap).  ``alpha`` chooses ``K_new`` as OpenCV's getOptimalNewCameraMatrix
+is sampled bilinearly on OpenCV's 1/32-pixel grid (:mod:`rigcal.camera.remap`: the same pixels as
+``cv2.undistort`` for a model OpenCV holds).  ``alpha`` chooses ``K_new`` as OpenCV's getOptimalNewCameraMatrix
 does: 0 keeps only valid pixels (the largest centred rectangle inside the undistorted image of the
 frame), 1 keeps every source pixel (the bounding box of it), values between interpolate.  A wide
 lens (kb4, omni, splined) is framed with its border's rays taken at most
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 from rigcal import geometry as geo
 from rigcal.calib.init import target_plane_frame
 from rigcal.camera import CameraModel, params_of_terms
+from rigcal.camera.remap import remap_image
 from rigcal.dataset import Dataset
 from rigcal.errors import ConvergenceError, DegenerateDataError, InputError
 from rigcal.solve import SolverReport
@@ -97,27 +99,34 @@ def new_camera_matrix(camera: CameraModel, alpha: float = 0.0, size: tuple[int, 
     return np.array([[fx, 0.0, -fx * x0], [0.0, fy, -fy * y0], [0.0, 0.0, 1.0]])
 
 
-def undistortion_maps(camera: CameraModel, K_new: Array, size: tuple[int, int] | None = None
-                      ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """Source pixel coordinates (h, w) float32 ``map_u, map_v`` of every pixel of the undistorted image."""
+def undistortion_source_pixels(camera: CameraModel, K_new: Array, size: tuple[int, int] | None = None
+                               ) -> NDArray[np.float64]:
+    """Source pixel (u, v) in ``camera``'s image of every pixel of the undistorted image, (h, w, 2) float64.
+
+    Output pixel p of the pinhole camera ``K_new`` (size ``size`` = (w, h), default the camera's)
+    sees the ray ``K_new^-1 (u, v, 1)``; its source is that ray projected by ``camera``.
+    """
     W, H = size or camera.image_size
     vv, uu = np.mgrid[0:H, 0:W].astype(float)
     ray = np.stack([(uu - K_new[0, 2]) / K_new[0, 0], (vv - K_new[1, 2]) / K_new[1, 1], np.ones_like(uu)], axis=-1)
-    src = camera.project(ray)
+    return camera.project(ray)
+
+
+def undistortion_maps(camera: CameraModel, K_new: Array, size: tuple[int, int] | None = None
+                      ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """:func:`undistortion_source_pixels` as float32 ``map_u, map_v`` (h, w) (cv2.remap's float maps)."""
+    src = undistortion_source_pixels(camera, K_new, size)
     return src[..., 0].astype(np.float32), src[..., 1].astype(np.float32)
 
 
 def undistort_image(image: NDArray, camera: CameraModel, alpha: float = 0.0) -> tuple[NDArray, Array]:
     """The undistorted image (same size and type) and its ``K_new``."""
-    import cv2  # image resampling only
-
     image = np.asarray(image)
     if image.ndim not in (2, 3) or image.shape[:2] != (camera.height, camera.width):
         raise InputError(f"the image is {image.shape[1]}x{image.shape[0]} but camera {camera.name} is "
                          f"{camera.width}x{camera.height}")
     K_new = new_camera_matrix(camera, alpha)
-    mu, mv = undistortion_maps(camera, K_new)
-    return cv2.remap(image, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT), K_new
+    return remap_image(image, undistortion_source_pixels(camera, K_new)), K_new
 
 
 # ----------------------------------------------------------------------------------------------

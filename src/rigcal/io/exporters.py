@@ -49,12 +49,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal._version import __version__
-from rigcal.analysis.refit import projection_error, refit, restricted
+from rigcal.analysis.refit import projection_error, refit, restricted, splined_refit
 from rigcal.camera import DISTORTION_TERMS, CameraModel
 from rigcal.errors import InputError
 from rigcal import geometry as geo
 from rigcal.geometry import check_transform
 from rigcal.io.kalibr import format_camchain
+from rigcal.io.mrcal_inputs import optimization_inputs
 from rigcal.io.mrcal_model import format_cameramodel
 from rigcal.io.opencv_yaml import essential_fundamental, format_opencv
 from rigcal.io.ros_camera_info import format_camera_info
@@ -128,7 +129,10 @@ class Approximation:
         if not self.refitted:
             return (f"{head} The least-squares refit did not improve on dropping the terms, so they are dropped "
                     f"without a refit: max error {self.max_error:.3g} px, RMS {self.rms_error:.3g} px")
-        fitted = ", ".join(f"{k} = {_fmt(v)}" for k, v in self.values.items()) or " ".join(self.refitted)
+        if not self.values:         # another lens model refitted: nothing to drop instead
+            return (f"{head} Approximated by refitting {' '.join(self.refitted)} by least squares over the image: "
+                    f"max error {self.max_error:.3g} px, RMS {self.rms_error:.3g} px")
+        fitted = ", ".join(f"{k} = {_fmt(v)}" for k, v in self.values.items())
         return (f"{head} Approximated by refitting {' '.join(self.refitted)} by least squares over the image "
                 f"({fitted}): max error {self.max_error:.3g} px, RMS {self.rms_error:.3g} px (dropping the terms "
                 f"without a refit: max {self.max_error_dropped:.3g} px)")
@@ -160,6 +164,9 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
     """
     spec = _spec(fmt)
     if camera.model != "callab":
+        held = dict(spec.lens_models)
+        if camera.model not in held and "splined" in held and approximate:
+            return _splined_approximation(camera, fmt, spec)
         return _express_lens(camera, fmt, spec), None
     own = tuple(t for t in camera.terms if t in spec.terms)
     lost = lost_parts(camera, spec)
@@ -183,14 +190,28 @@ def express(camera: CameraModel, fmt: str, approximate: bool = False
     return fitted, Approximation(camera.name, fmt, lost, names, err[0], err[1], err_dropped[0], values)
 
 
+def _splined_approximation(camera: CameraModel, fmt: str, spec: FormatSpec) -> tuple[CameraModel, Approximation]:
+    """A lens model the format lacks, refitted as its splined stereographic model
+    (:func:`rigcal.analysis.refit.splined_refit`)."""
+    fitted = splined_refit(camera)
+    err = projection_error(camera, fitted)
+    label = spec.title.split(" (")[0]
+    lost = [f"the {camera.model} lens model has no {label} equivalent"]
+    return fitted, Approximation(camera.name, fmt, lost, (f"the control points of {fitted.lens.mrcal_name()}",),
+                                 err[0], err[1], float("inf"))
+
+
 def _express_lens(camera: CameraModel, fmt: str, spec: FormatSpec) -> CameraModel:
     """A camera of a lens model other than callab, exactly as the format holds it, or InputError."""
     held = dict(spec.lens_models)
     label = spec.title.split(" (")[0]
     if camera.model not in held:
         kinds = ", ".join(["callab"] + list(held))
+        refit_note = (" (approximate=True refits it as the splined stereographic model and reports the error)"
+                      if "splined" in held else "")
         raise InputError(f"{fmt}: camera {camera.name!r}: the {camera.model} lens model has no {label} "
-                         f"equivalent ({label} holds the models {kinds})")
+                         f"equivalent ({label} holds the models {kinds}){refit_note}",
+                         option="approximate" if refit_note else None)
     coeffs = held[camera.model] or tuple(camera.distortion)        # () holds every coefficient of the model
     lost = [f"{p} = {_fmt(v)}" for p, v in camera.distortion.items() if p not in coeffs and v != 0.0]
     if camera.skew != 0.0:
@@ -366,7 +387,8 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
         i = idx[0]
         T = check_transform(models.T_cam_cam0[i]).copy()
         T[:3, 3] *= translation_scale
-        text = format_cameramodel(cams[0], T, [
+        solve = _mrcal_solve(models, i, bool(approx), translation_scale, notes)
+        text = format_cameramodel(cams[0], T, solve=solve, comments=[
             f"written by {origin}: camera {names[0]!r}",
             f"reference frame: rigcal's rig frame cam0 (camera {models.camera_names[0]!r}); translations in the "
             f"calibration's length unit{'' if known is None else f' ({known})'}{unit}"])
@@ -377,6 +399,30 @@ def render_export(models, fmt: str, camera: str | int | None = None, approximate
     else:
         text = format_camera_info(cams[0], names[0], [f"written by {origin}: camera {names[0]!r}"])
     return Export(fmt, text, names, approx, notes)
+
+
+def _mrcal_solve(models, i: int, approximated: bool, translation_scale: float, notes: list[str]
+                 ) -> tuple[dict, int] | None:
+    """mrcal's optimization_inputs of the calibration camera ``i`` came from, with its translations times
+    ``translation_scale`` (:mod:`rigcal.io.mrcal_inputs`), or None with a note saying why there is none."""
+    cal = models.calibration
+    if cal is None:
+        return None         # a model file of another tool: no observations to give
+    if approximated:
+        notes.append("mrcal: no optimization_inputs: the written model is an approximation, not the solve's "
+                     "optimum (mrcal's uncertainty tools need the optimum)")
+        return None
+    try:
+        inputs, more = optimization_inputs(cal)
+    except InputError as e:
+        notes.append(f"mrcal: no optimization_inputs: {e}")
+        return None
+    notes.extend(f"mrcal: {m}" for m in more)
+    if translation_scale != 1.0:
+        for key in ("extrinsics_rt_fromref", "frames_rt_toref"):
+            inputs[key][:, 3:] *= translation_scale
+        inputs["calibration_object_spacing"] *= translation_scale
+    return inputs, i
 
 
 def export_model(models, fmt: str, path: PathArg, camera: str | int | None = None, approximate: bool = False,

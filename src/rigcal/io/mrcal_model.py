@@ -103,9 +103,24 @@ def _lit(x: float) -> str:
     return repr(x)
 
 
-def format_cameramodel(camera: CameraModel, T_cam_ref: Array | None = None, comments: Sequence[str] = ()) -> str:
-    """The text of a ``.cameramodel`` file for ``camera`` with extrinsics ``T_cam_ref`` (default identity)."""
+def format_cameramodel(camera: CameraModel, T_cam_ref: Array | None = None, comments: Sequence[str] = (),
+                       solve: tuple[dict, int] | None = None) -> str:
+    """The text of a ``.cameramodel`` file for ``camera`` with extrinsics ``T_cam_ref`` (default identity).
+
+    ``solve = (optimization_inputs, icam)`` (:func:`rigcal.io.mrcal_inputs.optimization_inputs`) adds the
+    solve the camera came from, as camera ``icam`` of it: the file's lens model and intrinsics are then the
+    solve's (its one lens model for every camera: the same projection, zero coefficients added)."""
     model, intr = mrcal_intrinsics(camera)
+    tail = ""
+    if solve is not None:
+        from rigcal.io.mrcal_inputs import serialise_optimization_inputs
+
+        inputs, icam = solve
+        model, intr = str(inputs["lensmodel"]), [float(x) for x in inputs["intrinsics"][icam]]
+        tail = (f"\n    # the solve this camera came from (mrcal's optimization_inputs: mrcal-show-projection-"
+                f"uncertainty\n    # and mrcal-show-projection-diff use it); the camera is icam_intrinsics of it\n"
+                f"    'icam_intrinsics': {int(icam)},\n"
+                f"    'optimization_inputs': {serialise_optimization_inputs(inputs)},\n")
     rt = rt_from_transform(np.eye(4) if T_cam_ref is None else np.asarray(T_cam_ref, dtype=float))
     head = "".join(f"# {c}\n" for c in comments)
     return (f"{head}{{\n"
@@ -116,7 +131,7 @@ def format_cameramodel(camera: CameraModel, T_cam_ref: Array | None = None, comm
             f"    'extrinsics': [ {', '.join(map(_lit, rt))} ],\n"
             f"    'rt_cam_ref': [ {', '.join(map(_lit, rt))} ],\n\n"
             f"    'imagersize': [ {int(camera.width)}, {int(camera.height)} ],\n"
-            f"}}\n")
+            f"{tail}}}\n")
 
 
 def _parse(path: Path, text: str) -> dict:

@@ -25,7 +25,7 @@ from rigcal import geometry as geo
 from rigcal.analysis.fit_check import check_invertible
 from rigcal.analysis.model_check import check_model
 from rigcal.calib.bundle import IntrinsicsOptions
-from rigcal.calib.known_intrinsics import check_known_cameras, guess_from_cameras, hold_all
+from rigcal.calib.known_intrinsics import check_known_cameras, guess_from_cameras, hold_all, with_terms
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, parse_model_spec
 from rigcal.camera import lens_model
 from rigcal.dataset import Dataset
@@ -36,7 +36,7 @@ from rigcal.io.bouguet import calibration_stds, format_bouguet_m, station_observ
 from rigcal.io.importers import load_models
 from rigcal.io.par import format_par
 from rigcal.io.poses import read_poses
-from rigcal.io.pts import find_pts_files, read_pts_folder
+from rigcal.io.pts import find_pts_files, read_pts_file, read_pts_folder
 from rigcal.io.textfile import write_texts_atomic
 from rigcal.result import Calibration, HandEyeResult, calibration_json_text
 
@@ -98,14 +98,21 @@ def known_camera_models(path: PathArg, dataset: Dataset) -> list:
 
 def stage1_with_known_cameras(dataset: Dataset, options: Stage1Options | None, known: KnownCameras | None,
                               progress: Callable[[str], None] | None = None) -> Calibration:
-    """:func:`calibrate_stage1`, started from ``known`` cameras when given: their lens models and terms
-    (the automatic choice of terms starts from them), every pose through them; with ``known.hold`` their
-    intrinsics held (the rig and the stations solved only, no choice of terms)."""
+    """:func:`calibrate_stage1`, started from ``known`` cameras when given: their lens models, every pose
+    through them; with ``known.hold`` their intrinsics held (the rig and the stations solved only, no
+    choice of terms).  As a guess (OpenCV's CALIB_USE_INTRINSIC_GUESS: the file gives values, the options
+    the model): a camera whose file has the lens family ``options`` give it takes ``options``' terms
+    (:func:`rigcal.calib.known_intrinsics.with_terms`); with ``terms="auto"``, or another family in the
+    file, the file's terms (the automatic choice starts from them)."""
     options = options or Stage1Options()
     if known is None:
         return calibrate_stage1(dataset, options, progress=progress)
     cams = known_camera_models(known.path, dataset)
     guess = guess_from_cameras(dataset, cams)
+    if not known.hold and not options.auto_terms:
+        cams = [with_terms(c, options.terms_for(c.name)) if c.model == options.model_for(c.name) else c
+                for c in cams]
+        guess = dataclasses.replace(guess, cameras=cams)
     specs = {c.name: (c.lens.spec() if hasattr(c.lens, "spec") else c.model) for c in cams}
     terms = {c.name: tuple(c.terms) for c in cams}
     opts = dataclasses.replace(options, camera_models=specs, camera_terms=terms)
@@ -138,7 +145,19 @@ def calibrate_pts(paths: Sequence[PathArg], options: Stage1Options | None = None
     dataset = read_pts_folder(files)
     cal = stage1_with_known_cameras(dataset, options, known, progress)
     cal.provenance.update(inputs=[str(f) for f in files])
+    pattern = _pts_pattern(files[0]) if files else None
+    if pattern is not None:
+        cal.provenance["pattern"] = pattern
     return cal
+
+
+def _pts_pattern(path: PathArg) -> str | None:
+    """The target ``rigcal detect`` found, from a .pts file's ``# rigcal pattern: SPEC`` header comment."""
+    for comment in read_pts_file(path).comments:
+        m = re.fullmatch(r"\s*rigcal pattern:\s*(\S+)\s*", comment)
+        if m:
+            return m.group(1)
+    return None
 
 
 def T_cam_object_per_station(cal: Calibration) -> list[list[Array | None]]:

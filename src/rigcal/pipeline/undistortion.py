@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal.camera import CameraModel
-from rigcal.classical.undistortion import new_camera_matrix, undistortion_maps
+from rigcal.camera.remap import remap_image
+from rigcal.classical.undistortion import new_camera_matrix, undistortion_source_pixels
 from rigcal.errors import InputError
 from rigcal.io.opencv_yaml import format_opencv
 from rigcal.pipeline.images import collect_images, group_images
@@ -70,7 +71,12 @@ def assign_cameras(models: ModelSet, paths: Sequence[PathArg], camera_globs: Map
 
 
 def _grouped(models: ModelSet, paths: Sequence[PathArg], camera_globs: Mapping[str, str]) -> list[tuple[Path, int]]:
-    return _match(models, group_images(paths, camera_globs))
+    groups = group_images(paths, camera_globs)
+    if groups.ignored:      # detect may leave them out; an undistortion asked for every image given
+        shown = ", ".join(p.name for p in groups.ignored[:3]) + (", ..." if len(groups.ignored) > 3 else "")
+        raise InputError(f"{len(groups.ignored)} image(s) match no camera's glob ({shown}): their camera cannot be "
+                         f"told; add a glob for them or leave them out", option="camera_globs")
+    return _match(models, groups)
 
 
 def _match(models: ModelSet, groups) -> list[tuple[Path, int]]:
@@ -95,8 +101,9 @@ def _pinhole(camera: CameraModel, K: Array, name: str) -> CameraModel:
 def undistort_images(models: ModelSet, paths: Sequence[PathArg], out: PathArg, alpha: float = 0.0,
                      camera_globs: Mapping[str, str] | None = None, camera: str | int | None = None) -> UndistortJob:
     """Undistort every image of ``paths`` with its camera of ``models`` into the folder ``out`` (same file
-    names) and write ``out/undistorted.yml`` (module docstring).  Every image is read and checked before
-    any is written; InputError names the first that does not fit."""
+    names) and write ``out/undistorted.yml`` (module docstring).  An image that cannot be read or does not
+    fit its camera stops the job with an InputError naming it (each image is written whole, through a
+    temporary file, so no half-written image is left)."""
     job = UndistortJob(assign_cameras(models, paths, camera_globs, camera))
     if not job.images:
         raise InputError("no image given (files, or folders of images)")
@@ -109,7 +116,7 @@ def undistort_images(models: ModelSet, paths: Sequence[PathArg], out: PathArg, a
         if c not in maps:
             cam = models.cameras[c]
             job.K_new[c] = new_camera_matrix(cam, alpha)
-            maps[c] = undistortion_maps(cam, job.K_new[c])
+            maps[c] = undistortion_source_pixels(cam, job.K_new[c])
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for path, c in job.images:
@@ -120,7 +127,7 @@ def undistort_images(models: ModelSet, paths: Sequence[PathArg], out: PathArg, a
         if img.shape[:2] != (cam.height, cam.width):
             raise InputError(f"{path}: {img.shape[1]}x{img.shape[0]} pixels, but camera {models.camera_names[c]} is "
                              f"{cam.width}x{cam.height}")
-        und = cv2.remap(img, maps[c][0], maps[c][1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        und = remap_image(img, maps[c])
         target = out / path.name
         tmp = target.with_name(f".{target.name}.tmp{target.suffix}")
         if not cv2.imwrite(str(tmp), und):
