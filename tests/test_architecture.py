@@ -25,9 +25,11 @@ FLOORS = {
     "geometry": {"errors"},
     "solve": {"errors", "solve"},
     "errors": set(),
-    "camera": {"errors", "geometry", "inverse_model", "camera"},
+    # the type checks of the public functions' arguments (issue 26): on the floor of errors
+    "arguments": {"errors"},
+    "camera": {"errors", "arguments", "geometry", "inverse_model", "camera"},
     "inverse_model": {"errors"},
-    "dataset": {"errors", "geometry"},
+    "dataset": {"errors", "arguments", "geometry"},
 }
 #: optional heavy dependencies: the only imports allowed inside functions (each with a one-line why)
 # scipy: scipy.optimize alone costs a third of a second at start-up (issue 12: a small calibrate and

@@ -126,12 +126,16 @@ def test_nothing_usable_is_exit_2(rigcal_process, tmp_path):
     assert not (tmp_path / "pts").exists()
 
 
-def test_wrong_pattern_size_is_one_line_per_image(rigcal_process, tmp_path):
+def test_wrong_pattern_size_says_the_size_the_images_show(rigcal_process, tmp_path):
+    # issue 26: one line with the size seen, before the detection runs (no per-image warnings)
     r = rigcal_process("detect", DATA / "left01.jpg", DATA / "left02.jpg", "--pattern", "chessboard:9x7:30",
                        "--out", tmp_path / "pts", "--workers", "1")
     assert r.returncode == 2
-    lines = warnings(r.stderr)
-    assert len(lines) == 2 and "left01.jpg" in lines[0] and "left02.jpg" in lines[1]
+    assert_clean(r)
+    assert warnings(r.stderr) == []
+    assert r.stderr.strip() == ("error: no 9x7 chessboard; found 9x6 inner corners in 2 of 2 images: --pattern "
+                                "chessboard:9x6:SQUARE (chessboard sizes count inner corners)")
+    assert not (tmp_path / "pts").exists()
 
 
 @pytest.mark.parametrize("args, words", [

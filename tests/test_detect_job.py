@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import rigcal
 import rigcal.pipeline.tasks as detect_tasks
+from rigcal.detect import DetectionError
 from rigcal.io import read_pts_file, read_pts_folder
-from rigcal.pipeline.detection import detect_images
+from rigcal.pipeline.detection import NoUsableImagesError, detect_images
 from rigcal.pipeline.refinement import refine_pts
 
 
@@ -142,8 +144,13 @@ def test_stations_blocks_skips_and_problems(tmp_path):
 
 
 def test_nothing_usable_writes_nothing(tmp_path):
+    # the error the command line prints, with the report of what each image gave attached
     imgs = make(tmp_path / "img", {"left01.png": "640 480", "right01.png": "junk"})
-    report = run(imgs, tmp_path / "out")
+    with pytest.raises(NoUsableImagesError, match=r"^no image gave usable points of the pattern .*; nothing written$") \
+            as e:
+        run(imgs, tmp_path / "out")
+    report = e.value.report
+    assert isinstance(e.value, DetectionError) and isinstance(e.value, rigcal.RigcalError)
     assert report.n_usable_stations == 0 and report.pts_files == [] and len(report.problems()) == 2
     assert not (tmp_path / "out").exists()
 

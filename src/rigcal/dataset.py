@@ -16,16 +16,27 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from rigcal.errors import InputError
+from rigcal.arguments import check_instances, is_path, kind_of, paths_text
+from rigcal.errors import ArgumentTypeError, InputError
 from rigcal.geometry import check_shape
 
 Array = NDArray[np.float64]
 
+
+
+def _numbers(values, name: str) -> NDArray[np.float64]:
+    """``values`` as a float array, or ArgumentTypeError naming ``name`` (not numpy's "could not convert")."""
+    try:
+        return np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ArgumentTypeError(f"View takes {name} as an array of numbers, got {type(values).__name__} "
+                                f"{values!r:.40}", option=name) from None
 
 @dataclass
 class View:
@@ -44,13 +55,13 @@ class View:
     image_path: Path | None = None  # the image the points were detected in, when they came from one
 
     def __post_init__(self) -> None:
-        X = np.asarray(self.object_points, dtype=float)
+        X = _numbers(self.object_points, "object_points")
         if X.size == 0:
             X = X.reshape(0, 3)
         elif X.ndim == 2 and X.shape[1] == 2:       # a planar target given without z: z = 0
             X = np.hstack([X, np.zeros((len(X), 1))])
         self.object_points = check_shape(X, (3,), "object_points", "View", leading=1)
-        uv = np.asarray(self.image_points, dtype=float)
+        uv = _numbers(self.image_points, "image_points")
         self.image_points = check_shape(uv.reshape(0, 2) if uv.size == 0 else uv, (2,), "image_points", "View",
                                         leading=1)
         if len(self.object_points) != len(self.image_points):
@@ -60,7 +71,10 @@ class View:
         self.point_ids = np.asarray(self.point_ids, dtype=np.int64).reshape(-1)
         if len(self.point_ids) != len(self.object_points):
             raise InputError("point_ids must have one id per point")
-        self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
+        size = self.image_size
+        if isinstance(size, (str, bytes)) or not hasattr(size, "__len__") or len(size) != 2:
+            raise ArgumentTypeError(f"View takes image_size as (width, height), got {size!r:.40}", option="image_size")
+        self.image_size = (int(size[0]), int(size[1]))
         if self.image_path is not None:
             self.image_path = Path(self.image_path)
 
@@ -82,6 +96,7 @@ class Station:
     name: str = ""                  # the station's key: the user's own name for it (module docstring)
 
     def __post_init__(self) -> None:
+        self.views = check_instances(self.views, View, "Station", "views")
         if self.T_world_tcp is not None:
             self.T_world_tcp = check_shape(self.T_world_tcp, (4, 4), "T_world_tcp", "Station", leading=0,
                                            kind="a 4x4 transform")
@@ -118,6 +133,7 @@ class Dataset:
     camera_names: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        self.stations = check_instances(self.stations, Station, "Dataset", "stations")
         if not self.stations:
             raise InputError("a dataset needs at least one station")
         n = len(self.stations[0].views)
@@ -168,3 +184,17 @@ class Dataset:
     def has_tcp(self) -> bool:
         """True when every station carries a world->TCP reading."""
         return all(s.T_world_tcp is not None for s in self.stations)
+
+
+def check_dataset(value: Any, fn: str) -> Any:
+    """``value`` when it is a Dataset, else ArgumentTypeError saying how to get one (from files, from images)."""
+    if isinstance(value, Dataset):
+        return value
+    if is_path(value) or (isinstance(value, (list, tuple)) and len(value) > 0 and all(is_path(v) for v in value)):
+        raise ArgumentTypeError(f"{fn} takes a Dataset; read files with rigcal.read_dataset({paths_text(value)})",
+                                option="dataset")
+    if hasattr(value, "dataset") and hasattr(value, "images"):
+        raise ArgumentTypeError(f"{fn} takes a Dataset; a detection report holds it as .dataset", option="dataset")
+    raise ArgumentTypeError(f"{fn} takes a Dataset, not {kind_of(value)}: read .pts files with "
+                            f"rigcal.read_dataset(path), detect images with rigcal.detect_images(...).dataset, or "
+                            f"build one of rigcal.Station and rigcal.View", option="dataset")

@@ -8,6 +8,9 @@ kinds say what went wrong and decide the command line's exit code (:mod:`rigcal.
   exists already (:class:`OutputExistsError`), a folder that is missing.  Exit code 2.
 * :class:`DegenerateDataError` — well-formed data that cannot determine what is asked: too few
   views, coplanar points where a 3-D target is needed, robot motions without rotation.  Exit code 2.
+* :class:`ArgumentTypeError` — a Python caller passed an argument of the wrong kind (a path where a
+  :class:`~rigcal.dataset.Dataset` is taken, a dict where options are): the message says what the
+  function takes and how to get it (:mod:`rigcal.arguments`).  Also a ``TypeError``.
 * :class:`ConvergenceError` — the estimation ran but failed (no finite cost, a singular system, the
   solve did not converge where convergence is required).  Exit code 1.
 
@@ -31,7 +34,7 @@ from os import PathLike
 from typing import Any
 
 __all__ = ["RigcalError", "InputError", "FormatError", "OutputExistsError", "DegenerateDataError",
-           "ConvergenceError", "one_line"]
+           "ConvergenceError", "ArgumentTypeError", "one_line"]
 
 
 def one_line(text: object) -> str:
@@ -71,6 +74,10 @@ class InputError(RigcalError, ValueError):
 
 class DegenerateDataError(InputError):
     """Well-formed data that cannot determine the requested estimate (the message says why)."""
+
+
+class ArgumentTypeError(RigcalError, TypeError):
+    """A function of the library was given an argument of the wrong type; the message says what it takes."""
 
 
 class ConvergenceError(RigcalError, RuntimeError):

@@ -28,9 +28,10 @@ import orjson
 from numpy.typing import NDArray
 
 from rigcal._version import __version__
+from rigcal.arguments import check_instances, is_path, kind_of, paths_text
 from rigcal.camera import CameraModel, check_camera
-from rigcal.dataset import Observations
-from rigcal.errors import FormatError, InputError, OutputExistsError, RigcalError, shown
+from rigcal.dataset import Dataset, Observations
+from rigcal.errors import ArgumentTypeError, FormatError, InputError, OutputExistsError, RigcalError, shown
 from rigcal.geometry import check_transform, invert_transform, matrix_from_rotvec
 from rigcal.jsontext import parse_json
 from rigcal.solve.covariance import check_covariance
@@ -638,6 +639,7 @@ class ModelSet:
     length_unit: str | None = None
 
     def __post_init__(self) -> None:
+        self.cameras = check_instances(self.cameras, CameraModel, "ModelSet", "cameras")
         if not self.covariances:
             self.covariances = [None] * len(self.cameras)
         if not (len(self.cameras) == len(self.camera_names) == len(self.T_cam_cam0) == len(self.covariances)):
@@ -983,3 +985,26 @@ def _he_array(x: Any, shape: tuple[int, ...], where: str, allow_null: bool = Fal
     if a.shape != shape:
         raise InputError(f"{where}: shape {a.shape}, expected {shape}")
     return a
+
+def check_models(value: Any, fn: str, name: str = "models") -> Any:
+    """``value`` when it is a Calibration or a ModelSet, else ArgumentTypeError (a path: read it with load)."""
+    if isinstance(value, (Calibration, ModelSet)):
+        return value
+    if is_path(value):
+        raise ArgumentTypeError(f"{fn} takes a Calibration or a ModelSet as {name}; read the file with "
+                                f"rigcal.load({paths_text(value)})", option=name)
+    raise ArgumentTypeError(f"{fn} takes a Calibration or a ModelSet as {name}, not {kind_of(value)} "
+                            f"(rigcal.calibrate gives one, rigcal.load reads one from a file)", option=name)
+
+def check_calibration(value: Any, fn: str) -> Any:
+    """``value`` when it is a Calibration, else ArgumentTypeError saying how to get one."""
+    if isinstance(value, Calibration):
+        return value
+    if is_path(value):
+        raise ArgumentTypeError(f"{fn} takes a Calibration; read the file with rigcal.load({paths_text(value)})",
+                                option="cal")
+    if isinstance(value, Dataset):
+        raise ArgumentTypeError(f"{fn} takes a Calibration; calibrate the Dataset first: rigcal.calibrate(dataset)",
+                                option="cal")
+    raise ArgumentTypeError(f"{fn} takes a Calibration (rigcal.calibrate's result, or rigcal.load of a rigcal "
+                            f"JSON), not {kind_of(value)}", option="cal")

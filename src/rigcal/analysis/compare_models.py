@@ -98,8 +98,20 @@ def _decided(fit: ModelFit, check) -> str:
     return "; ".join(bits) or "model check failed"
 
 
-def _fit_one(dataset: Dataset, model: str, base: Stage1Options, camera: int, crossvalidation: bool) -> ModelFit:
-    options = dataclasses.replace(base, model=model, terms="auto", camera_terms={})
+def _terms_for(model: str, terms: str | Sequence[str]) -> str | tuple[str, ...]:
+    """``terms`` when the model's family has every one of them, else ``"auto"`` (chosen from the data)."""
+    if isinstance(terms, str):
+        return "auto"
+    name, config = split_model_spec(model)
+    try:
+        return tuple(lens_model(name, config or None).check_terms(tuple(terms)))
+    except InputError:
+        return "auto"
+
+
+def _fit_one(dataset: Dataset, model: str, base: Stage1Options, camera: int, crossvalidation: bool,
+             terms: str | Sequence[str] = "auto") -> ModelFit:
+    options = dataclasses.replace(base, model=model, terms=_terms_for(model, terms), camera_terms={})
     fit = ModelFit(model=model)
     try:
         cal = calibrate_stage1(dataset, options)
@@ -143,9 +155,12 @@ def _fit_one(dataset: Dataset, model: str, base: Stage1Options, camera: int, cro
 
 def compare_models(dataset: Dataset, models: Sequence[str] = DEFAULT_MODELS, options: Stage1Options | None = None,
                    camera: int = 0, crossvalidation: bool = True,
-                   progress: Callable[[str], None] | None = None) -> ModelComparison:
+                   progress: Callable[[str], None] | None = None,
+                   terms: str | Sequence[str] = "auto") -> ModelComparison:
     """Fit every model of ``models`` (names or specs such as ``splined:12x11:200``) to ``dataset`` with
-    ``options`` (the terms of each chosen from the data) and compare them (module docstring)."""
+    ``options`` (its intrinsics options, rejection, board warp, iterations; its model and terms are replaced)
+    and compare them (module docstring).  ``terms``: ``"auto"`` (each model's chosen from the data), or a list
+    of terms used by every model whose family has them all (the others choose theirs from the data)."""
     if not models:
         raise InputError("name at least one model to compare", option="models")
     for m in models:
@@ -156,7 +171,7 @@ def compare_models(dataset: Dataset, models: Sequence[str] = DEFAULT_MODELS, opt
     for m in models:
         if progress is not None:
             progress(f"fitting {m}")
-        fits.append(_fit_one(dataset, m, base, camera, crossvalidation))
+        fits.append(_fit_one(dataset, m, base, camera, crossvalidation, terms))
     usable = [f for f in fits if np.isfinite(f.sigma_px)]
     if not usable:
         return ModelComparison(fits, None, "no model could be fitted")

@@ -50,7 +50,8 @@ from rigcal.analysis.uncertainty import (
 from rigcal.camera import CameraModel, pixel_grid
 from rigcal.errors import DegenerateDataError, InputError
 from rigcal.geometry import chain_left_rotation, check_shape, matrix_from_rotvec, rotation_angle
-from rigcal.result import Calibration, ModelSet
+from rigcal.result import Calibration, ModelSet, check_models
+from rigcal.arguments import check_distance
 from rigcal.solve.dense import dense_levenberg_marquardt
 
 Array = NDArray[np.float64]
@@ -267,6 +268,9 @@ def diff_models(models_a: "ModelSet | Calibration", models_b: "ModelSet | Calibr
     ``camera_b`` defaults to the camera of B with A's camera's name, else to the same index.
     Raises ValueError naming the choices for an unknown camera.
     """
+    check_models(models_a, "diff_models", "models_a")
+    check_models(models_b, "diff_models", "models_b")
+    distance = check_distance(distance, "diff_models")
     models_a, models_b = ModelSet.of(models_a), ModelSet.of(models_b)
     ca = models_a.camera_index(camera_a)
     if camera_b is None:

@@ -53,7 +53,8 @@ from numpy.typing import ArrayLike, NDArray
 from rigcal.camera import CameraModel, pixel_grid
 from rigcal.errors import InputError
 from rigcal.geometry import chain_left_rotation, check_shape
-from rigcal.result import Calibration, ModelSet
+from rigcal.result import Calibration, ModelSet, check_models
+from rigcal.arguments import check_distance
 
 Array = NDArray[np.float64]
 
@@ -261,6 +262,8 @@ def projection_std(models: "ModelSet | Calibration", uv: ArrayLike | None = None
     >>> std.shape, bool((std > 0).all())
     ((9,), True)
     """
+    check_models(models, "projection_std")
+    distance = check_distance(distance, "projection_std")
     if kind not in ("rms", "worst"):
         raise InputError(f"kind must be 'rms' or 'worst', got {kind!r}")
     models = ModelSet.of(models)

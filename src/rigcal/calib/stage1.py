@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.arguments import check_options
 from rigcal.calib.board_warp import board_extent, check_warp_kind
 from rigcal.calib.bundle import IntrinsicsOptions, RigProblem, RigState
 from rigcal.calib.init import InitialGuess, initialise
@@ -26,8 +27,8 @@ from rigcal.calib.problem import BoardWarpSpec, all_residuals, build_problem, in
 from rigcal.calib.sanity import check_distinct_stations, drop_impossible_points
 from rigcal.calib.term_choice import choose_terms
 from rigcal.camera import CameraModel, lens_model
-from rigcal.dataset import Dataset, Observations
-from rigcal.errors import ConvergenceError, InputError
+from rigcal.dataset import Dataset, Observations, check_dataset
+from rigcal.errors import ArgumentTypeError, ConvergenceError, InputError
 from rigcal.result import Calibration, DroppedPoint, ParameterCovariance
 from rigcal.solve import cauchy_weights, covariance_after_solve, levenberg_marquardt, robust_rms_norm
 from rigcal.solve.lm import BlockLayout, NormalEquations
@@ -114,6 +115,16 @@ class Stage1Options:
     camera_terms: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        t = self.terms
+        if not (t is None or isinstance(t, str) or (isinstance(t, (list, tuple)) and all(isinstance(x, str) for x in t))):
+            raise ArgumentTypeError(f"Stage1Options takes terms as a list of distortion terms (e.g. ('radial3', "
+                                    f"'radial5')), 'auto' or None, not {type(t).__name__} {t!r:.40}", option="terms")
+        if self.intrinsics is not None and not isinstance(self.intrinsics, IntrinsicsOptions):
+            raise ArgumentTypeError(f"Stage1Options takes intrinsics as an IntrinsicsOptions (rigcal.calib.bundle), "
+                                    f"not {type(self.intrinsics).__name__}", option="intrinsics")
+        if not isinstance(self.model, str):
+            raise ArgumentTypeError(f"Stage1Options takes model as a text (e.g. 'callab', 'kb4', "
+                                    f"'left=kb4,right=callab'), not {type(self.model).__name__}", option="model")
         default, self._per_camera = parse_model_spec(self.model)
         for name, m in self.camera_models.items():
             lens_model(m)
@@ -329,6 +340,8 @@ def calibrate_stage1(dataset: Dataset, options: Stage1Options | None = None,
     points and the solver's report.  Raises :class:`CalibrationError` (or InitialisationError, a
     ValueError) when the data cannot determine the parameters.
     """
+    check_dataset(dataset, "calibrate")
+    check_options(options, Stage1Options, "calibrate", "e.g. rigcal.Stage1Options(terms=('radial3', 'radial5'))")
     options = options or Stage1Options()
     if options.auto_terms:
         return choose_terms(dataset, options, _calibrate_with_terms, initial, progress)

@@ -30,7 +30,8 @@ from numpy.typing import ArrayLike, NDArray
 from rigcal.camera.callab import distort, radial_slope_radius, undistort
 from rigcal.camera.family import MODEL_NAMES, lens_model, split_model_spec
 from rigcal.camera.lens import Lens
-from rigcal.errors import InputError, shown
+from rigcal.camera.remap import remap_image
+from rigcal.errors import ArgumentTypeError, InputError, shown
 from rigcal.geometry import check_shape
 from rigcal.inverse_model import DEFAULT_TOL_PX, InverseModel, fit_inverse_model
 
@@ -77,6 +78,26 @@ def check_camera(camera: "CameraModel", where: str = "camera") -> "CameraModel":
     return camera
 
 
+def _check_numbers(cam: "CameraModel") -> None:
+    """The image size whole numbers >= 1 and the pinhole parameters numbers (ArgumentTypeError names the first
+    that is not: ``CameraModel("640", ...)`` would otherwise fail far from here)."""
+    for name in ("width", "height"):        # the values (>= 1) are checked by check_camera
+        v = getattr(cam, name)
+        if isinstance(v, (float, np.floating)) and float(v).is_integer():
+            setattr(cam, name, int(v))
+        elif isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise ArgumentTypeError(f"CameraModel takes {name} as a whole number of pixels, got {v!r:.40}",
+                                    option=name)
+    for name in ("fx", "fy", "cx", "cy", "skew"):
+        v = getattr(cam, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ArgumentTypeError(f"CameraModel takes {name} as a number (pixels), got {type(v).__name__} {v!r:.40}",
+                                    option=name)
+    if not isinstance(cam.distortion, dict):
+        raise ArgumentTypeError(f"CameraModel takes distortion as a dict of coefficient name -> value, got "
+                                f"{type(cam.distortion).__name__}", option="distortion")
+
+
 @dataclass
 class CameraModel:
     """Intrinsics of one camera: pinhole ``fx, fy, cx, cy, skew``, the lens ``model`` and its ``terms``.
@@ -104,6 +125,7 @@ class CameraModel:
     lens_config: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        _check_numbers(self)
         name, spec_config = split_model_spec(self.model)
         if name != self.model:
             self.model, self.lens_config = name, {**spec_config, **self.lens_config}
@@ -369,7 +391,6 @@ class CameraModel:
     def undistort_image(self, image: NDArray, interpolation: int | None = None) -> NDArray:
         """Resample ``image`` (h, w) or (h, w, channels) into the ideal pinhole camera with this ``K``
         (:func:`rigcal.camera.remap.remap_image`: OpenCV's fixed-point grid, as cv2.undistort)."""
-        from rigcal.camera.remap import remap_image
 
         image = np.asarray(image)
         if image.ndim not in (2, 3):

@@ -112,6 +112,9 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
                         "--fix and --skew",
     "export_unit": "give --length-unit mm|cm|m|in, or --translation-scale",
     "terms": "--distortion",
+    "pattern_size": "--pattern",
+    "images_need_pattern": "add --pattern SPEC, e.g. --pattern chessboard:9x6:30 (chessboard sizes count inner "
+                           "corners, ChArUco sizes squares: charuco:7x5:30:22:DICT_4X4_50)",
     "pixel_noise": "--pixel-sigma",
     "with_calibration_covariance": "drop --with-calibration-covariance",
 }
@@ -120,6 +123,7 @@ FLAG_HINTS: dict[str, str | Callable[[Any], str]] = {
 #: per library parameter, the phrases of a library message that name it, and the flag to say instead
 LIBRARY_PHRASES: dict[str, tuple[tuple[str, str], ...]] = {
     "approximate": (("approximate=True", "--approximate"),),
+    "pattern_size": ((": the pattern is ", ": --pattern "),),
 }
 
 

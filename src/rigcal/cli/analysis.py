@@ -146,8 +146,11 @@ def _print_diff(console, d) -> None:
 
 def uncertainty_command(
     result: Path = typer.Argument(..., help="Camera models: rigcal JSON (or another supported format)."),
-    distance: float = typer.Option(..., "--distance", help="Depth (camera z, target units) of the points; "
-                                                            "inf for points at infinity."),
+    distance: Optional[float] = typer.Option(None, "--distance", help="Depth (camera z, target units) of the "
+                                                                       "points; inf for points at infinity. Needed "
+                                                                       "in the boards frame only (in the camera "
+                                                                       "frame a point's projection does not depend on "
+                                                                       "its depth)."),
     camera: Optional[str] = typer.Option(None, "--camera", help="Camera name or index (default: the first)."),
     grid: str = typer.Option("8x6", "--grid", help="Pixels over the image, columns x rows."),
     frame: str = typer.Option("camera", "--frame", help=FRAME_HELP),
@@ -160,14 +163,17 @@ def uncertainty_command(
     models = _models(result, image_size, extrinsics)
     c = _camera(models, camera)
     nu, nv = parse_pair(grid, "--grid", maximum=1000)
-    d = _distance(distance)
     if frame not in ("camera", "boards"):
         raise fail(f"--frame must be camera or boards, got {frame!r}")
+    if frame == "boards" and distance is None:
+        raise fail("--frame boards needs --distance (the depth of the points, camera z in the target's units; inf "
+                   "for points at infinity): relative to the boards a point's projection depends on its depth")
+    d = _distance(distance)
     with exit_on_error(), exit_on_error(f"{result}: ", kinds=(NoCovarianceError,)):
         u, v, std = projection_std_map(models, c, d, (nu, nv), frame=frame, kind="worst" if worst else "rms")
     what = "worst-direction std" if worst else "std (RMS per axis)"
-    title = (f"Projection {what}, pixels — camera {models.camera_names[c]}, distance {_fmt_distance(d)}, "
-             f"{frame} frame")
+    depth = "any distance" if frame == "camera" else f"distance {_fmt_distance(d)}"
+    title = f"Projection {what}, pixels — camera {models.camera_names[c]}, {depth}, {frame} frame"
     console.print(title, highlight=False, soft_wrap=True)
     for table in uncertainty_tables(u, v, std, console.width):   # every cell in full on any terminal
         console.print(table)
@@ -290,13 +296,21 @@ def compare_models_command(
     camera: str = typer.Option("0", "--camera", help="The camera compared (name or index)."),
     no_crossvalidation: bool = typer.Option(False, "--no-crossvalidation",
                                             help="Skip the even/odd cross-validation of the model check."),
+    distortion: str = typer.Option("auto", "--distortion",
+                                   help="auto (the default): each model's terms chosen from the data; or a comma "
+                                        "list of terms, used by every model whose family has them all (the others "
+                                        "choose theirs)."),
+    skew: bool = opt.SKEW, fix_principal_point: bool = opt.FIX_PRINCIPAL_POINT,
+    fix_aspect_ratio: bool = opt.FIX_ASPECT_RATIO, board_warp: str = opt.BOARD_WARP,
     no_reject: bool = opt.NO_REJECT, reject_k: float = opt.REJECT_K, max_iterations: int = opt.MAX_ITERATIONS,
     out: Optional[Path] = typer.Option(None, "--out", help="Write the comparison here (JSON)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
 ) -> None:
     """Fit several lens models to the same data: residuals, fit check, model check (omitted terms, residual
-    structure, cross-validation), projection uncertainty; recommends the simplest model that passes."""
+    structure, cross-validation), projection uncertainty; recommends the simplest model that passes.  The
+    Stage 1 options are those of calibrate."""
     from rigcal.analysis.compare_models import compare_models
+    from rigcal.calib.bundle import IntrinsicsOptions
     from rigcal.calib.stage1 import Stage1Options
     from rigcal.io.pts import find_pts_files, read_pts_folder
     from rigcal.result import write_json_atomic
@@ -304,7 +318,13 @@ def compare_models_command(
     check_outputs([("--out", out)], list(paths), overwrite)
     names = [m.strip() for m in models.split(",") if m.strip()]
     with exit_on_error():
-        options = Stage1Options(reject=not no_reject, reject_k=reject_k, max_iterations=max_iterations)
+        options = Stage1Options(reject=not no_reject, reject_k=reject_k, max_iterations=max_iterations,
+                                board_warp=board_warp,
+                                intrinsics=IntrinsicsOptions(estimate_skew=skew, fix_principal_point=fix_principal_point,
+                                                             fix_aspect_ratio=fix_aspect_ratio))
+        text = distortion.strip().lower()
+        terms = "auto" if text == "auto" else (() if text in ("none", "pinhole") else
+                                               tuple(t for t in distortion.replace(" ", "").split(",") if t))
         dataset = read_pts_folder(find_pts_files(list(paths)))
         c = dataset.camera_names.index(camera) if camera in dataset.camera_names else None
         if c is None:
@@ -313,9 +333,10 @@ def compare_models_command(
             c = int(camera)
         with console.status("fitting...") as status:
             result = compare_models(dataset, names, options, c, not no_crossvalidation,
-                                    progress=lambda text: status.update(text))
-    table = Table(title=f"Lens models of camera {dataset.camera_names[c]} (terms chosen from the data; figures "
-                        "where the observations are)", box=box.SIMPLE_HEAD)
+                                    progress=lambda text: status.update(text), terms=terms)
+    how = "terms chosen from the data" if terms == "auto" else f"terms {distortion} where the family has them"
+    table = Table(title=f"Lens models of camera {dataset.camera_names[c]} ({how}; figures where the observations "
+                        "are)", box=box.SIMPLE_HEAD)
     for col in ("model", "terms", "free intrinsics", "RMS [px]", "sigma [px]", "one-to-one", "proj. std [px]",
                 "cross-val. [px]", "expected [px]", "decided by"):
         table.add_column(col, justify="left" if col in ("model", "terms", "decided by", "one-to-one") else "right")

@@ -25,6 +25,7 @@ import typer
 import typer.core
 from rich.text import Text
 
+from rigcal._version import __version__
 from rigcal.cli import (
     analysis,
     calibrate,
@@ -70,6 +71,18 @@ class RigcalGroup(typer.core.TyperGroup):
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=RigcalGroup,
                   help="rigcal: calibrate cameras and camera rigs, then measure with them.")
+
+def _print_version(value: bool) -> None:
+    if value:
+        print(f"rigcal {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", is_eager=True, callback=_print_version,
+                                       help="Print rigcal's version and exit.")) -> None:
+    """rigcal: calibrate cameras and camera rigs, then measure with them."""
+
 
 for _group in (calibrate, images, simulate, export, analysis, report, classical, measure, pantilt, montecarlo,
                projector):
@@ -136,3 +149,9 @@ def main() -> None:
         err_console.print(f"{'interrupted' if sigint else 'terminated'}; files already reported as written "
                           "stay, nothing else was written", highlight=False, soft_wrap=True)
         sys.exit(130 if sigint else 143)
+    finally:
+        # the command is over (its files written, or removed): a signal during the interpreter's shutdown
+        # (joining a cluster's threads) must not raise Terminated inside threading._shutdown and print a
+        # traceback; the default action ends the process by the signal (exit status 130 / 143)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -113,11 +113,15 @@ def calibrate(
     matlab: Optional[Path] = typer.Option(None, "--matlab", help="Write a Bouguet-toolbox .m file here."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
     pattern: Optional[str] = typer.Option(None, "--pattern",
-                                          help="PATHS are images: detect this pattern first, e.g. chessboard:9x6:30."),
+                                          help="PATHS are images: detect this pattern first, e.g. chessboard:9x6:30: "
+                                               + opt.PATTERN_SIZES + "."),
     camera: List[str] = typer.Option([], "--camera", help="With --pattern: NAME=GLOB, the images of one camera "
                                                           "(repeatable; stations paired by the number in the name)."),
     detections: Optional[Path] = typer.Option(None, "--detections",
                                               help="With --pattern: keep the detected .pts files in this folder."),
+    overlays: Optional[Path] = typer.Option(None, "--overlays", help="With --pattern: also draw the detected points "
+                                                                     "on each image, one PNG per image in this "
+                                                                     "folder (as rigcal detect)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="With --pattern: Dask scheduler address."),
     workers: Optional[int] = typer.Option(None, "--workers", help="With --pattern: local worker processes "
                                                                   "(default: this process for a small batch, else "
@@ -143,7 +147,7 @@ def calibrate(
     outputs = OutputPaths(out, par, matlab)
     check_outputs([("--out", out), ("--par", par), ("--matlab", matlab), ("--report", report)],
                   list(paths) + [poses, intrinsic_guess, fix_intrinsics], overwrite,
-                  folders=[("--detections", detections, True)])
+                  folders=[("--detections", detections, True), ("--overlays", overlays, False)])
     with exit_on_error():
         options = stage1_options(distortion, skew, not no_reject, reject_k, fix_principal_point,
                                  fix_aspect_ratio, fix, max_iterations, model, board_warp, principal_point,
@@ -162,9 +166,9 @@ def calibrate(
     if handeye or poses is not None:
         _check_handeye_options(method, eye_to_hand, solver, estimate_pattern_scale, joint, pose_units, length_unit,
                                angle_units, poses)
-    if pattern is None and (camera or detections is not None or scheduler is not None or workers is not None
-                            or dashboard):
-        raise fail("--camera, --detections, --scheduler, --workers and --dashboard need --pattern "
+    if pattern is None and (camera or detections is not None or overlays is not None or scheduler is not None
+                            or workers is not None or dashboard):
+        raise fail("--camera, --detections, --overlays, --scheduler, --workers and --dashboard need --pattern "
                    "(PATHS are then images)")
     check_workers(workers, scheduler)
     globs = camera_globs(camera)
@@ -177,7 +181,7 @@ def calibrate(
         else:
             cal, _ = calibrate_images(paths, pattern, options, globs, detections, scheduler, workers,
                                       overwrite=overwrite, on_detection=print_detection, dashboard=dashboard,
-                                      known=known)
+                                      known=known, overlays_dir=overlays)
     cal.settings["length_unit"] = length_unit        # the target's unit: exports with a fixed unit convert from it
     from rigcal.pipeline.jobs import check_fits, check_model_fit
     for line in check_fits(cal):

@@ -83,14 +83,17 @@ def baseline_table(cal) -> Table:
     T = cal.T_cam_cam0[1][:3, 3]       # X_right = R X_left + T, as Bouguet's T
     std = cal.rig_std(1)[3:]
     t = Table(title="Stereo baseline against Bouguet's published stereo calibration", title_justify="left")
-    for col in ("", "rigcal [mm]", "± std", "Bouguet [mm]", "± std"):
+    for col in ("", "rigcal [mm]", "± std", "Bouguet [mm]", "Bouguet ± (≈ 3 std)"):
         t.add_column(col, justify="right")
     for k, axis in enumerate("xyz"):
         t.add_row(f"T{axis}", f"{T[k]:.3f}", f"{std[k]:.3f}", f"{BOUGUET_STEREO_T_MM[k]:.3f}",
                   f"{BOUGUET_STEREO_T_STD_MM[k]:.3f}")
     b, b_ref = np.linalg.norm(T), np.linalg.norm(BOUGUET_STEREO_T_MM)
     t.add_section()
-    t.add_row("|T|", f"{b:.3f}", "", f"{b_ref:.3f}", f"{100 * (b - b_ref) / b_ref:+.2f} %")
+    t.add_row("|T|", f"{b:.3f}", "", f"{b_ref:.3f}", f"{100 * (b - b_ref) / b_ref:+.2f} % (rigcal - Bouguet)")
+    t.caption = ("Bouguet's toolbox prints its ± as about three times the standard deviation (its documentation: "
+                 "\"the numerical errors are approximately three times the standard deviations\"); rigcal's ± is one "
+                 "standard deviation.")
     return t
 
 

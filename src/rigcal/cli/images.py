@@ -31,8 +31,8 @@ MULTI_VALUE_OPTIONS = {"refine": ("--images",)}
 def detect(
     images: List[Path] = typer.Argument(..., help="Images or folders of images (every format OpenCV reads: "
                                                   "png, jpg, tif, bmp, ...)."),
-    pattern: Optional[str] = typer.Option(None, "--pattern", help="The target, e.g. chessboard:9x6:30 "
-                                                                  "(docs/cli.md lists the kinds)."),
+    pattern: Optional[str] = typer.Option(None, "--pattern", help="The target, e.g. chessboard:9x6:30: "
+                                                                  + opt.PATTERN_SIZES + "."),
     out: Optional[Path] = typer.Option(None, "--out", help="Folder for the .pts files (<project><i>.pts)."),
     camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera (repeatable; "
                                                           "stations paired by the number in the name)."),
@@ -47,7 +47,7 @@ def detect(
 
     With --pattern ball[:DIAMETER] or spot: the measuring target's centre in every image, written to
     OUT/detections.csv (frame,camera,u,v), the input of `rigcal track --detections`."""
-    from rigcal.pipeline.detection import detect_images
+    from rigcal.pipeline.detection import NoUsableImagesError, detect_images
 
     if pattern is None or out is None:
         raise fail("rigcal detect needs --pattern SPEC and --out DIR")
@@ -60,11 +60,13 @@ def detect(
     check_workers(workers, scheduler)
     globs = camera_globs(camera)
     with exit_on_error():
-        report = detect_images(images, pattern, out, globs, scheduler, workers, overlays, not no_refine,
-                               project, overwrite, dashboard=dashboard)
+        try:
+            report = detect_images(images, pattern, out, globs, scheduler, workers, overlays, not no_refine,
+                                   project, overwrite, dashboard=dashboard)
+        except NoUsableImagesError as e:        # what each image gave, then the error
+            print_detection(e.report)
+            raise
     print_detection(report)
-    if report.n_usable_stations == 0:
-        raise fail("no image gave usable points; nothing written")
 
 
 def _detect_targets(images, pattern, out, camera, scheduler, workers, overlays, no_refine, overwrite) -> None:
@@ -93,7 +95,8 @@ def refine(
     pts_paths: List[Path] = typer.Argument(..., help="CalLab .pts files or folders of them."),
     images: List[Path] = typer.Option([], "--images", help="The images (files or folders); takes every "
                                                            "path up to the next option."),
-    pattern: Optional[str] = typer.Option(None, "--pattern", help="The target, e.g. chessboard:9x6:30."),
+    pattern: Optional[str] = typer.Option(None, "--pattern", help="The target, e.g. chessboard:9x6:30: "
+                                                                  + opt.PATTERN_SIZES + "."),
     kind: Optional[str] = typer.Option(None, "--kind", help="corners or circles (instead of --pattern)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Folder for the refined .pts files (same names)."),
     camera: List[str] = typer.Option([], "--camera", help="NAME=GLOB: the images of one camera (repeatable)."),

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import typer
 
+#: what every --pattern that takes a calibration target says of the sizes (a wrong count is the usual mistake)
+PATTERN_SIZES = ("chessboard:COLSxROWS:SQUARE counts inner corners (a board of 10x7 squares is 9x6), "
+                 "circles:/acircles:COLSxROWS:PITCH circles, charuco:COLSxROWS:SQUARE:MARKER:DICT squares "
+                 "(e.g. charuco:7x5:30:22:DICT_4X4_50); docs/cli.md lists the kinds")
+
 # --- Stage 1 (calibrate, crossvalidate) ---
 DISTORTION = typer.Option("radial3,radial5", "--distortion",
                           help="Comma list of terms: radial3, radial5, radial7, decentering2, "

@@ -26,6 +26,7 @@ Array = NDArray[np.float64]
 
 #: Bouguet toolbox, stereo example 5, after joint optimisation (SOURCE.md): X_right = R X_left + T
 BOUGUET_STEREO_T_MM = np.array([-99.80198, 1.12443, 0.05041])
+#: the toolbox's printed ± of T (about three standard deviations, as the toolbox documents its uncertainties)
 BOUGUET_STEREO_T_STD_MM = np.array([0.142, 0.11352, 0.49773])
 
 

@@ -27,6 +27,14 @@ the classic's on all 25 sample images both find, and the same after :func:`class
   with Bouguet's toolbox on the same images (533.0 / 537.0 px) to 0.15 px. On supersampled
   synthetic boards all are at ~0.03 px.
 
+Board size (issue 26): asked for a size the board does not have, both detectors fail, the SB one slowly
+(~0.5 s per image).  :func:`chessboard_size_seen` says which board is there: ``findChessboardCornersSB``
+with CALIB_CB_LARGER grows a 3x3 seed to the whole board and gives its size in its meta output
+(on the image reduced to at most :data:`PROBE_LONG_SIDE` pixels, ~17 ms for a 640x480 image; on the 26
+sample images it reads 9x6 in 24, a part of the board in 2).  :func:`classic_board_found` is the quick
+yes of the right size.  The detection job asks both of a few images before it runs
+(:func:`rigcal.pipeline.detection.check_board_size`).
+
 Order: OpenCV's, row by row, point id = index, object point ``(c*pitch, r*pitch, 0)``. For a
 board with an odd and an even dimension (e.g. 9x6) the order is unique: OpenCV starts at the end
 whose outer corner square is black (verified at every in-plane rotation and for both colourings);
@@ -72,6 +80,34 @@ def find_chessboard_corners_sb(gray8: NDArray[np.uint8], cols: int, rows: int) -
     if not ok or corners is None or len(corners) != cols * rows:
         return None
     return corners.reshape(-1, 2).astype(np.float64)
+
+
+#: the board-size probe works on the image reduced to at most this many pixels along its longer side
+PROBE_LONG_SIDE = 640
+PROBE_SCALE = 0.5         # ... and at least halved (SB's seed grows as well on half the pixels, 3x faster)
+
+
+def chessboard_size_seen(gray: NDArray) -> tuple[int, int] | None:
+    """The inner corners ``(larger, smaller)`` of the chessboard in ``gray``, whatever its size, or None
+    (module docstring, "Board size"): ``findChessboardCornersSBWithMeta`` from a 3x3 seed with
+    CALIB_CB_LARGER on the reduced image.  A hint, not a detection: it may read a part of the board."""
+    g8 = to_uint8(gray)
+    h, w = g8.shape[:2]
+    scale = min(PROBE_SCALE, PROBE_LONG_SIDE / max(h, w))
+    small = cv2.resize(g8, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+    ok, _, meta = cv2.findChessboardCornersSBWithMeta(small, (3, 3), cv2.CALIB_CB_LARGER | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not ok or meta is None or meta.ndim != 2:
+        return None
+    a, b = meta.shape
+    return (max(a, b), min(a, b))
+
+
+def classic_board_found(gray: NDArray, cols: int, rows: int) -> bool:
+    """Whether the classic detector finds a ``cols x rows`` chessboard that :func:`wrong_board` accepts
+    (the quick check of a size: a few ms when it is right)."""
+    g8 = to_uint8(gray)
+    corners = find_chessboard_corners(g8, cols, rows)
+    return corners is not None and not wrong_board(_smooth(g8), corners, cols, rows)
 
 
 def _sample(smooth: NDArray[np.float32], uv: NDArray[np.float64]) -> NDArray[np.float64]:

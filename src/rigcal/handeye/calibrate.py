@@ -29,6 +29,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from rigcal.arguments import check_options
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.init import InitialGuess
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, inlier_dataset
@@ -47,6 +48,7 @@ from rigcal.handeye.stage3 import positioning_accuracy
 from rigcal.result import (  # the result types live in the base layer; re-exported here
     Calibration,
     HandEyeResult,
+    check_calibration,
     frame_names,
 )
 
@@ -71,11 +73,20 @@ class HandEyeOptions:
     joint: bool = False                    # reprojection method: intrinsics and rig too
     camera_covariance: bool = True         # optimal method: the camera poses' covariance in the error model
 
+    def __post_init__(self) -> None:
+        # names as a user types them (--method Tsai, method="LM"); then every value checked here, at the boundary
+        if isinstance(self.method, str):
+            self.method = self.method.strip().lower()
+        if isinstance(self.solver, str):
+            self.solver = self.solver.strip().lower()
+        self.check()
+
     def check(self) -> "HandEyeOptions":
         if self.method not in METHODS:
-            raise HandEyeError(f"unknown hand-eye method {self.method!r}; choose one of {', '.join(METHODS)}")
+            raise HandEyeError(f"unknown hand-eye method {self.method!r}; choose one of {', '.join(METHODS)}",
+                               option="method")
         if self.solver not in SOLVERS:
-            raise HandEyeError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
+            raise HandEyeError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}", option="solver")
         if self.estimate_pattern_scale and self.method not in ("optimal", "reprojection"):
             raise HandEyeError("the pattern scale can be estimated by the optimal and reprojection methods only")
         if self.joint and self.method != "reprojection":
@@ -169,6 +180,8 @@ def calibrate_handeye(cal: Calibration, options: HandEyeOptions | None = None,
     data: fewer than 3 stations, degenerate motion (all rotation axes parallel, too little
     rotation), an unknown method.
     """
+    check_calibration(cal, "calibrate_handeye")
+    check_options(options, HandEyeOptions, "calibrate_handeye", "e.g. rigcal.HandEyeOptions(method='optimal')")
     try:
         return _calibrate_handeye(cal, options, T_world_tcp)
     except DegenerateMotionError as e:

@@ -49,6 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rigcal._version import __version__
+from rigcal.arguments import check_path
 from rigcal.analysis.refit import projection_error, refit, restricted, splined_refit
 from rigcal.camera import DISTORTION_TERMS, CameraModel
 from rigcal.errors import InputError
@@ -60,7 +61,7 @@ from rigcal.io.mrcal_model import format_cameramodel
 from rigcal.io.opencv_yaml import essential_fundamental, format_opencv
 from rigcal.io.ros_camera_info import format_camera_info
 from rigcal.io.textfile import write_text_atomic
-from rigcal.result import ModelSet
+from rigcal.result import ModelSet, check_models
 
 PathArg = str | PathLike[str]
 Array = NDArray[np.float64]
@@ -442,6 +443,8 @@ def export_model(models, fmt: str, path: PathArg, camera: str | int | None = Non
     the unit is not known.  Raises ValueError (unknown format or camera, inexpressible model, unknown
     unit), FileExistsError.
     """
+    check_models(models, "export")
+    check_path(path, "export")
     ex = render_export(ModelSet.of(models), fmt, camera, approximate, translation_scale, length_unit)
     out = write_text_atomic(path, ex.text, overwrite)
     for a in ex.approximations:

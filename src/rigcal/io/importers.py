@@ -44,6 +44,7 @@ from rigcal.io.ros_camera_info import read_camera_info
 from rigcal.io.textfile import read_text
 from rigcal.jsontext import parse_json
 from rigcal.result import Calibration, ModelSet, unreadable_calibration
+from rigcal.arguments import check_path
 
 PathArg = str | PathLike[str]
 
@@ -212,5 +213,6 @@ def load(path: PathArg) -> "Calibration | ModelSet":
 
     Raises :class:`rigcal.errors.FormatError` (file, line, reason) for a file it cannot read.
     """
+    check_path(path, "load")
     models = load_models(path)
     return models.calibration if models.calibration is not None else models

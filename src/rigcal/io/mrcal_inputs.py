@@ -25,25 +25,21 @@ cameras, and every intrinsic free: :func:`mrcal_solve_limits` says why a calibra
 this way (a 3-D or irregular target, held intrinsics, a board warp, a lens model mrcal lacks), and
 :func:`optimization_inputs` raises InputError with that reason.
 
-Serialisation (:func:`serialise_optimization_inputs`) as mrcal reads it: ``numpy.savez_compressed`` of
-the dict (None stored as the empty string), then base-85 (``base64.b85encode``), written as a Python
-bytes literal.
+The file's text is :func:`rigcal.io.mrcal_model.format_cameramodel` with ``solve=``.
 """
 
 from __future__ import annotations
-
-import base64
-import io
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rigcal import geometry as geo
 from rigcal.errors import InputError
+from rigcal.io.mrcal_model import LENSMODELS, lensmodel_for, mrcal_intrinsics
 
 Array = NDArray[np.float64]
 
-__all__ = ["BoardGrid", "board_grid", "mrcal_solve_limits", "optimization_inputs", "serialise_optimization_inputs"]
+__all__ = ["BoardGrid", "board_grid", "mrcal_solve_limits", "optimization_inputs"]
 
 #: relative tolerance of a target point on its grid position (rigcal detect's targets are exact)
 GRID_TOL = 1e-6
@@ -93,8 +89,6 @@ def board_grid(object_points: Array) -> BoardGrid | str:
 
 def mrcal_solve_limits(cal) -> list[str]:
     """Why the calibration ``cal`` cannot be given to mrcal as its optimisation (empty: it can)."""
-    from rigcal.io.mrcal_model import lensmodel_for
-
     why = []
     if cal.settings.get("board_warp", "none") not in (None, "none"):
         why.append("it estimated a board warp, which mrcal parameterises differently")
@@ -121,8 +115,6 @@ def mrcal_solve_limits(cal) -> list[str]:
 
 def _common_lensmodel(cal) -> str:
     """The one mrcal lens model that holds every camera's terms (the largest one any camera needs)."""
-    from rigcal.io.mrcal_model import LENSMODELS, lensmodel_for
-
     return max((lensmodel_for(c) for c in cal.cameras), key=lambda m: LENSMODELS[m])
 
 
@@ -130,8 +122,6 @@ def optimization_inputs(cal) -> tuple[dict, list[str]]:
     """mrcal's ``optimization_inputs`` of the rigcal calibration ``cal`` (module docstring) and the notes a
     user should read (e.g. a coefficient mrcal frees that rigcal's fit held at zero).  InputError with
     :func:`mrcal_solve_limits`' reasons when mrcal cannot hold the solve."""
-    from rigcal.io.mrcal_model import LENSMODELS, mrcal_intrinsics
-
     why = mrcal_solve_limits(cal)
     if why:
         raise InputError("the calibration cannot be written as mrcal's optimisation: " + "; ".join(why),
@@ -191,10 +181,3 @@ def optimization_inputs(cal) -> tuple[dict, list[str]]:
         "do_apply_regularization": False,
     }
     return d, notes
-
-
-def serialise_optimization_inputs(inputs: dict) -> str:
-    """The ``optimization_inputs`` value of a ``.cameramodel`` (module docstring): a bytes literal."""
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: ("" if v is None else v) for k, v in inputs.items()})
-    return repr(base64.b85encode(buf.getvalue()))

@@ -33,6 +33,8 @@ The text is parsed with ``ast.literal_eval`` (no code is run).
 from __future__ import annotations
 
 import ast
+import base64
+import io
 import re
 import warnings
 from os import PathLike
@@ -103,6 +105,15 @@ def _lit(x: float) -> str:
     return repr(x)
 
 
+def serialise_optimization_inputs(inputs: dict) -> str:
+    """The ``optimization_inputs`` value of a ``.cameramodel``: ``numpy.savez_compressed`` of the dict (None
+    stored as the empty string, as mrcal stores it), then base-85 (``base64.b85encode``), as a Python bytes
+    literal (mrcal's cameramodel.py reads it so: ``np.load(BytesIO(b85decode(...)))``)."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: ("" if v is None else v) for k, v in inputs.items()})
+    return repr(base64.b85encode(buf.getvalue()))
+
+
 def format_cameramodel(camera: CameraModel, T_cam_ref: Array | None = None, comments: Sequence[str] = (),
                        solve: tuple[dict, int] | None = None) -> str:
     """The text of a ``.cameramodel`` file for ``camera`` with extrinsics ``T_cam_ref`` (default identity).
@@ -113,8 +124,6 @@ def format_cameramodel(camera: CameraModel, T_cam_ref: Array | None = None, comm
     model, intr = mrcal_intrinsics(camera)
     tail = ""
     if solve is not None:
-        from rigcal.io.mrcal_inputs import serialise_optimization_inputs
-
         inputs, icam = solve
         model, intr = str(inputs["lensmodel"]), [float(x) for x in inputs["intrinsics"][icam]]
         tail = (f"\n    # the solve this camera came from (mrcal's optimization_inputs: mrcal-show-projection-"
@@ -283,5 +292,5 @@ def read_cameramodels(paths: Sequence[PathArg]):
                     source=", ".join(str(p) for p in paths), format="mrcal")
 
 
-__all__ = ["LENSMODELS", "lensmodel_for", "mrcal_intrinsics", "format_cameramodel", "read_cameramodel",
+__all__ = ["LENSMODELS", "lensmodel_for", "mrcal_intrinsics", "format_cameramodel", "read_cameramodel", "serialise_optimization_inputs",
            "read_cameramodel_file", "read_cameramodels"]

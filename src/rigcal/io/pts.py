@@ -487,8 +487,26 @@ def find_pts_files(paths: PathArg | Sequence[PathArg]) -> list[Path]:
         else:
             raise FormatError(p, None, "no such file or folder")
     if not found:
+        n_images = _count_images(paths)
+        if n_images:
+            raise FormatError(", ".join(map(str, paths)), None,
+                              f"no .pts files found, but {n_images} image(s): detect the calibration target in them "
+                              f"(give its pattern)", option="images_need_pattern")
         raise FormatError(", ".join(map(str, paths)), None, "no .pts files found")
     return sorted(found.values(), key=_natural_key)
+
+
+#: file name endings of the images a folder given for .pts files may hold instead (said, not read)
+_IMAGE_ENDINGS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
+
+
+def _count_images(paths: Sequence[Path]) -> int:
+    """How many of ``paths`` (and the entries of its folders) are named like images."""
+    n = 0
+    for p in paths:
+        names = [e.name for e in os.scandir(p)] if p.is_dir() else [p.name]
+        n += sum(1 for name in names if name.lower().endswith(_IMAGE_ENDINGS))
+    return n
 
 
 def camera_names_from_labels(labels: Sequence[str]) -> list[str]:

@@ -39,7 +39,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from rigcal.arguments import check_paths
 from rigcal.dataset import Dataset, Station, View
+from rigcal.detect.errors import DetectionError
+from rigcal.detect.patterns import PatternSpec
 from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
 from rigcal.io.pts import STATION_COMMENT, write_pts_folder
 from rigcal.pipeline import tasks as detect_tasks
@@ -256,12 +259,15 @@ def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg | None =
     on a local cluster).  See the module docstring.  Raises :class:`rigcal.errors.InputError` for bad
     input (no images, ambiguous grouping, a bad pattern), :class:`rigcal.errors.OutputExistsError`
     when a target exists and ``overwrite`` is False, :class:`rigcal.pipeline.batch.BatchError` when
-    the cluster cannot run.  When no station is usable, ``report.dataset`` is None and nothing is
-    written.
+    the cluster cannot run.  A chessboard of another size than ``spec``'s in the images raises
+    :class:`BoardSizeError` naming the size seen, before the detection runs (:func:`check_board_size`); no
+    usable station raises :class:`NoUsableImagesError` with the report attached (nothing is written).
     """
+    paths = check_paths(paths, "detect_images")
     spec = resolve_pattern(spec)
     check_project(project)
     images = group_images(list(paths), camera_globs)
+    check_board_size(images, spec)
     overlays = overlay_paths(images, Path(overlays_dir)) if overlays_dir is not None else {}
     _check_targets(None if out_dir is None else Path(out_dir), project, overlays, overwrite)
 
@@ -275,11 +281,92 @@ def detect_images(paths: Sequence[PathArg], spec: Any, out_dir: PathArg | None =
     report = DetectReport(images.camera_names, reports, station_keys=keys, skipped_stations=skipped,
                           overlays=[r.overlay for r in results.values() if r.overlay is not None],
                           ignored=list(images.ignored), pattern=pattern, batch=batch.info, comments=comments)
-    if stations:
-        report.dataset = Dataset(stations=stations, camera_names=list(images.camera_names))
-        if out_dir is not None:
-            write_detections(report, out_dir, project, overwrite)
+    if not stations:
+        raise NoUsableImagesError(report)
+    report.dataset = Dataset(stations=stations, camera_names=list(images.camera_names))
+    if out_dir is not None:
+        write_detections(report, out_dir, project, overwrite)
     return report
+
+
+class NoUsableImagesError(DetectionError):
+    """No image gave usable points of the pattern: ``report`` (a :class:`DetectReport`, ``dataset`` None)
+    says what each image gave; nothing was written."""
+
+    def __init__(self, report: "DetectReport") -> None:
+        self.report = report
+        super().__init__(f"no image gave usable points of the pattern {report.pattern}; nothing written")
+
+    def __reduce__(self):
+        return (type(self), (self.report,))
+
+
+class BoardSizeError(DetectionError):
+    """The images show a chessboard of another size than the pattern's (``seen``: its inner corners)."""
+
+    def __init__(self, message: str, seen: tuple[int, int] | None = None) -> None:
+        super().__init__(message)
+        self.seen = seen
+        self.option = "pattern_size"
+
+    def __reduce__(self):
+        return (type(self), (self.message, self.seen))
+
+
+#: images per camera the board-size check tries the pattern's size on; images it probes at most
+SIZE_CHECK_IMAGES = 3
+SIZE_PROBE_IMAGES = 60
+
+
+def _spread(items: list, n: int) -> list:
+    """At most ``n`` of ``items``, evenly spread (first and last included)."""
+    if len(items) <= n:
+        return list(items)
+    return [items[round(i * (len(items) - 1) / (n - 1))] for i in range(n)] if n > 1 else items[:1]
+
+
+def check_board_size(images: ImageSet, spec: PatternSpec) -> None:
+    """Before a chessboard detection: BoardSizeError when the images show a board of another size.
+
+    The pattern's size is tried on :data:`SIZE_CHECK_IMAGES` images per camera with the quick classic
+    detector (:func:`rigcal.detect.chessboard.classic_board_found`); when none has it, up to
+    :data:`SIZE_PROBE_IMAGES` images are asked which board they show
+    (:func:`rigcal.detect.chessboard.chessboard_size_seen`) and, when most show one size other than the
+    pattern's, the error names it and how many images show it.  Otherwise (the right size, no consistent
+    board, an image that cannot be read) nothing is said and the detection runs as asked."""
+    if spec.kind != "chessboard":
+        return
+    # start-up: the detectors (cv2) only when a chessboard job runs
+    from rigcal.detect.chessboard import chessboard_size_seen, classic_board_found
+    from rigcal.detect.image import load_image  # start-up: as above
+
+    by_camera: dict[int, list[Path]] = {}
+    for _, c, p in images.images():
+        by_camera.setdefault(c, []).append(p)
+
+    def gray(p: Path):
+        try:
+            return load_image(p)
+        except (DetectionError, OSError):
+            return None
+
+    for paths in by_camera.values():
+        for p in _spread(paths, SIZE_CHECK_IMAGES):
+            g = gray(p)
+            if g is None or classic_board_found(g, spec.cols, spec.rows):
+                return
+    probed = _spread([p for _, _, p in images.images()], SIZE_PROBE_IMAGES)
+    seen = [None if g is None else chessboard_size_seen(g) for g in map(gray, probed)]
+    counts = Counter(x for x in seen if x is not None)
+    if not counts:
+        return
+    size, k = counts.most_common(1)[0]
+    if size == (max(spec.cols, spec.rows), min(spec.cols, spec.rows)) or k < max(2, len(probed) / 2):
+        return
+    a, b = size if spec.cols >= spec.rows else size[::-1]
+    of = f"{k} of {len(probed)} images" + ("" if len(probed) == images.n_images else " tried")
+    raise BoardSizeError(f"no {spec.cols}x{spec.rows} chessboard; found {a}x{b} inner corners in {of}: the pattern "
+                         f"is chessboard:{a}x{b}:SQUARE (chessboard sizes count inner corners)", (a, b))
 
 
 def write_detections(report: DetectReport, out_dir: PathArg, project: str = "shot",

@@ -23,13 +23,14 @@ from numpy.typing import NDArray
 
 from rigcal import geometry as geo
 from rigcal.analysis.fit_check import check_invertible
+from rigcal.arguments import check_paths
 from rigcal.analysis.model_check import check_model
 from rigcal.calib.bundle import IntrinsicsOptions
 from rigcal.calib.known_intrinsics import check_known_cameras, guess_from_cameras, hold_all, with_terms
 from rigcal.calib.stage1 import Stage1Options, calibrate_stage1, parse_model_spec
 from rigcal.camera import lens_model
 from rigcal.dataset import Dataset
-from rigcal.errors import DegenerateDataError, InputError, OutputExistsError
+from rigcal.errors import InputError, OutputExistsError
 from rigcal.handeye.calibrate import HandEyeError, HandEyeOptions, calibrate_handeye
 from rigcal.inverse_model import DEFAULT_TOL_PX
 from rigcal.io.bouguet import calibration_stds, format_bouguet_m, station_observations
@@ -72,7 +73,7 @@ def read_dataset(paths: PathArg | Sequence[PathArg]) -> Dataset:
     name) and keeps ``T_world_tcp = None`` where the file marks its pose a placeholder.  Raises
     :class:`rigcal.errors.FormatError` (file, line, reason) for anything malformed.
     """
-    return read_pts_folder(find_pts_files([paths] if isinstance(paths, (str, os.PathLike)) else list(paths)))
+    return read_pts_folder(find_pts_files(check_paths(paths, "read_dataset")))
 
 
 @dataclass
@@ -461,23 +462,29 @@ def calibrate_images(paths: Sequence[PathArg], spec: Any, options: Stage1Options
                      scheduler: str | None = None, workers: int | None = None, refine: bool = True,
                      overwrite: bool = False, progress: bool = True,
                      on_detection: Callable[[DetectReport], None] | None = None, dashboard: bool = False,
-                     known: KnownCameras | None = None) -> tuple[Calibration, DetectReport]:
+                     known: KnownCameras | None = None, overlays_dir: PathArg | None = None
+                     ) -> tuple[Calibration, DetectReport]:
     """Stage 1 calibration straight from images: :func:`detect_images`, then Stage 1 on its Dataset.
 
     The detections are handed over in memory; with ``detections_dir`` they are also written as
-    ``.pts`` files there.  ``on_detection(report)`` is called between the two steps (e.g. to print the
+    ``.pts`` files there, with ``overlays_dir`` one overlay PNG per image.  ``on_detection(report)`` is called
+    between the two steps (e.g. to print the
     detection summary even when the calibration then fails).  The stations keep the images' keys as
-    their names.  Raises :class:`rigcal.errors.DegenerateDataError` when no station is usable, and
-    what :func:`detect_images` and :func:`rigcal.calib.stage1.calibrate_stage1` raise.
+    their names.  Raises what :func:`detect_images` raises (:class:`rigcal.pipeline.detection.NoUsableImagesError`
+    when no station is usable, after ``on_detection`` is told its report) and what
+    :func:`rigcal.calib.stage1.calibrate_stage1` raises.
     """
-    from rigcal.pipeline.detection import detect_images  # start-up: the image pipeline only for images
+    from rigcal.pipeline.detection import NoUsableImagesError, detect_images  # start-up: only for images
 
-    report = detect_images(paths, spec, detections_dir, camera_globs, scheduler, workers, refine=refine,
-                           overwrite=overwrite, progress=progress, dashboard=dashboard)
+    try:
+        report = detect_images(paths, spec, detections_dir, camera_globs, scheduler, workers, refine=refine,
+                               overwrite=overwrite, progress=progress, dashboard=dashboard, overlays_dir=overlays_dir)
+    except NoUsableImagesError as e:
+        if on_detection is not None:
+            on_detection(e.report)
+        raise
     if on_detection is not None:
         on_detection(report)
-    if report.dataset is None:
-        raise DegenerateDataError(f"no image gave usable points of the pattern {report.pattern}")
     cal = stage1_with_known_cameras(report.dataset, options, known)
     cal.provenance.update(inputs=[str(r.path) for r in report.images], pattern=report.pattern,
                           detections=None if detections_dir is None else [str(p) for p in report.pts_files])

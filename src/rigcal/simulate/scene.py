@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from rigcal.camera import CameraModel, dx_distort, radial_fold_radius
 from rigcal.dataset import Dataset, Station, View
 from rigcal.errors import FormatError, InputError, OutputExistsError
+from rigcal.arguments import check_count
 from rigcal.geometry import (
     invert_transform,
     matrix_from_rotvec,
@@ -521,6 +522,9 @@ def simulate_scene(
     (500..900, -300..300, 900..1300) mm in the world looking down (then turned by N(0, 5 degrees)
     about each axis), so the flange points up at it.
     """
+    check_count(n_stations, "simulate_scene", "n_stations", 1)
+    check_count(n_cameras, "simulate_scene", "n_cameras", 1)
+    check_count(seed, "simulate_scene", "seed", 0)
     if n_stations < 1:
         raise InputError(f"at least one station is needed, got {n_stations}", option="n_stations")
     if not 0.0 <= outlier_fraction <= 1.0:
